@@ -1,0 +1,1 @@
+//! Discrete algebraic Riccati equations (being written).

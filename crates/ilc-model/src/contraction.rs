@@ -1,0 +1,92 @@
+//! The convergence certificate of the model-based laws: ‖I − G_actual G_nominal⁻¹‖₂ < 1.
+//!
+//! ```
+//! use ilc_model::{contraction, DenseLifted, Discretization, StateSpace};
+//! let lift = |m: f64| -> Result<DenseLifted, ilc_model::ModelError> {
+//!     let p = StateSpace::double_integrator_2d(m)?.discretize(0.05, Discretization::ZeroOrderHold)?;
+//!     DenseLifted::new(&p, 50, &[0.0; 4])
+//! };
+//! let c = contraction(lift(0.8)?.matrix(), lift(1.0)?.matrix())?;
+//! assert!((c.norm - 0.2).abs() < 1e-9);
+//! # Ok::<(), ilc_model::ModelError>(())
+//! ```
+use crate::check;
+use crate::ModelError;
+use faer::prelude::*;
+use faer::{Mat, MatRef};
+use serde::{Deserialize, Serialize};
+
+/// ‖I − G_a G_n⁻¹‖₂ and ρ(I − G_a G_n⁻¹), with the singular values of G_n that bound them.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Contraction {
+    /// The spectral norm ‖I − G_a G_n⁻¹‖₂: < 1 guarantees monotone convergence in ‖e‖₂.
+    pub norm: f64,
+    /// The spectral radius: < 1 is necessary and sufficient for (eventual) convergence.
+    pub spectral_radius: f64,
+    /// Smallest singular value of G_nominal.
+    pub sigma_min: f64,
+    /// Largest singular value of G_nominal.
+    pub sigma_max: f64,
+}
+
+impl Contraction {
+    /// σ_max / σ_min of G_nominal.
+    pub fn condition_number(&self) -> f64 {
+        self.sigma_max / self.sigma_min
+    }
+    /// Whether the norm certifies monotone convergence.
+    pub fn is_contraction(&self) -> bool {
+        self.norm < 1.0
+    }
+}
+
+/// The contraction check of the seed, from the dense lifted matrices.
+///
+/// M = I − G_a G_n⁻¹ is formed from an LU factorization of G_n (Mᵀ = I − G_n⁻ᵀ G_aᵀ, one
+/// transposed solve), never from an explicit inverse.
+///
+/// # Errors
+/// [`ModelError::Dimension`] if the matrices are not square of one size,
+/// [`ModelError::NonFinite`] for non-finite entries, [`ModelError::Singular`] when G_n is
+/// singular to working precision, [`ModelError::NoConvergence`] if the SVD or the
+/// eigenvalue iteration fails.
+pub fn contraction(
+    g_actual: MatRef<'_, f64>,
+    g_nominal: MatRef<'_, f64>,
+) -> Result<Contraction, ModelError> {
+    let n = g_nominal.nrows();
+    check::shape("G_nominal", g_nominal, n, n)?;
+    check::shape("G_actual", g_actual, n, n)?;
+    check::finite_mat("G_nominal", g_nominal)?;
+    check::finite_mat("G_actual", g_actual)?;
+    let sv = g_nominal
+        .singular_values()
+        .map_err(|_| ModelError::NoConvergence("SVD of G_nominal"))?;
+    let sigma_max = sv.first().copied().unwrap_or(0.0);
+    let sigma_min = sv.last().copied().unwrap_or(0.0);
+    if !(sigma_min > f64::EPSILON * n as f64 * sigma_max) {
+        return Err(ModelError::Singular {
+            ratio: sigma_min / sigma_max,
+        });
+    }
+    let mt = g_nominal.partial_piv_lu().solve_transpose(g_actual.transpose());
+    let m = Mat::from_fn(n, n, |i, j| f64::from(u8::from(i == j)) - mt[(j, i)]);
+    let norm = m
+        .singular_values()
+        .map_err(|_| ModelError::NoConvergence("SVD of I − G_a G_n⁻¹"))?
+        .first()
+        .copied()
+        .unwrap_or(0.0);
+    let spectral_radius = m
+        .eigenvalues()
+        .map_err(|_| ModelError::NoConvergence("eigenvalues of I − G_a G_n⁻¹"))?
+        .iter()
+        .map(|z| z.norm())
+        .fold(0.0, f64::max);
+    Ok(Contraction {
+        norm,
+        spectral_radius,
+        sigma_min,
+        sigma_max,
+    })
+}

@@ -1,0 +1,69 @@
+use thiserror::Error;
+
+/// Everything that can make a model, a lifting or a contraction check meaningless.
+///
+/// Each variant names what was expected, so the message can be shown to a user as is.
+#[derive(Debug, Error, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum ModelError {
+    /// A matrix has the wrong shape for its role.
+    #[error("dimension mismatch: {what} is {rows}×{cols}, expected {expected}")]
+    Dimension {
+        /// Which matrix or vector.
+        what: &'static str,
+        /// Its number of rows (or length).
+        rows: usize,
+        /// Its number of columns (1 for a vector).
+        cols: usize,
+        /// A description of the expected shape.
+        expected: String,
+    },
+    /// A NaN or an infinity where a finite number is required.
+    #[error("{what} has a non-finite entry at ({row}, {col}): {value}")]
+    NonFinite {
+        /// Which matrix or vector.
+        what: &'static str,
+        /// Row of the offending entry.
+        row: usize,
+        /// Column of the offending entry.
+        col: usize,
+        /// The value found.
+        value: f64,
+    },
+    /// A scalar parameter outside its admissible range.
+    #[error("{what} must be {expected}, got {value}")]
+    InvalidParameter {
+        /// Which parameter.
+        what: &'static str,
+        /// The admissible range, in words.
+        expected: &'static str,
+        /// The value found.
+        value: f64,
+    },
+    /// The operation needs a discrete-time model (or a continuous one, for discretization).
+    #[error("{operation} needs a {expected}-time model")]
+    WrongTimeDomain {
+        /// The operation that was asked for.
+        operation: &'static str,
+        /// `"discrete"` or `"continuous"`.
+        expected: &'static str,
+    },
+    /// No Markov parameter up to the state dimension is non-zero: the input never reaches the
+    /// output, and no output shift can make the lifted G invertible.
+    #[error(
+        "the input never reaches the output: the Markov parameters D, CB, …, CA^{checked}B are all zero, so the lifted G is singular for every output shift"
+    )]
+    NoInputToOutput {
+        /// The highest power of A checked (the state dimension − 1, by Cayley–Hamilton).
+        checked: usize,
+    },
+    /// The nominal lifted matrix is singular to working precision.
+    #[error("the nominal lifted G is singular to working precision (σ_min / σ_max = {ratio:e})")]
+    Singular {
+        /// The ratio of the smallest to the largest singular value.
+        ratio: f64,
+    },
+    /// A dense factorization failed to converge.
+    #[error("{0} did not converge")]
+    NoConvergence(&'static str),
+}

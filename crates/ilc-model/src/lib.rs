@@ -1,0 +1,17 @@
+#![doc = include_str!("../README.md")]
+#![forbid(unsafe_code)]
+
+mod check;
+mod contraction;
+mod discretize;
+mod error;
+mod lift;
+mod reference;
+mod system;
+
+pub use contraction::{contraction, Contraction};
+pub use discretize::{expm, Discretization};
+pub use error::ModelError;
+pub use lift::{DenseLifted, LiftedOperator, OutputWindow, StateSpaceLifted};
+pub use reference::{AngleProfile, Circle, Reference, Waypoint};
+pub use system::{mat_from_rows, Simulation, StateSpace, TimeDomain};

@@ -1,0 +1,360 @@
+//! Lifting a discrete plant over a trial of N steps: y = G u + d, time-major.
+//!
+//! With relative degree r, input u_j first shows in y_{j+r}, so the output window is
+//! y_r … y_{r+N−1} and block (i, j) of G is the Markov parameter h_{i−j+r}
+//! (h_0 = D, h_k = C A^{k−1} B), zero above the diagonal. For the seed plant with ZOH,
+//! r = 1 and this is exactly the spec's G with blocks C A^{i−j} B; with forward Euler,
+//! C·B = 0 and r = 2 shifts the window instead of leaving a singular G.
+//!
+//! ```
+//! use ilc_model::{DenseLifted, Discretization, LiftedOperator, StateSpace, StateSpaceLifted};
+//! let plant = StateSpace::double_integrator_2d(1.0)?.discretize(0.05, Discretization::ZeroOrderHold)?;
+//! let dense = DenseLifted::new(&plant, 10, &[0.0; 4])?;
+//! let free = StateSpaceLifted::new(&plant, 10, &[0.0; 4])?;
+//! assert_eq!(dense.window().relative_degree, 1);
+//! let u: Vec<f64> = (0..20).map(|i| (i as f64).sin()).collect();
+//! let (mut y1, mut y2) = (vec![0.0; 20], vec![0.0; 20]);
+//! dense.apply(&u, &mut y1)?;
+//! free.apply(&u, &mut y2)?;
+//! assert!(y1.iter().zip(&y2).all(|(a, b)| (a - b).abs() < 1e-12));
+//! # Ok::<(), ilc_model::ModelError>(())
+//! ```
+use crate::check;
+use crate::{ModelError, StateSpace};
+use faer::{Mat, MatRef};
+use serde::{Deserialize, Serialize};
+
+/// Which output samples a lifted trial covers: y_r … y_{r+N−1} for inputs u_0 … u_{N−1}.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct OutputWindow {
+    /// Trial length N (number of input samples).
+    pub n_steps: usize,
+    /// Relative degree r: the index of the first non-zero Markov parameter. The window is
+    /// shifted by r − 1 relative to the usual y_1 … y_N whenever r ≠ 1.
+    pub relative_degree: usize,
+}
+
+impl OutputWindow {
+    /// The first output sample index of the window (= r).
+    pub fn first_step(&self) -> usize {
+        self.relative_degree
+    }
+    /// The output sample index of lifted block `i` (= r + i).
+    pub fn step(&self, i: usize) -> usize {
+        self.relative_degree + i
+    }
+    /// Whether the window had to be shifted away from the usual y_1 … y_N.
+    pub fn is_shifted(&self) -> bool {
+        self.relative_degree != 1
+    }
+}
+
+/// A lifted plant as a linear operator: the narrow interface the learning laws need.
+///
+/// Vectors are time-major slices: u has `n_inputs()` = N·m entries, y has
+/// `n_outputs()` = N·p entries.
+pub trait LiftedOperator: Send + Sync + std::fmt::Debug {
+    /// N·m, the length of a lifted input.
+    fn n_inputs(&self) -> usize;
+    /// N·p, the length of a lifted output.
+    fn n_outputs(&self) -> usize;
+    /// y = G u (the forced response; the free response d is not included).
+    ///
+    /// # Errors
+    /// [`ModelError::Dimension`] when a slice has the wrong length.
+    fn apply(&self, u: &[f64], y: &mut [f64]) -> Result<(), ModelError>;
+    /// g = Gᵀ e.
+    ///
+    /// # Errors
+    /// [`ModelError::Dimension`] when a slice has the wrong length.
+    fn apply_transpose(&self, e: &[f64], g: &mut [f64]) -> Result<(), ModelError>;
+    /// The dense matrix G, by applying the operator to unit vectors (O(N²) memory).
+    fn to_dense(&self) -> Mat<f64> {
+        let (rows, cols) = (self.n_outputs(), self.n_inputs());
+        let mut g = Mat::zeros(rows, cols);
+        let mut unit = vec![0.0; cols];
+        let mut col = vec![0.0; rows];
+        for j in 0..cols {
+            unit[j] = 1.0;
+            if self.apply(&unit, &mut col).is_ok() {
+                for (i, v) in col.iter().enumerate() {
+                    g[(i, j)] = *v;
+                }
+            }
+            unit[j] = 0.0;
+        }
+        g
+    }
+}
+
+fn check_io(
+    op: &dyn LiftedOperator,
+    input: &[f64],
+    input_len: usize,
+    output: &[f64],
+    output_len: usize,
+) -> Result<(), ModelError> {
+    let _ = op;
+    check::len("operator input", input, input_len)?;
+    check::len("operator output", output, output_len)
+}
+
+/// Free response d_i = C A^{i+r} x_0 over the window (D u does not depend on x_0).
+fn free_response(
+    sys: &StateSpace,
+    window: OutputWindow,
+    x0: &[f64],
+) -> Result<Vec<f64>, ModelError> {
+    let steps = window.n_steps + window.relative_degree;
+    let zeros = vec![0.0; steps * sys.n_inputs()];
+    let sim = sys.simulate(x0, &zeros)?;
+    let p = sys.n_outputs();
+    Ok(sim.outputs()[window.first_step() * p..(window.first_step() + window.n_steps) * p].to_vec())
+}
+
+fn prepare(sys: &StateSpace, n_steps: usize, x0: &[f64]) -> Result<OutputWindow, ModelError> {
+    sys.require_discrete("lifting")?;
+    check::len("x0", x0, sys.n_states())?;
+    check::finite_slice("x0", x0)?;
+    if n_steps == 0 {
+        return Err(ModelError::InvalidParameter {
+            what: "number of steps",
+            expected: "at least 1",
+            value: 0.0,
+        });
+    }
+    Ok(OutputWindow {
+        n_steps,
+        relative_degree: sys.relative_degree()?,
+    })
+}
+
+/// The dense lifted matrix G (block lower-triangular Toeplitz) with the free response d.
+#[derive(Debug, Clone)]
+pub struct DenseLifted {
+    g: Mat<f64>,
+    d: Vec<f64>,
+    window: OutputWindow,
+    block: (usize, usize),
+}
+
+impl DenseLifted {
+    /// Lifts a discrete model over `n_steps` from initial state `x0`.
+    ///
+    /// # Errors
+    /// [`ModelError::WrongTimeDomain`] for a continuous model, [`ModelError::NoInputToOutput`]
+    /// when no output shift gives a non-singular G, [`ModelError::Dimension`] for a wrong `x0`.
+    pub fn new(sys: &StateSpace, n_steps: usize, x0: &[f64]) -> Result<Self, ModelError> {
+        let window = prepare(sys, n_steps, x0)?;
+        let (p, m) = (sys.n_outputs(), sys.n_inputs());
+        let r = window.relative_degree;
+        let markov = sys.markov_parameters(n_steps + r)?;
+        let mut g = Mat::zeros(n_steps * p, n_steps * m);
+        for j in 0..n_steps {
+            for i in j..n_steps {
+                let h = &markov[i - j + r];
+                g.as_mut()
+                    .submatrix_mut(i * p, j * m, p, m)
+                    .copy_from(h.as_ref());
+            }
+        }
+        Ok(Self {
+            d: free_response(sys, window, x0)?,
+            g,
+            window,
+            block: (p, m),
+        })
+    }
+
+    /// Wraps a given dense matrix (no free response), e.g. a matrix measured on a machine.
+    ///
+    /// # Errors
+    /// [`ModelError::NonFinite`] for non-finite entries.
+    pub fn from_matrix(g: Mat<f64>, window: OutputWindow) -> Result<Self, ModelError> {
+        check::finite_mat("G", g.as_ref())?;
+        let n = window.n_steps.max(1);
+        let block = (g.nrows() / n, g.ncols() / n);
+        Ok(Self {
+            d: vec![0.0; g.nrows()],
+            g,
+            window,
+            block,
+        })
+    }
+
+    /// G itself.
+    pub fn matrix(&self) -> MatRef<'_, f64> {
+        self.g.as_ref()
+    }
+    /// The free response d of x_0 over the window.
+    pub fn free_response(&self) -> &[f64] {
+        &self.d
+    }
+    /// The output window (and the relative-degree shift applied).
+    pub fn window(&self) -> OutputWindow {
+        self.window
+    }
+    /// Block size (p, m).
+    pub fn block(&self) -> (usize, usize) {
+        self.block
+    }
+}
+
+impl LiftedOperator for DenseLifted {
+    fn n_inputs(&self) -> usize {
+        self.g.ncols()
+    }
+    fn n_outputs(&self) -> usize {
+        self.g.nrows()
+    }
+    fn apply(&self, u: &[f64], y: &mut [f64]) -> Result<(), ModelError> {
+        check_io(self, u, self.g.ncols(), y, self.g.nrows())?;
+        let uc = MatRef::from_column_major_slice(u, u.len(), 1);
+        let prod = &self.g * uc;
+        for (i, yi) in y.iter_mut().enumerate() {
+            *yi = prod[(i, 0)];
+        }
+        Ok(())
+    }
+    fn apply_transpose(&self, e: &[f64], g: &mut [f64]) -> Result<(), ModelError> {
+        check_io(self, e, self.g.nrows(), g, self.g.ncols())?;
+        let ec = MatRef::from_column_major_slice(e, e.len(), 1);
+        let prod = self.g.transpose() * ec;
+        for (i, gi) in g.iter_mut().enumerate() {
+            *gi = prod[(i, 0)];
+        }
+        Ok(())
+    }
+    fn to_dense(&self) -> Mat<f64> {
+        self.g.clone()
+    }
+}
+
+/// Row-major copy of a small matrix, for the inner loops of the matrix-free products
+/// (n is small and a call into a BLAS-like kernel per step costs more than it saves).
+fn row_major(m: MatRef<'_, f64>) -> Vec<f64> {
+    (0..m.nrows())
+        .flat_map(|i| (0..m.ncols()).map(move |j| m[(i, j)]))
+        .collect()
+}
+
+/// out = M x for a row-major `rows`×`cols` matrix.
+#[inline]
+fn gemv(m: &[f64], cols: usize, x: &[f64], out: &mut [f64]) {
+    for (row, o) in m.chunks_exact(cols).zip(out.iter_mut()) {
+        *o = row.iter().zip(x).map(|(a, b)| a * b).sum();
+    }
+}
+
+/// out += Mᵀ x for a row-major `rows`×`cols` matrix.
+#[inline]
+fn gemv_t_add(m: &[f64], cols: usize, x: &[f64], out: &mut [f64]) {
+    for (row, xi) in m.chunks_exact(cols).zip(x) {
+        for (o, a) in out.iter_mut().zip(row) {
+            *o += a * xi;
+        }
+    }
+}
+
+/// The lifted plant without the N² matrix: G u by forward simulation and Gᵀ e by the
+/// reverse-time adjoint recursion, O(N·n²) time and O(n) extra memory per product.
+#[derive(Debug, Clone)]
+pub struct StateSpaceLifted {
+    a: Vec<f64>,
+    /// A^{r−1} B for r ≥ 1, B for r = 0.
+    b_eff: Vec<f64>,
+    c: Vec<f64>,
+    d: Vec<f64>,
+    dims: (usize, usize, usize),
+    window: OutputWindow,
+    free: Vec<f64>,
+}
+
+impl StateSpaceLifted {
+    /// Prepares the matrix-free lifting of a discrete model over `n_steps` from `x0`.
+    ///
+    /// # Errors
+    /// As [`DenseLifted::new`].
+    pub fn new(sys: &StateSpace, n_steps: usize, x0: &[f64]) -> Result<Self, ModelError> {
+        let window = prepare(sys, n_steps, x0)?;
+        let r = window.relative_degree;
+        let mut b_eff = sys.b().to_owned();
+        for _ in 1..r {
+            b_eff = sys.a() * &b_eff;
+        }
+        Ok(Self {
+            a: row_major(sys.a()),
+            b_eff: row_major(b_eff.as_ref()),
+            c: row_major(sys.c()),
+            d: row_major(sys.d()),
+            dims: (sys.n_states(), sys.n_inputs(), sys.n_outputs()),
+            window,
+            free: free_response(sys, window, x0)?,
+        })
+    }
+    /// The free response d of x_0 over the window.
+    pub fn free_response(&self) -> &[f64] {
+        &self.free
+    }
+    /// The output window (and the relative-degree shift applied).
+    pub fn window(&self) -> OutputWindow {
+        self.window
+    }
+}
+
+impl LiftedOperator for StateSpaceLifted {
+    fn n_inputs(&self) -> usize {
+        self.window.n_steps * self.dims.1
+    }
+    fn n_outputs(&self) -> usize {
+        self.window.n_steps * self.dims.2
+    }
+    fn apply(&self, u: &[f64], y: &mut [f64]) -> Result<(), ModelError> {
+        check_io(self, u, self.n_inputs(), y, self.n_outputs())?;
+        let (n, m, p) = self.dims;
+        let direct = self.window.relative_degree == 0;
+        let (mut w, mut next, mut bu) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        let mut du = vec![0.0; p];
+        for (uk, yk) in u.chunks_exact(m).zip(y.chunks_exact_mut(p)) {
+            // r ≥ 1: w_{k+1} = A w_k + A^{r−1}B u_k and y_{k+r} = C w_{k+1}.
+            // r = 0: y_k = C w_k + D u_k, then w_{k+1} = A w_k + B u_k.
+            if direct {
+                gemv(&self.c, n, &w, yk);
+                gemv(&self.d, m, uk, &mut du);
+                yk.iter_mut().zip(&du).for_each(|(a, b)| *a += b);
+            }
+            gemv(&self.a, n, &w, &mut next);
+            gemv(&self.b_eff, m, uk, &mut bu);
+            next.iter_mut().zip(&bu).for_each(|(a, b)| *a += b);
+            std::mem::swap(&mut w, &mut next);
+            if !direct {
+                gemv(&self.c, n, &w, yk);
+            }
+        }
+        Ok(())
+    }
+    fn apply_transpose(&self, e: &[f64], g: &mut [f64]) -> Result<(), ModelError> {
+        check_io(self, e, self.n_outputs(), g, self.n_inputs())?;
+        let (n, m, p) = self.dims;
+        let direct = self.window.relative_degree == 0;
+        // λ_j = Cᵀ e_j + Aᵀ λ_{j+1}; g_j = (A^{r−1}B)ᵀ λ_j  (r ≥ 1),
+        // g_j = Dᵀ e_j + Bᵀ λ_{j+1}                          (r = 0).
+        let (mut lam, mut next) = (vec![0.0; n], vec![0.0; n]);
+        for (ek, gk) in e.chunks_exact(p).zip(g.chunks_exact_mut(m)).rev() {
+            if direct {
+                gk.fill(0.0);
+                gemv_t_add(&self.d, m, ek, gk);
+                gemv_t_add(&self.b_eff, m, &lam, gk);
+            }
+            next.fill(0.0);
+            gemv_t_add(&self.a, n, &lam, &mut next);
+            gemv_t_add(&self.c, n, ek, &mut next);
+            std::mem::swap(&mut lam, &mut next);
+            if !direct {
+                gk.fill(0.0);
+                gemv_t_add(&self.b_eff, m, &lam, gk);
+            }
+        }
+        Ok(())
+    }
+}

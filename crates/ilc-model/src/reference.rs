@@ -1,0 +1,180 @@
+//! Reference trajectories sampled to the lifted vector y_ref.
+//!
+//! ```
+//! use ilc_model::{Circle, OutputWindow, Reference};
+//! let window = OutputWindow { n_steps: 200, relative_degree: 1 };
+//! let r = Reference::circle(&Circle::seed(), 0.05, window)?;
+//! // Quarter of the way round, the seed's circle passes (−1, 1).
+//! let y50 = r.at_step(50).unwrap();
+//! assert!((y50[0] + 1.0).abs() < 1e-12 && (y50[1] - 1.0).abs() < 1e-12);
+//! # Ok::<(), ilc_model::ModelError>(())
+//! ```
+use crate::check;
+use crate::{ModelError, OutputWindow};
+use serde::{Deserialize, Serialize};
+use std::f64::consts::PI;
+
+/// How the angle θ(t) runs round the circle over the trial of length T = N·dt.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum AngleProfile {
+    /// θ = 2π t / T: constant ω = 2π / T, so the reference asks for a velocity jump at t = 0.
+    #[default]
+    Uniform,
+    /// ω(t) = (2π / T)(1 − cos(2π t / T)): starts and ends at rest, θ(T) = 2π.
+    Smooth,
+}
+
+/// A circle traversed once in T = N·dt seconds, in the plane of outputs 0 and 1.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Circle {
+    /// Centre (x, y).
+    pub center: [f64; 2],
+    /// Radius.
+    pub radius: f64,
+    /// Angle profile θ(t).
+    pub profile: AngleProfile,
+}
+
+impl Circle {
+    /// The seed's circle: radius 1 about (−1, 0), uniform speed, starting at the origin.
+    pub fn seed() -> Self {
+        Self {
+            center: [-1.0, 0.0],
+            radius: 1.0,
+            profile: AngleProfile::Uniform,
+        }
+    }
+    /// θ(t) for a trial of length `period`.
+    pub fn angle(&self, t: f64, period: f64) -> f64 {
+        let s = t / period;
+        match self.profile {
+            AngleProfile::Uniform => 2.0 * PI * s,
+            AngleProfile::Smooth => 2.0 * PI * s - (2.0 * PI * s).sin(),
+        }
+    }
+    /// ω(t) = dθ/dt for a trial of length `period`.
+    pub fn angular_rate(&self, t: f64, period: f64) -> f64 {
+        let w = 2.0 * PI / period;
+        match self.profile {
+            AngleProfile::Uniform => w,
+            AngleProfile::Smooth => w * (1.0 - (w * t).cos()),
+        }
+    }
+    /// The point at time t: (c_x + R cos θ, c_y + R sin θ).
+    pub fn position(&self, t: f64, period: f64) -> [f64; 2] {
+        let th = self.angle(t, period);
+        [
+            self.center[0] + self.radius * th.cos(),
+            self.center[1] + self.radius * th.sin(),
+        ]
+    }
+}
+
+/// A position the trajectory must pass at a given output step.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Waypoint {
+    /// Output sample index (1..=N for the usual window).
+    pub step: usize,
+    /// The output value required there.
+    pub position: Vec<f64>,
+}
+
+/// A sampled reference over an output window: `lifted()` is y_ref, time-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Reference {
+    n_outputs: usize,
+    window: OutputWindow,
+    samples: Vec<f64>,
+}
+
+impl Reference {
+    /// The circle sampled at the window's output steps, t = step·dt, T = N·dt.
+    ///
+    /// # Errors
+    /// [`ModelError::InvalidParameter`] for a non-positive `dt` or radius, or non-finite data.
+    pub fn circle(circle: &Circle, dt: f64, window: OutputWindow) -> Result<Self, ModelError> {
+        for (what, v) in [
+            ("dt", dt),
+            ("radius", circle.radius),
+            ("center x", circle.center[0].abs() + 1.0),
+            ("center y", circle.center[1].abs() + 1.0),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(ModelError::InvalidParameter {
+                    what,
+                    expected: "finite and > 0",
+                    value: v,
+                });
+            }
+        }
+        let period = window.n_steps as f64 * dt;
+        let samples = (0..window.n_steps)
+            .flat_map(|i| circle.position(window.step(i) as f64 * dt, period))
+            .collect();
+        Ok(Self {
+            n_outputs: 2,
+            window,
+            samples,
+        })
+    }
+
+    /// A user-given sampled reference, time-major, one row per output step of the window.
+    ///
+    /// # Errors
+    /// [`ModelError::Dimension`] when the length is not N·p, [`ModelError::NonFinite`] for
+    /// non-finite samples.
+    pub fn from_samples(
+        n_outputs: usize,
+        window: OutputWindow,
+        samples: Vec<f64>,
+    ) -> Result<Self, ModelError> {
+        check::len("reference samples", &samples, window.n_steps * n_outputs)?;
+        check::finite_slice("reference samples", &samples)?;
+        Ok(Self {
+            n_outputs,
+            window,
+            samples,
+        })
+    }
+
+    /// y_ref, time-major over the window.
+    pub fn lifted(&self) -> &[f64] {
+        &self.samples
+    }
+    /// Number of outputs p.
+    pub fn n_outputs(&self) -> usize {
+        self.n_outputs
+    }
+    /// The output window sampled.
+    pub fn window(&self) -> OutputWindow {
+        self.window
+    }
+    /// The reference at an output step, if the step lies in the window.
+    pub fn at_step(&self, step: usize) -> Option<&[f64]> {
+        let i = step.checked_sub(self.window.first_step())?;
+        (i < self.window.n_steps)
+            .then(|| &self.samples[i * self.n_outputs..(i + 1) * self.n_outputs])
+    }
+    /// Waypoints taken from the reference at the given steps (e.g. N/4, N/2, 3N/4).
+    ///
+    /// # Errors
+    /// [`ModelError::InvalidParameter`] for a step outside the window.
+    pub fn waypoints(&self, steps: &[usize]) -> Result<Vec<Waypoint>, ModelError> {
+        steps
+            .iter()
+            .map(|&step| {
+                self.at_step(step)
+                    .map(|p| Waypoint {
+                        step,
+                        position: p.to_vec(),
+                    })
+                    .ok_or(ModelError::InvalidParameter {
+                        what: "waypoint step",
+                        expected: "inside the reference's output window",
+                        value: step as f64,
+                    })
+            })
+            .collect()
+    }
+}
