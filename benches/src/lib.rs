@@ -1,1 +1,1 @@
-//! Shared helpers for the benches.
+//! Shared fixtures for the criterion benches of the ilc workspace.
