@@ -1,2 +1,18 @@
-//! placeholder
+#![doc = include_str!("../README.md")]
+#![forbid(unsafe_code)]
+
+mod error;
+mod gradient;
+mod inverse;
+mod law;
+mod plant;
+mod qp_path;
 pub mod riccati;
+mod trial;
+
+pub use error::LawError;
+pub use gradient::{GradientLaw, GradientParams, StepRule};
+pub use inverse::{InverseLaw, InverseParams, InverseSolver, NormOptimalLaw, NormOptimalParams};
+pub use law::{Design, LearningLaw, Nominal, TrialView, UpdateInfo};
+pub use plant::{Plant, SimulatedPlant};
+pub use trial::{History, Outcome, Snapshot, Status, StopRules, TrialLoop};

@@ -1,0 +1,219 @@
+//! ILC-MF (seed Algorithm 4): model-free gradient descent on ½‖e‖².
+//!
+//! The gradient Gᵀe is *measured*: one extra trial with the time-reversed error gives
+//! G τe, and τ G τ e = Gᵀe when every Markov block is symmetric (τ reverses the order of
+//! the N time blocks). The law uses linearity, y(u_k + τe) − y(u_k) = G τe, so it needs
+//! neither the plant's model nor its free response.
+//!
+//! ```
+//! use ilc_laws::{Design, GradientParams, Nominal, Plant, SimulatedPlant, StepRule, TrialView};
+//! use ilc_model::{DenseLifted, Discretization, LiftedOperator, StateSpace};
+//! let sys = StateSpace::double_integrator_2d(0.8)?.discretize(0.05, Discretization::ZeroOrderHold)?;
+//! let nominal = Nominal::new(sys.clone(), 30, vec![0.0; 4])?;
+//! let mut plant = SimulatedPlant::new(&sys, 30, &[0.0; 4])?;
+//! let e: Vec<f64> = (0..60).map(|i| (i as f64).sin()).collect();
+//! let (u, mut y) = (vec![0.0; 60], vec![0.0; 60]);
+//! plant.run(&u, &mut y)?;
+//! let view = TrialView { iteration: 0, u: &u, y: &y, e: &e, error_norm: 1.0 };
+//! let mut law = GradientParams { step: StepRule::Fixed { alpha: 1.0 } }.design(&nominal)?;
+//! let mut next = vec![0.0; 60];
+//! let info = law.update(&view, &mut plant, &mut next)?;
+//! assert_eq!(info.extra_trials, 1);
+//! // The measured gradient equals Gᵀe of the (unknown to the law) plant.
+//! let mut gte = vec![0.0; 60];
+//! DenseLifted::new(&sys, 30, &[0.0; 4])?.apply_transpose(&e, &mut gte)?;
+//! assert!(next.iter().zip(&gte).all(|(a, b)| (a - b).abs() < 1e-9));
+//! # Ok::<(), ilc_laws::LawError>(())
+//! ```
+use crate::inverse::positive;
+use crate::{Design, LawError, LearningLaw, Nominal, Plant, TrialView, UpdateInfo};
+use serde::{Deserialize, Serialize};
+
+/// How the gradient law picks its step α in u_{k+1} = u_k + α Gᵀe_k.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "rule")]
+pub enum StepRule {
+    /// The seed's Barzilai–Borwein rule: with Δh = g_k − g_{k−1}, Δu = u_k − u_{k−1}
+    /// (u_{−1} = 0, g_{−1} = 0), α = fallback if Δhᵀ Δu ≥ 0, else −Δhᵀ Δu / Δhᵀ Δh.
+    /// Two trials per iteration; not monotone.
+    BarzilaiBorwein {
+        /// α used when the BB quotient is not usable.
+        fallback: f64,
+    },
+    /// A fixed α: monotone for 0 < α < 2 / σ_max(G)². Two trials per iteration.
+    Fixed {
+        /// The step.
+        alpha: f64,
+    },
+    /// Barzilai–Borwein, safeguarded: one more trial measures G g_k, which predicts the next
+    /// error exactly for a linear plant; a step that would raise ‖e‖ is replaced by the exact
+    /// line-search step α* = eᵀGg / ‖Gg‖². Monotone; three trials per iteration.
+    Safeguarded {
+        /// α used when the BB quotient is not usable.
+        fallback: f64,
+    },
+}
+
+/// Parameters of the model-free gradient law.
+///
+/// | key | default | range |
+/// |---|---|---|
+/// | `step` | BB, fallback 0.01 | see [`StepRule`] |
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct GradientParams {
+    /// The step rule.
+    pub step: StepRule,
+}
+
+impl Default for GradientParams {
+    fn default() -> Self {
+        Self {
+            step: StepRule::BarzilaiBorwein { fallback: 0.01 },
+        }
+    }
+}
+
+/// The model-free gradient law (holds the previous gradient and input for BB).
+pub struct GradientLaw {
+    step: StepRule,
+    block: usize,
+    g: Vec<f64>,
+    g_prev: Vec<f64>,
+    u_prev: Vec<f64>,
+    probe: Vec<f64>,
+    y_probe: Vec<f64>,
+}
+
+fn reverse_blocks(src: &[f64], block: usize, dst: &mut [f64]) {
+    for (d, s) in dst.chunks_exact_mut(block).zip(src.chunks_exact(block).rev()) {
+        d.copy_from_slice(s);
+    }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+impl Design for GradientParams {
+    fn design(&self, nominal: &Nominal) -> Result<Box<dyn LearningLaw>, LawError> {
+        match self.step {
+            StepRule::BarzilaiBorwein { fallback } | StepRule::Safeguarded { fallback } => {
+                positive("fallback_step", fallback)?;
+            }
+            StepRule::Fixed { alpha } => {
+                positive("step", alpha)?;
+            }
+        }
+        let sys = nominal.model();
+        let (m, p) = (sys.n_inputs(), sys.n_outputs());
+        if m != p {
+            return Err(LawError::Unsupported(format!(
+                "the time-reversal adjoint needs as many inputs as outputs (got {m} and {p})"
+            )));
+        }
+        // Two systems of order ≤ n with the same first 2n Markov parameters are equal, so
+        // symmetry of h_0..h_{2n} means the transposed plant is the plant: τGτ = Gᵀ.
+        let markov = sys.markov_parameters(2 * sys.n_states() + 1)?;
+        for (k, h) in markov.iter().enumerate() {
+            let scale = h.norm_max().max(f64::MIN_POSITIVE);
+            let asym = (h - h.transpose()).norm_max();
+            if asym > 1e-10 * scale {
+                return Err(LawError::Unsupported(format!(
+                    "the model-free gradient needs symmetric Markov blocks (τGτ = Gᵀ), but \
+                     block h_{k} of the nominal model is not symmetric (‖h − hᵀ‖ = {asym:.2e})"
+                )));
+            }
+        }
+        let n = nominal.n_inputs();
+        Ok(Box::new(GradientLaw {
+            step: self.step,
+            block: p,
+            g: vec![0.0; n],
+            g_prev: vec![0.0; n],
+            u_prev: vec![0.0; n],
+            probe: vec![0.0; n],
+            y_probe: vec![0.0; nominal.n_outputs()],
+        }))
+    }
+}
+
+impl GradientLaw {
+    /// Measures G v = y(u + v) − y(u) with one trial, into `y_probe`.
+    fn measure(&mut self, plant: &mut dyn Plant, u: &[f64], y: &[f64]) -> Result<(), LawError> {
+        for (pi, ui) in self.probe.iter_mut().zip(u) {
+            *pi += ui;
+        }
+        plant.run(&self.probe, &mut self.y_probe)?;
+        for (gi, yi) in self.y_probe.iter_mut().zip(y) {
+            *gi -= yi;
+        }
+        Ok(())
+    }
+
+    fn bb(&self, u: &[f64], fallback: f64) -> f64 {
+        let (mut hu, mut hh) = (0.0, 0.0);
+        for ((g, gp), (ui, up)) in self.g.iter().zip(&self.g_prev).zip(u.iter().zip(&self.u_prev))
+        {
+            let dh = g - gp;
+            hu += dh * (ui - up);
+            hh += dh * dh;
+        }
+        if hu >= 0.0 || hh <= 0.0 {
+            fallback
+        } else {
+            -hu / hh
+        }
+    }
+}
+
+impl LearningLaw for GradientLaw {
+    fn name(&self) -> &'static str {
+        "gradient"
+    }
+    fn update(
+        &mut self,
+        trial: &TrialView<'_>,
+        plant: &mut dyn Plant,
+        next: &mut [f64],
+    ) -> Result<UpdateInfo, LawError> {
+        // g = τ G τ e, measured.
+        reverse_blocks(trial.e, self.block, &mut self.probe);
+        self.measure(plant, trial.u, trial.y)?;
+        reverse_blocks(&self.y_probe, self.block, &mut self.g);
+        let mut extra_trials = 1;
+        let alpha = match self.step {
+            StepRule::Fixed { alpha } => alpha,
+            StepRule::BarzilaiBorwein { fallback } => self.bb(trial.u, fallback),
+            StepRule::Safeguarded { fallback } => {
+                let alpha = self.bb(trial.u, fallback);
+                self.probe.copy_from_slice(&self.g);
+                self.measure(plant, trial.u, trial.y)?;
+                extra_trials += 1;
+                let gg = &self.y_probe;
+                let predicted: f64 = trial
+                    .e
+                    .iter()
+                    .zip(gg)
+                    .map(|(e, v)| (e - alpha * v).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+                let norm_gg = dot(gg, gg);
+                if predicted <= trial.error_norm || norm_gg <= 0.0 {
+                    alpha
+                } else {
+                    dot(trial.e, gg) / norm_gg
+                }
+            }
+        };
+        for ((n, u), g) in next.iter_mut().zip(trial.u).zip(&self.g) {
+            *n = u + alpha * g;
+        }
+        self.u_prev.copy_from_slice(trial.u);
+        std::mem::swap(&mut self.g_prev, &mut self.g);
+        Ok(UpdateInfo {
+            extra_trials,
+            step: Some(alpha),
+            qp_iterations: None,
+        })
+    }
+}

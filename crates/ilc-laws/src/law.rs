@@ -1,0 +1,121 @@
+//! The learning-law interface: design once from the nominal model, then update per trial.
+use crate::{LawError, Plant};
+use ilc_model::{DenseLifted, ModelError, OutputWindow, StateSpace};
+use serde::Serialize;
+use std::sync::OnceLock;
+
+/// The last trial, as a law sees it.
+#[derive(Debug, Clone, Copy)]
+pub struct TrialView<'a> {
+    /// Iteration index k (0 for the initial input).
+    pub iteration: usize,
+    /// The input u_k that was applied.
+    pub u: &'a [f64],
+    /// The measured output y_k.
+    pub y: &'a [f64],
+    /// The error e_k = y_ref − y_k.
+    pub e: &'a [f64],
+    /// ‖e_k‖₂.
+    pub error_norm: f64,
+}
+
+/// What an update did, beyond the new input.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct UpdateInfo {
+    /// Plant trials the update itself ran (e.g. the model-free law's adjoint trial).
+    pub extra_trials: usize,
+    /// The step size used, for step-size laws.
+    pub step: Option<f64>,
+    /// Interior-point iterations, for QP-based updates.
+    pub qp_iterations: Option<u32>,
+}
+
+/// A designed learning law (argmin's `next_iter` in the trial domain): it holds its
+/// parameters and caches; the loop, the stopping rules and the history are the caller's.
+pub trait LearningLaw: Send {
+    /// Stable name of the law, the same string as its config `kind`.
+    fn name(&self) -> &'static str;
+    /// Writes u_{k+1} into `next` from the last trial. `plant` is there for laws that
+    /// measure what they need (model-free); they report the trials spent in [`UpdateInfo`].
+    ///
+    /// # Errors
+    /// [`LawError`] when the update cannot be computed (the loop reports it as failed).
+    fn update(
+        &mut self,
+        trial: &TrialView<'_>,
+        plant: &mut dyn Plant,
+        next: &mut [f64],
+    ) -> Result<UpdateInfo, LawError>;
+}
+
+/// linfa's params → model step: a law's parameters plus the nominal model give a ready law,
+/// with its factorizations built once.
+pub trait Design {
+    /// Builds the law for the nominal model.
+    ///
+    /// # Errors
+    /// [`LawError`] for invalid parameters or a nominal model the law cannot use.
+    fn design(&self, nominal: &Nominal) -> Result<Box<dyn LearningLaw>, LawError>;
+}
+
+/// The nominal (design) model of a trial: the discrete state space, the trial length and
+/// x_0; the dense lifted G is built on first use only, so matrix-free laws never pay O(N²).
+#[derive(Debug)]
+pub struct Nominal {
+    model: StateSpace,
+    n_steps: usize,
+    x0: Vec<f64>,
+    window: OutputWindow,
+    dense: OnceLock<Result<DenseLifted, ModelError>>,
+}
+
+impl Nominal {
+    /// The nominal model `model` (discrete) lifted over `n_steps` from `x0`.
+    ///
+    /// # Errors
+    /// [`ModelError`] for a continuous model, a wrong `x0` or no input-to-output path.
+    pub fn new(model: StateSpace, n_steps: usize, x0: Vec<f64>) -> Result<Self, LawError> {
+        let window = ilc_model::StateSpaceLifted::new(&model, n_steps, &x0)?.window();
+        Ok(Self {
+            model,
+            n_steps,
+            x0,
+            window,
+            dense: OnceLock::new(),
+        })
+    }
+    /// The discrete nominal model.
+    pub fn model(&self) -> &StateSpace {
+        &self.model
+    }
+    /// Trial length N.
+    pub fn n_steps(&self) -> usize {
+        self.n_steps
+    }
+    /// The initial state x_0.
+    pub fn x0(&self) -> &[f64] {
+        &self.x0
+    }
+    /// The output window (relative-degree shift).
+    pub fn window(&self) -> OutputWindow {
+        self.window
+    }
+    /// Lifted input length N·m.
+    pub fn n_inputs(&self) -> usize {
+        self.n_steps * self.model.n_inputs()
+    }
+    /// Lifted output length N·p.
+    pub fn n_outputs(&self) -> usize {
+        self.n_steps * self.model.n_outputs()
+    }
+    /// The dense lifted G of the nominal model, built once on first call.
+    ///
+    /// # Errors
+    /// [`ModelError`] if the lifting fails.
+    pub fn dense(&self) -> Result<&DenseLifted, LawError> {
+        self.dense
+            .get_or_init(|| DenseLifted::new(&self.model, self.n_steps, &self.x0))
+            .as_ref()
+            .map_err(|e| LawError::Model(e.clone()))
+    }
+}
