@@ -1,1 +1,15 @@
-//! placeholder
+#![doc = include_str!("../README.md")]
+#![forbid(unsafe_code)]
+
+mod collocation;
+mod error;
+mod matrix;
+mod psd;
+mod qp;
+mod settings;
+
+pub use collocation::{Collocation, CollocationSolution};
+pub use error::{Infeasibility, OptError};
+pub use matrix::QpMatrix;
+pub use qp::{QpProblem, QpSolution, QpSolver, QpStatus};
+pub use settings::{QpSettings, QpSettingsBuilder};
