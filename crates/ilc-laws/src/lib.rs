@@ -2,6 +2,7 @@
 #![forbid(unsafe_code)]
 
 mod error;
+mod filter;
 mod gradient;
 mod inverse;
 mod law;
@@ -11,6 +12,7 @@ pub mod riccati;
 mod trial;
 
 pub use error::LawError;
+pub use filter::{FilterLaw, FilterParams, FrequencyCheck, LearningFunction, QFilter};
 pub use gradient::{GradientLaw, GradientParams, StepRule};
 pub use inverse::{InverseLaw, InverseParams, InverseSolver, NormOptimalLaw, NormOptimalParams};
 pub use law::{Design, LearningLaw, Nominal, TrialView, UpdateInfo};

@@ -1,0 +1,187 @@
+//! The seed's claims for the learning laws, against the spec's independent figures.
+mod common;
+use common::*;
+use ilc_laws::*;
+
+fn run(params: &dyn Design, rules: StopRules, m: f64) -> Outcome {
+    let s = seed();
+    let mut law = params.design(&s.nominal).unwrap();
+    let mut plant = actual(m);
+    TrialLoop::new(rules)
+        .run(law.as_mut(), &mut plant, &s.reference, &s.u0)
+        .unwrap()
+}
+
+fn rules(max_iterations: usize) -> StopRules {
+    StopRules {
+        max_iterations,
+        ..StopRules::default()
+    }
+}
+
+#[test]
+fn initial_input_errors_match_the_spec() {
+    let qp = run(&InverseParams::default(), rules(0), 0.8);
+    assert_rel(qp.history.error_2[0], 4.6250, 1e-4, "‖e(u0)‖ on the actual plant");
+    let nominal = run(&InverseParams::default(), rules(0), 1.0);
+    assert_rel(nominal.history.error_2[0], 1.9969, 1e-4, "‖e(u0)‖ on the nominal model");
+}
+
+#[test]
+fn ilc_qp_converges_in_four_iterations_like_the_spec() {
+    let o = run(&InverseParams::default(), rules(100), 0.8);
+    assert_eq!(o.status, Status::Converged);
+    assert_eq!(o.iterations, 4);
+    assert_history(
+        &o.history.error_2,
+        &[4.6250, 0.92499, 0.18500, 0.037000, 0.0074],
+        1e-3,
+    );
+    assert_eq!(o.trials, 5, "one trial per iteration plus the initial one");
+}
+
+#[test]
+fn ilc_qp_recursion_path_equals_lu_path() {
+    let lu = run(&InverseParams::default(), rules(100), 0.8);
+    let rec = run(
+        &InverseParams {
+            solver: InverseSolver::Recursion,
+        },
+        rules(100),
+        0.8,
+    );
+    for (a, b) in lu.history.error_2.iter().zip(&rec.history.error_2) {
+        assert_rel(*b, *a, 1e-6, "recursion vs LU");
+    }
+    let (ua, ub) = (&lu.last().unwrap().u, &rec.last().unwrap().u);
+    let diff: f64 = ua.iter().zip(ub).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
+    let norm: f64 = ua.iter().map(|a| a * a).sum::<f64>().sqrt();
+    assert!(diff / norm < 1e-6, "final inputs differ by {:.2e}", diff / norm);
+}
+
+#[test]
+fn norm_optimal_with_small_r_recovers_ilc_qp() {
+    let qp = run(&InverseParams::default(), rules(100), 0.8);
+    let no = run(&NormOptimalParams { q: 1.0, r: 1e-12 }, rules(100), 0.8);
+    assert_eq!(no.iterations, qp.iterations);
+    for (a, b) in qp.history.error_2.iter().zip(&no.history.error_2) {
+        assert_rel(*b, *a, 1e-3, "norm-optimal r→0 vs ILC-QP");
+    }
+}
+
+#[test]
+fn norm_optimal_is_monotone_for_any_positive_weights() {
+    for (q, r) in [(1.0, 1e-3), (10.0, 0.1), (1.0, 1.0)] {
+        let o = run(&NormOptimalParams { q, r }, rules(30), 0.8);
+        let h = &o.history.error_2;
+        assert!(
+            h.windows(2).all(|w| w[1] <= w[0] * (1.0 + 1e-12)),
+            "q = {q}, r = {r}: {h:?}"
+        );
+    }
+}
+
+#[test]
+fn pd_d2_law_converges_in_four_monotone_iterations() {
+    let o = run(&FilterParams::default(), rules(100), 0.8);
+    assert_eq!(o.status, Status::Converged);
+    assert_eq!(o.iterations, 4);
+    assert_history(
+        &o.history.error_2,
+        &[4.6250, 0.92787, 0.18639, 0.037870, 0.00901],
+        1e-3,
+    );
+    let long = run(
+        &FilterParams::default(),
+        StopRules {
+            tolerance: 0.0,
+            max_iterations: 30,
+            ..StopRules::default()
+        },
+        0.8,
+    );
+    let h = &long.history.error_2;
+    assert!(h.windows(2).all(|w| w[1] <= w[0]), "monotone: {h:?}");
+    assert_rel(h[30], 0.0026, 0.05, "‖e‖ after 30 iterations");
+}
+
+#[test]
+fn pd_d2_centred_one_sample_late_blows_up() {
+    let gamma = 1.0 / (DT * DT);
+    let late = FilterParams {
+        learning: LearningFunction::Taps {
+            taps: vec![gamma, -2.0 * gamma, gamma],
+            start: -1,
+        },
+        q_filter: QFilter::Identity,
+    };
+    let o = run(&late, rules(100), 0.8);
+    assert_ne!(o.status, Status::Converged);
+    assert!(o.final_error() > o.history.error_2[0], "{:?}", o.history.error_2);
+}
+
+#[test]
+fn pd_certificates_are_reported() {
+    let p = FilterParams::default();
+    let f = p.frequency_criterion(&zoh(0.8), 2001).unwrap();
+    assert_rel(f.at_zero, 0.2, 1e-5, "low-frequency factor");
+    assert_rel(f.sup, 1.0, 1e-6, "sup (reached at Nyquist)");
+    assert_rel(f.theta_at_sup, std::f64::consts::PI, 1e-9, "θ at sup");
+    let g = ilc_model::DenseLifted::new(&zoh(0.8), 50, &[0.0; 4]).unwrap();
+    let (q_i_lg, i_gl) = p.lifted_criterion(&g, DT).unwrap();
+    assert!(i_gl < 1.0 && i_gl > 0.9, "‖I − GL‖ = {i_gl}");
+    assert!(q_i_lg < 1.0 + 1e-9, "‖Q(I − LG)‖ = {q_i_lg}");
+}
+
+#[test]
+fn model_free_bb_is_slow_and_not_monotone_like_the_spec() {
+    let params = GradientParams::default();
+    let o = run(
+        &params,
+        StopRules {
+            max_iterations: 2000,
+            ..StopRules::default()
+        },
+        0.8,
+    );
+    assert_eq!(o.status, Status::MaxIterations, "{:?}", o.message);
+    assert_eq!(o.iterations, 2000);
+    assert_eq!(o.trials, 1 + 2 * 2000, "two trials per iteration, counted");
+    let h = &o.history.error_2;
+    assert!(h.iter().all(|e| *e > 0.01));
+    assert!((0.10..=0.25).contains(&h[200]), "‖e_200‖ = {}", h[200]);
+    assert!(h.windows(2).any(|w| w[1] > w[0]), "BB is not monotone");
+    assert!(h[2000] < h[200]);
+}
+
+#[test]
+fn model_free_safeguarded_is_monotone() {
+    let params = GradientParams {
+        step: StepRule::Safeguarded { fallback: 0.01 },
+    };
+    let o = run(&params, rules(300), 0.8);
+    let h = &o.history.error_2;
+    assert!(h.windows(2).all(|w| w[1] <= w[0] * (1.0 + 1e-12)), "{h:?}");
+    assert_eq!(o.trials, 1 + 3 * o.iterations);
+}
+
+#[test]
+fn model_free_fixed_step_above_the_bound_diverges() {
+    let s = seed();
+    let g = s.nominal.dense().unwrap().matrix();
+    let smax = g.singular_values().unwrap()[0] * 0.8;
+    let params = GradientParams {
+        step: StepRule::Fixed {
+            alpha: 2.5 / (smax * smax),
+        },
+    };
+    let o = run(
+        &params,
+        StopRules {
+            max_iterations: 2000,
+            ..StopRules::default()
+        },
+        0.8,
+    );
+    assert_eq!(o.status, Status::Diverged, "{:?}", o.history.error_2.last());
+}
