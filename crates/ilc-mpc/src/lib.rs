@@ -1,1 +1,12 @@
-//! placeholder
+#![doc = include_str!("../README.md")]
+#![forbid(unsafe_code)]
+
+mod controller;
+mod error;
+mod settings;
+mod trial;
+
+pub use controller::{Mpc, QpStatus, StepInfo, StepPath, SATURATION_MARGIN};
+pub use error::MpcError;
+pub use settings::{MpcSettings, Weight};
+pub use trial::{MpcStatus, MpcTrial, StatusCounts};
