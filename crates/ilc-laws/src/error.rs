@@ -5,7 +5,7 @@ use thiserror::Error;
 ///
 /// Scientific outcomes (divergence, stalling, a QP that did not solve) are not errors: they
 /// end the trial loop with a [`Status`](crate::Status).
-#[derive(Debug, Error, Clone, PartialEq)]
+#[derive(Debug, Error, Clone)]
 #[non_exhaustive]
 pub enum LawError {
     /// The model layer rejected something (dimensions, non-finite data, singular model).
@@ -38,8 +38,8 @@ pub enum LawError {
     #[error("{0}")]
     Unsupported(String),
     /// The Riccati equation has no usable solution.
-    #[error("Riccati equation: {0}")]
-    Riccati(String),
+    #[error(transparent)]
+    Riccati(#[from] crate::riccati::RiccatiError),
     /// The plant could not run a trial.
     #[error("plant trial failed: {0}")]
     Plant(String),

@@ -185,3 +185,37 @@ fn model_free_fixed_step_above_the_bound_diverges() {
     );
     assert_eq!(o.status, Status::Diverged, "{:?}", o.history.error_2.last());
 }
+
+#[test]
+fn ilc_lqr_takes_a_hundred_iterations_with_the_seed_weights() {
+    let o = run(
+        &LqrParams::default(),
+        StopRules {
+            max_iterations: 1000,
+            ..StopRules::default()
+        },
+        0.8,
+    );
+    assert_eq!(o.status, Status::Converged);
+    assert!((99..=101).contains(&o.iterations), "{} iterations", o.iterations);
+    assert_history(
+        &o.history.error_2[..4],
+        &[4.6250, 0.99176, 0.26768, 0.13404],
+        1e-3,
+    );
+    assert_rel(o.history.error_2[100], 0.009993, 2e-3, "‖e_100‖");
+}
+
+#[test]
+fn ilc_lqr_dare_and_structured_gains_agree() {
+    let s = seed();
+    let a = LqrParams::default().design_lqr(&s.nominal).unwrap();
+    let b = LqrParams {
+        method: LqrMethod::Dare,
+        ..LqrParams::default()
+    }
+    .design_lqr(&s.nominal)
+    .unwrap();
+    let diff = (a.gain() - b.gain()).norm_l2() / a.gain().norm_l2();
+    assert!(diff < 1e-7, "relative difference {diff:.2e}");
+}
