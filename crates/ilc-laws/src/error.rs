@@ -40,6 +40,9 @@ pub enum LawError {
     /// The Riccati equation has no usable solution.
     #[error(transparent)]
     Riccati(#[from] crate::riccati::RiccatiError),
+    /// A QP of the law could not be set up or did not solve.
+    #[error("QP: {0}")]
+    Qp(String),
     /// The plant could not run a trial.
     #[error("plant trial failed: {0}")]
     Plant(String),

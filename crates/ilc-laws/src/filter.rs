@@ -374,7 +374,12 @@ pub struct FilterLaw {
 }
 
 impl FilterLaw {
-    fn new(params: &FilterParams, n_steps: usize, channels: usize, dt: f64) -> Result<Self, LawError> {
+    fn new(
+        params: &FilterParams,
+        n_steps: usize,
+        channels: usize,
+        dt: f64,
+    ) -> Result<Self, LawError> {
         let (taps, start) = params.taps(dt)?;
         Ok(Self {
             taps,
@@ -423,9 +428,9 @@ impl FilterLaw {
 impl Design for FilterParams {
     fn design(&self, nominal: &Nominal) -> Result<Box<dyn LearningLaw>, LawError> {
         let sys = nominal.model();
-        let dt = sys
-            .dt()
-            .ok_or(LawError::Unsupported("the pd law needs a discrete model".into()))?;
+        let dt = sys.dt().ok_or(LawError::Unsupported(
+            "the pd law needs a discrete model".into(),
+        ))?;
         if sys.n_inputs() != sys.n_outputs() {
             return Err(LawError::Unsupported(format!(
                 "L(q) acts per channel and needs as many inputs as outputs (got {}, {})",

@@ -85,7 +85,10 @@ pub struct GradientLaw {
 }
 
 fn reverse_blocks(src: &[f64], block: usize, dst: &mut [f64]) {
-    for (d, s) in dst.chunks_exact_mut(block).zip(src.chunks_exact(block).rev()) {
+    for (d, s) in dst
+        .chunks_exact_mut(block)
+        .zip(src.chunks_exact(block).rev())
+    {
         d.copy_from_slice(s);
     }
 }
@@ -152,7 +155,11 @@ impl GradientLaw {
 
     fn bb(&self, u: &[f64], fallback: f64) -> f64 {
         let (mut hu, mut hh) = (0.0, 0.0);
-        for ((g, gp), (ui, up)) in self.g.iter().zip(&self.g_prev).zip(u.iter().zip(&self.u_prev))
+        for ((g, gp), (ui, up)) in self
+            .g
+            .iter()
+            .zip(&self.g_prev)
+            .zip(u.iter().zip(&self.u_prev))
         {
             let dh = g - gp;
             hu += dh * (ui - up);

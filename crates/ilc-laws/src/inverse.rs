@@ -132,7 +132,10 @@ fn check_invertible(m: MatRef<'_, f64>, what: &str) -> Result<(), LawError> {
     let sv = m
         .singular_values()
         .map_err(|_| LawError::Factorization(format!("SVD of {what} failed")))?;
-    let (max, min) = (sv.first().copied().unwrap_or(0.0), sv.last().copied().unwrap_or(0.0));
+    let (max, min) = (
+        sv.first().copied().unwrap_or(0.0),
+        sv.last().copied().unwrap_or(0.0),
+    );
     if min > f64::EPSILON * m.nrows() as f64 * max {
         Ok(())
     } else {

@@ -16,7 +16,7 @@ pub use error::LawError;
 pub use filter::{FilterLaw, FilterParams, FrequencyCheck, LearningFunction, QFilter};
 pub use gradient::{GradientLaw, GradientParams, StepRule};
 pub use inverse::{InverseLaw, InverseParams, InverseSolver, NormOptimalLaw, NormOptimalParams};
-pub use lqr::{LqrLaw, LqrMethod, LqrParams};
 pub use law::{Design, LearningLaw, Nominal, TrialView, UpdateInfo};
+pub use lqr::{LqrLaw, LqrMethod, LqrParams};
 pub use plant::{Plant, SimulatedPlant};
 pub use trial::{History, Outcome, Snapshot, Status, StopRules, TrialLoop};

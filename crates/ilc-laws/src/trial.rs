@@ -292,11 +292,7 @@ impl TrialLoop {
             k += 1;
         };
         if snapshots.last().map(|s| s.iteration) != Some(k) {
-            snapshots.push(Snapshot {
-                iteration: k,
-                u,
-                y,
-            });
+            snapshots.push(Snapshot { iteration: k, u, y });
         }
         Ok(Outcome {
             status,

@@ -28,7 +28,11 @@ pub fn least_norm_u0(n: usize) -> Vec<f64> {
     let sys = zoh(1.0);
     let g = DenseLifted::new(&sys, n, &[0.0; 4]).unwrap();
     let g = g.matrix();
-    let waypoints = [(n / 4, [-1.0, 1.0]), (n / 2, [-2.0, 0.0]), (3 * n / 4, [-1.0, -1.0])];
+    let waypoints = [
+        (n / 4, [-1.0, 1.0]),
+        (n / 2, [-2.0, 0.0]),
+        (3 * n / 4, [-1.0, -1.0]),
+    ];
     let rows = 2 * waypoints.len() + 4;
     let mut m = Mat::<f64>::zeros(rows, 2 * n);
     let mut b = Mat::<f64>::zeros(rows, 1);

@@ -18,7 +18,12 @@ fn qp_history(m: f64, iterations: usize) -> Vec<f64> {
         ..StopRules::default()
     };
     TrialLoop::new(rules)
-        .run(law.as_mut(), &mut plant, reference.lifted(), &vec![0.0; 2 * n])
+        .run(
+            law.as_mut(),
+            &mut plant,
+            reference.lifted(),
+            &vec![0.0; 2 * n],
+        )
         .unwrap()
         .history
         .error_2

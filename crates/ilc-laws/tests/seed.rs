@@ -22,9 +22,19 @@ fn rules(max_iterations: usize) -> StopRules {
 #[test]
 fn initial_input_errors_match_the_spec() {
     let qp = run(&InverseParams::default(), rules(0), 0.8);
-    assert_rel(qp.history.error_2[0], 4.6250, 1e-4, "‖e(u0)‖ on the actual plant");
+    assert_rel(
+        qp.history.error_2[0],
+        4.6250,
+        1e-4,
+        "‖e(u0)‖ on the actual plant",
+    );
     let nominal = run(&InverseParams::default(), rules(0), 1.0);
-    assert_rel(nominal.history.error_2[0], 1.9969, 1e-4, "‖e(u0)‖ on the nominal model");
+    assert_rel(
+        nominal.history.error_2[0],
+        1.9969,
+        1e-4,
+        "‖e(u0)‖ on the nominal model",
+    );
 }
 
 #[test]
@@ -54,9 +64,18 @@ fn ilc_qp_recursion_path_equals_lu_path() {
         assert_rel(*b, *a, 1e-6, "recursion vs LU");
     }
     let (ua, ub) = (&lu.last().unwrap().u, &rec.last().unwrap().u);
-    let diff: f64 = ua.iter().zip(ub).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
+    let diff: f64 = ua
+        .iter()
+        .zip(ub)
+        .map(|(a, b)| (a - b).powi(2))
+        .sum::<f64>()
+        .sqrt();
     let norm: f64 = ua.iter().map(|a| a * a).sum::<f64>().sqrt();
-    assert!(diff / norm < 1e-6, "final inputs differ by {:.2e}", diff / norm);
+    assert!(
+        diff / norm < 1e-6,
+        "final inputs differ by {:.2e}",
+        diff / norm
+    );
 }
 
 #[test]
@@ -117,7 +136,11 @@ fn pd_d2_centred_one_sample_late_blows_up() {
     };
     let o = run(&late, rules(100), 0.8);
     assert_ne!(o.status, Status::Converged);
-    assert!(o.final_error() > o.history.error_2[0], "{:?}", o.history.error_2);
+    assert!(
+        o.final_error() > o.history.error_2[0],
+        "{:?}",
+        o.history.error_2
+    );
 }
 
 #[test]
@@ -197,7 +220,11 @@ fn ilc_lqr_takes_a_hundred_iterations_with_the_seed_weights() {
         0.8,
     );
     assert_eq!(o.status, Status::Converged);
-    assert!((99..=101).contains(&o.iterations), "{} iterations", o.iterations);
+    assert!(
+        (99..=101).contains(&o.iterations),
+        "{} iterations",
+        o.iterations
+    );
     assert_history(
         &o.history.error_2[..4],
         &[4.6250, 0.99176, 0.26768, 0.13404],
@@ -218,4 +245,45 @@ fn ilc_lqr_dare_and_structured_gains_agree() {
     .unwrap();
     let diff = (a.gain() - b.gain()).norm_l2() / a.gain().norm_l2();
     assert!(diff < 1e-7, "relative difference {diff:.2e}");
+}
+
+#[test]
+fn ilc_qp_through_clarabel_matches_the_exact_path() {
+    let exact = run(&InverseParams::default(), rules(100), 0.8);
+    let qp = run(
+        &InverseParams {
+            solver: InverseSolver::Qp,
+        },
+        rules(100),
+        0.8,
+    );
+    assert_eq!(qp.status, Status::Converged, "{:?}", qp.message);
+    assert_eq!(qp.iterations, exact.iterations);
+    for (a, b) in exact.history.error_2.iter().zip(&qp.history.error_2) {
+        assert!((a - b).abs() <= 1e-3 * a, "QP {b} vs exact {a}");
+    }
+    // The first step Δu = u_1 − u_0 against the exact G⁻¹e: clarabel's default tolerances
+    // on a G with condition number ≈ 1e7 land a few 1e-4 away.
+    let du = |o: &Outcome| -> Vec<f64> {
+        o.snapshots[1]
+            .u
+            .iter()
+            .zip(&o.snapshots[0].u)
+            .map(|(a, b)| a - b)
+            .collect()
+    };
+    let (de, dq) = (du(&exact), du(&qp));
+    let diff: f64 = de
+        .iter()
+        .zip(&dq)
+        .map(|(a, b)| (a - b).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    let norm: f64 = de.iter().map(|a| a * a).sum::<f64>().sqrt();
+    eprintln!("relative difference of the QP step: {:.2e}", diff / norm);
+    assert!(
+        diff / norm < 2e-3,
+        "relative difference {:.2e}",
+        diff / norm
+    );
 }
