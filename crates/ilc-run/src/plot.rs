@@ -1,0 +1,468 @@
+//! Figures (SVG and PNG, plotters with an embedded DejaVu font): the reference (seed Fig. 2),
+//! MPC tracking (Fig. 7), convergence of each law on a log axis (Figs. 11, 12, 14), all laws
+//! together, XY trajectories at iterations 0, 1 and last, and the sweep figure.
+use crate::execute::RunResult;
+use crate::scenario::Scenario;
+use crate::sweep::SweepRow;
+use anyhow::{anyhow, Result};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::path::{Path, PathBuf};
+use std::sync::Once;
+
+const FONT: &str = "sans-serif";
+const PALETTE: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(23, 190, 207),
+];
+const GREY: RGBColor = RGBColor(90, 90, 90);
+
+fn ensure_font() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        let _ = plotters::style::register_font(FONT, FontStyle::Normal, dejavu::sans::regular());
+        let _ = plotters::style::register_font(FONT, FontStyle::Bold, dejavu::sans::bold());
+    });
+}
+
+/// How a series is drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Look {
+    /// Solid line.
+    Line,
+    /// Dashed line.
+    Dashed,
+    /// Line with dots.
+    LinePoints,
+}
+
+/// One curve.
+#[derive(Debug, Clone)]
+pub struct Series {
+    /// Legend text.
+    pub label: String,
+    /// Points.
+    pub points: Vec<(f64, f64)>,
+    /// Colour.
+    pub color: RGBColor,
+    /// Style.
+    pub look: Look,
+}
+
+/// One chart.
+#[derive(Debug, Clone, Default)]
+pub struct Panel {
+    /// Title.
+    pub title: String,
+    /// x-axis label.
+    pub x_label: String,
+    /// y-axis label.
+    pub y_label: String,
+    /// Curves.
+    pub series: Vec<Series>,
+    /// Logarithmic y axis.
+    pub log_y: bool,
+    /// Same scale on both axes (XY plane).
+    pub equal: bool,
+}
+
+fn bounds(panel: &Panel) -> ((f64, f64), (f64, f64)) {
+    let pts = panel
+        .series
+        .iter()
+        .flat_map(|s| s.points.iter())
+        .filter(|(x, y)| x.is_finite() && y.is_finite() && (!panel.log_y || *y > 0.0));
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for &(x, y) in pts {
+        x0 = x0.min(x);
+        x1 = x1.max(x);
+        y0 = y0.min(y);
+        y1 = y1.max(y);
+    }
+    if !x0.is_finite() {
+        (x0, x1) = (0.0, 1.0);
+    }
+    if !y0.is_finite() {
+        (y0, y1) = if panel.log_y { (0.1, 1.0) } else { (0.0, 1.0) };
+    }
+    if panel.log_y {
+        let (l0, l1) = (y0.log10(), y1.log10());
+        let pad = ((l1 - l0) * 0.05).max(0.1);
+        return ((x0, x1.max(x0 + 1.0)), (10f64.powf(l0 - pad), 10f64.powf(l1 + pad)));
+    }
+    if panel.equal {
+        let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+        let half = ((x1 - x0).max(y1 - y0) / 2.0).max(1e-9) * 1.1;
+        return ((cx - half, cx + half), (cy - half, cy + half));
+    }
+    let px = ((x1 - x0) * 0.03).max(1e-9);
+    let py = ((y1 - y0) * 0.08).max(1e-9);
+    ((x0 - px, x1 + px), (y0 - py, y1 + py))
+}
+
+macro_rules! draw_body {
+    ($chart:expr, $panel:expr) => {{
+        let chart = &mut $chart;
+        chart
+            .configure_mesh()
+            .x_desc($panel.x_label.as_str())
+            .y_desc($panel.y_label.as_str())
+            .label_style((FONT, 15))
+            .axis_desc_style((FONT, 16))
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()
+            .map_err(|e| anyhow!("{e}"))?;
+        for s in &$panel.series {
+            let color = s.color;
+            let style = color.stroke_width(2);
+            let pts = s
+                .points
+                .iter()
+                .copied()
+                .filter(|(x, y)| x.is_finite() && y.is_finite() && (!$panel.log_y || *y > 0.0));
+            let anno = match s.look {
+                Look::Line => chart
+                    .draw_series(LineSeries::new(pts, style))
+                    .map_err(|e| anyhow!("{e}"))?,
+                Look::Dashed => chart
+                    .draw_series(DashedLineSeries::new(pts, 8, 5, style))
+                    .map_err(|e| anyhow!("{e}"))?,
+                Look::LinePoints => chart
+                    .draw_series(LineSeries::new(pts, style).point_size(3))
+                    .map_err(|e| anyhow!("{e}"))?,
+            };
+            anno.label(s.label.as_str()).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 22, y)], color.stroke_width(2))
+            });
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(GREY)
+            .label_font((FONT, 15))
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()
+            .map_err(|e| anyhow!("{e}"))?;
+    }};
+}
+
+fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let ((x0, x1), (y0, y1)) = bounds(panel);
+    let mut builder = ChartBuilder::on(area);
+    builder
+        .caption(panel.title.as_str(), (FONT, 20))
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(75);
+    if panel.log_y {
+        let mut chart = builder
+            .build_cartesian_2d(x0..x1, (y0..y1).log_scale())
+            .map_err(|e| anyhow!("{e}"))?;
+        draw_body!(chart, panel);
+    } else {
+        let mut chart = builder
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(|e| anyhow!("{e}"))?;
+        draw_body!(chart, panel);
+    }
+    Ok(())
+}
+
+fn draw_all<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, cols: usize, panels: &[Panel]) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    let rows = panels.len().div_ceil(cols.max(1));
+    let areas = root.split_evenly((rows, cols.max(1)));
+    for (area, panel) in areas.iter().zip(panels) {
+        draw_panel(area, panel)?;
+    }
+    root.present().map_err(|e| anyhow!("{e}"))?;
+    Ok(())
+}
+
+/// Draws `panels` (in a grid of `cols` columns) to `<base>.svg` and `<base>.png`, each
+/// through a temporary file and a rename.
+///
+/// # Errors
+/// Drawing or I/O errors.
+pub fn save(dir: &Path, name: &str, cols: usize, panels: &[Panel]) -> Result<Vec<PathBuf>> {
+    ensure_font();
+    let rows = panels.len().div_ceil(cols.max(1)) as u32;
+    let size = (560 * cols as u32, 420 * rows);
+    let pid = std::process::id();
+    let mut out = Vec::new();
+    for ext in ["svg", "png"] {
+        let tmp = dir.join(format!(".{name}.tmp-{pid}.{ext}"));
+        let path = dir.join(format!("{name}.{ext}"));
+        let drawn = if ext == "svg" {
+            draw_all(SVGBackend::new(&tmp, size).into_drawing_area(), cols, panels)
+        } else {
+            draw_all(BitMapBackend::new(&tmp, size).into_drawing_area(), cols, panels)
+        };
+        if let Err(e) = drawn.and_then(|_| std::fs::rename(&tmp, &path).map_err(Into::into)) {
+            std::fs::remove_file(&tmp).ok();
+            return Err(e.context(format!("drawing {}", path.display())));
+        }
+        out.push(path);
+    }
+    Ok(out)
+}
+
+fn channel(y: &[f64], p: usize, j: usize) -> Vec<f64> {
+    y.iter().skip(j).step_by(p.max(1)).copied().collect()
+}
+
+fn series(label: &str, xs: &[f64], ys: &[f64], color: RGBColor, look: Look) -> Series {
+    Series {
+        label: label.into(),
+        points: xs.iter().copied().zip(ys.iter().copied()).collect(),
+        color,
+        look,
+    }
+}
+
+fn law_label(r: &RunResult) -> String {
+    let k = match r.kind {
+        "qp" => "ILC-QP",
+        "lqr" => "ILC-LQR",
+        "gradient" => "ILC-MF",
+        "pd" => "ILC-L(q)",
+        "norm_optimal" => "ILC-NO",
+        "mpc" => "MPC",
+        _ => "?",
+    };
+    format!("{k} ({})", r.name)
+}
+
+/// All figures of a `run`.
+///
+/// # Errors
+/// Drawing or I/O errors.
+pub fn scenario_figures(dir: &Path, scenario: &Scenario, runs: &[RunResult]) -> Result<Vec<PathBuf>> {
+    let mut files = Vec::new();
+    let c = &scenario.config;
+    let p = scenario.nominal_model.n_outputs();
+    let window = scenario.reference.window();
+    let t: Vec<f64> = (0..window.n_steps).map(|i| window.step(i) as f64 * c.dt).collect();
+    let y_ref = scenario.reference.lifted();
+    let names: Vec<String> = if p == 2 {
+        vec!["x".into(), "y".into()]
+    } else {
+        (0..p).map(|j| format!("y{j}")).collect()
+    };
+    // Reference (Fig. 2).
+    let mut panels = Vec::new();
+    if let crate::config::ReferenceSpec::Circle(circle) = &c.reference {
+        let period = c.steps as f64 * c.dt;
+        let om: Vec<f64> = t.iter().map(|&s| circle.angular_rate(s, period)).collect();
+        let th: Vec<f64> = t.iter().map(|&s| circle.angle(s, period)).collect();
+        panels.push(Panel {
+            title: "Reference: ω and θ".into(),
+            x_label: "t [s]".into(),
+            y_label: "ω [rad/s], θ [rad]".into(),
+            series: vec![
+                series("ω", &t, &om, PALETTE[0], Look::Line),
+                series("θ", &t, &th, PALETTE[1], Look::Line),
+            ],
+            ..Panel::default()
+        });
+    }
+    panels.push(Panel {
+        title: "Reference: outputs vs t".into(),
+        x_label: "t [s]".into(),
+        y_label: "position".into(),
+        series: (0..p)
+            .map(|j| series(&names[j], &t, &channel(y_ref, p, j), PALETTE[j % 8], Look::Line))
+            .collect(),
+        ..Panel::default()
+    });
+    if p == 2 {
+        panels.push(Panel {
+            title: "Reference: X-Y plane".into(),
+            x_label: "x".into(),
+            y_label: "y".into(),
+            series: vec![series("reference", &channel(y_ref, 2, 0), &channel(y_ref, 2, 1), PALETTE[0], Look::Line)],
+            equal: true,
+            ..Panel::default()
+        });
+    }
+    let cols = panels.len();
+    files.extend(save(dir, "reference", cols, &panels)?);
+
+    // MPC tracking (Fig. 7) and XY trajectories.
+    for r in runs.iter().filter(|r| r.ok()) {
+        let Some(last) = r.snapshots.last() else { continue };
+        if r.kind == "mpc" {
+            let mut panels: Vec<Panel> = (0..p)
+                .map(|j| Panel {
+                    title: format!("MPC tracking: {} vs t", names[j]),
+                    x_label: "t [s]".into(),
+                    y_label: names[j].clone(),
+                    series: vec![
+                        series("reference", &t, &channel(y_ref, p, j), GREY, Look::Dashed),
+                        series("MPC on the actual plant", &t, &channel(&last.y, p, j), PALETTE[1], Look::Line),
+                    ],
+                    ..Panel::default()
+                })
+                .collect();
+            if p == 2 {
+                panels.push(Panel {
+                    title: "MPC tracking: X-Y plane".into(),
+                    x_label: "x".into(),
+                    y_label: "y".into(),
+                    series: vec![
+                        series("reference", &channel(y_ref, 2, 0), &channel(y_ref, 2, 1), GREY, Look::Dashed),
+                        series("MPC", &channel(&last.y, 2, 0), &channel(&last.y, 2, 1), PALETTE[1], Look::Line),
+                    ],
+                    equal: true,
+                    ..Panel::default()
+                });
+            }
+            let cols = panels.len();
+            files.extend(save(dir, &format!("mpc_{}", r.name), cols, &panels)?);
+            continue;
+        }
+        if p == 2 {
+            let mut s = vec![series("reference", &channel(y_ref, 2, 0), &channel(y_ref, 2, 1), GREY, Look::Dashed)];
+            for (i, snap) in r.snapshots.iter().enumerate() {
+                s.push(series(
+                    &format!("iteration {}", snap.iteration),
+                    &channel(&snap.y, 2, 0),
+                    &channel(&snap.y, 2, 1),
+                    PALETTE[(i + 1) % 8],
+                    Look::Line,
+                ));
+            }
+            let panel = Panel {
+                title: format!("{}: X-Y trajectories", law_label(r)),
+                x_label: "x".into(),
+                y_label: "y".into(),
+                series: s,
+                equal: true,
+                ..Panel::default()
+            };
+            files.extend(save(dir, &format!("xy_{}", r.name), 1, &[panel])?);
+        }
+    }
+
+    // Convergence (Figs. 11, 12, 14) and all together.
+    let learning: Vec<&RunResult> = runs.iter().filter(|r| r.ok() && r.kind != "mpc").collect();
+    let tol_line = |n: usize, tol: f64| series(&format!("tolerance {tol}"), &[0.0, n.max(1) as f64], &[tol, tol], GREY, Look::Dashed);
+    for (i, r) in learning.iter().enumerate() {
+        let k: Vec<f64> = (0..r.error_norms.len()).map(|k| k as f64).collect();
+        let panel = Panel {
+            title: format!("{}: convergence", law_label(r)),
+            x_label: "iteration".into(),
+            y_label: "‖e‖₂".into(),
+            series: vec![
+                series("‖e‖₂", &k, &r.error_norms, PALETTE[i % 8], if r.error_norms.len() <= 30 { Look::LinePoints } else { Look::Line }),
+                tol_line(r.error_norms.len().saturating_sub(1), r.tolerance),
+            ],
+            log_y: true,
+            ..Panel::default()
+        };
+        files.extend(save(dir, &format!("convergence_{}", r.name), 1, &[panel])?);
+    }
+    if !learning.is_empty() {
+        let longest = learning.iter().map(|r| r.error_norms.len()).max().unwrap_or(1);
+        let mut s: Vec<Series> = learning
+            .iter()
+            .enumerate()
+            .map(|(i, r)| {
+                let k: Vec<f64> = (0..r.error_norms.len()).map(|k| k as f64).collect();
+                series(&law_label(r), &k, &r.error_norms, PALETTE[i % 8], Look::Line)
+            })
+            .collect();
+        if let Some(m) = runs.iter().find(|r| r.kind == "mpc" && r.ok()) {
+            s.push(series(&format!("{} (no learning)", law_label(m)), &[0.0, (longest - 1) as f64], &[m.final_error, m.final_error], PALETTE[7], Look::Dashed));
+        }
+        s.push(tol_line(longest - 1, learning[0].tolerance));
+        let panel = Panel {
+            title: "All laws: ‖e‖₂ per iteration".into(),
+            x_label: "iteration".into(),
+            y_label: "‖e‖₂".into(),
+            series: s,
+            log_y: true,
+            ..Panel::default()
+        };
+        files.extend(save(dir, "convergence_all", 1, &[panel])?);
+    }
+    Ok(files)
+}
+
+/// The sweep figure: iterations to tolerance and the contraction norm vs the first swept key.
+///
+/// # Errors
+/// Drawing or I/O errors.
+pub fn sweep_figure(dir: &Path, keys: &[String], rows: &[SweepRow]) -> Result<Vec<PathBuf>> {
+    let key = keys.first().cloned().unwrap_or_default();
+    let mut runs: Vec<String> = Vec::new();
+    for r in rows {
+        if !runs.contains(&r.run) {
+            runs.push(r.run.clone());
+        }
+    }
+    let iter_series: Vec<Series> = runs
+        .iter()
+        .enumerate()
+        .map(|(i, name)| Series {
+            label: format!("{name} (converged points)"),
+            points: rows
+                .iter()
+                .filter(|r| &r.run == name && r.status == "converged")
+                .map(|r| (r.values.first().copied().unwrap_or(f64::NAN), r.iterations.max(1) as f64))
+                .collect(),
+            color: PALETTE[i % 8],
+            look: Look::LinePoints,
+        })
+        .collect();
+    let mut seen = Vec::new();
+    let contraction: Vec<(f64, f64)> = rows
+        .iter()
+        .filter(|r| {
+            let fresh = !seen.contains(&r.point);
+            seen.push(r.point);
+            fresh
+        })
+        .map(|r| (r.values.first().copied().unwrap_or(f64::NAN), r.contraction_norm))
+        .collect();
+    let xs: Vec<f64> = contraction.iter().map(|p| p.0).collect();
+    let (lo, hi) = xs.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
+    let panels = [
+        Panel {
+            title: format!("Iterations to tolerance vs {key}"),
+            x_label: key.clone(),
+            y_label: "iterations".into(),
+            series: iter_series,
+            log_y: true,
+            ..Panel::default()
+        },
+        Panel {
+            title: format!("‖I − G_a G_n⁻¹‖₂ vs {key}"),
+            x_label: key.clone(),
+            y_label: "contraction norm".into(),
+            series: vec![
+                Series {
+                    label: "‖I − G_a G_n⁻¹‖₂".into(),
+                    points: contraction,
+                    color: PALETTE[0],
+                    look: Look::LinePoints,
+                },
+                series("1 (limit)", &[lo, hi], &[1.0, 1.0], GREY, Look::Dashed),
+            ],
+            ..Panel::default()
+        },
+    ];
+    save(dir, "sweep", 2, &panels)
+}

@@ -1,0 +1,212 @@
+//! From a validated [`Config`] to the objects a run needs: the discrete nominal model and
+//! actual plant, the sampled reference, the initial input u_0 and the contraction certificate.
+use crate::config::{Config, InitialInputSpec, PlantSpec, ReferenceSpec};
+use anyhow::{Context, Result};
+use ilc_laws::{Nominal, Plant, SimulatedPlant};
+use ilc_model::{contraction, Contraction, DenseLifted, Reference, StateSpace, TimeDomain};
+use ilc_opt::Collocation;
+use serde::Serialize;
+use std::time::Instant;
+
+/// What the initial input is and how well it does before any learning.
+#[derive(Debug, Clone, Serialize)]
+pub struct InitialInput {
+    /// `zero` or `collocation`.
+    pub kind: &'static str,
+    /// Σ u_kᵀ u_k (collocation: the QP's objective).
+    pub objective: f64,
+    /// max |u|∞.
+    pub max_abs_input: f64,
+    /// Largest waypoint miss on the nominal model, re-simulated (collocation only).
+    pub waypoint_error: Option<f64>,
+    /// |x_N − x_f|∞ on the nominal model (collocation with a final state).
+    pub terminal_error: Option<f64>,
+    /// QP status (collocation only).
+    pub status: Option<String>,
+    /// ‖y_ref − y(u_0)‖₂ on the nominal model.
+    pub error_nominal: f64,
+    /// ‖y_ref − y(u_0)‖₂ on the actual plant.
+    pub error_actual: f64,
+    /// Wall time to compute u_0, seconds.
+    pub seconds: f64,
+    /// u_0, time-major.
+    #[serde(skip)]
+    pub u0: Vec<f64>,
+    /// y(u_0) on the nominal model.
+    #[serde(skip)]
+    pub y_nominal: Vec<f64>,
+}
+
+/// Everything built from a config that the runs share.
+#[derive(Debug)]
+pub struct Scenario {
+    /// The config it was built from.
+    pub config: Config,
+    /// Discrete nominal model.
+    pub nominal_model: StateSpace,
+    /// Discrete actual plant.
+    pub actual_model: StateSpace,
+    /// x_0.
+    pub x0: Vec<f64>,
+    /// The lifted nominal model (dense G built on first use).
+    pub nominal: Nominal,
+    /// The sampled reference.
+    pub reference: Reference,
+    /// u_0 and its errors.
+    pub initial: InitialInput,
+}
+
+/// The discrete model of a plant spec.
+///
+/// # Errors
+/// When the matrices are inconsistent or the discretization fails.
+pub fn discrete_model(spec: &PlantSpec, dt: f64) -> Result<StateSpace> {
+    Ok(match spec {
+        PlantSpec::DoubleIntegrator {
+            velocity_gain,
+            discretization,
+        } => StateSpace::double_integrator_2d(*velocity_gain)?.discretize(dt, *discretization)?,
+        PlantSpec::StateSpace {
+            a,
+            b,
+            c,
+            d,
+            discretization,
+        } => match discretization {
+            Some(method) => {
+                StateSpace::from_rows(a, b, c, d.as_deref(), TimeDomain::Continuous)?
+                    .discretize(dt, *method)?
+            }
+            None => StateSpace::from_rows(a, b, c, d.as_deref(), TimeDomain::Discrete { dt })?,
+        },
+    })
+}
+
+/// ‖r − y‖₂.
+pub fn error_norm(reference: &[f64], y: &[f64]) -> f64 {
+    reference
+        .iter()
+        .zip(y)
+        .map(|(r, y)| (r - y) * (r - y))
+        .sum::<f64>()
+        .sqrt()
+}
+
+impl Scenario {
+    /// Builds the models, the reference and u_0 (solving the collocation QP if asked).
+    ///
+    /// # Errors
+    /// With context naming the config key at fault (`plant.nominal`, `reference`,
+    /// `initial_input`).
+    pub fn build(config: Config) -> Result<Self> {
+        let nominal_model =
+            discrete_model(&config.nominal, config.dt).context("plant.nominal")?;
+        let actual_model = discrete_model(&config.actual, config.dt).context("plant.actual")?;
+        let x0 = config
+            .initial_state
+            .clone()
+            .unwrap_or_else(|| vec![0.0; nominal_model.n_states()]);
+        let n = config.steps;
+        let nominal = Nominal::new(nominal_model.clone(), n, x0.clone())
+            .context("plant.nominal: lifting the nominal model")?;
+        let window = nominal.window();
+        let reference = match &config.reference {
+            ReferenceSpec::Circle(c) => Reference::circle(c, config.dt, window)?,
+            ReferenceSpec::Samples { rows, .. } => Reference::from_samples(
+                nominal_model.n_outputs(),
+                window,
+                rows.iter().flatten().copied().collect(),
+            )
+            .context("reference")?,
+        };
+        let started = Instant::now();
+        let m = nominal_model.n_inputs();
+        let mut initial = match &config.initial_input {
+            InitialInputSpec::Zero => InitialInput {
+                kind: "zero",
+                objective: 0.0,
+                max_abs_input: 0.0,
+                waypoint_error: None,
+                terminal_error: None,
+                status: None,
+                error_nominal: 0.0,
+                error_actual: 0.0,
+                seconds: 0.0,
+                u0: vec![0.0; n * m],
+                y_nominal: Vec::new(),
+            },
+            InitialInputSpec::Collocation {
+                u_max,
+                final_state,
+                waypoints,
+            } => {
+                let mut dc = Collocation::new(&nominal_model, n)
+                    .initial_state(x0.clone())
+                    .waypoints(waypoints.clone());
+                if let Some(xf) = final_state {
+                    dc = dc.terminal_state(xf.clone());
+                }
+                if let Some(u) = u_max {
+                    dc = dc.input_bound(*u);
+                }
+                let sol = dc.solve().context("initial_input: direct collocation")?;
+                InitialInput {
+                    kind: "collocation",
+                    objective: sol.objective,
+                    max_abs_input: sol.max_abs_input,
+                    waypoint_error: Some(sol.max_waypoint_error),
+                    terminal_error: sol.terminal_error,
+                    status: Some(format!("{:?}", sol.status)),
+                    error_nominal: 0.0,
+                    error_actual: 0.0,
+                    seconds: 0.0,
+                    u0: sol.inputs,
+                    y_nominal: Vec::new(),
+                }
+            }
+        };
+        initial.seconds = started.elapsed().as_secs_f64();
+        let y_ref = reference.lifted();
+        let mut y = vec![0.0; y_ref.len()];
+        SimulatedPlant::new(&nominal_model, n, &x0)?.run(&initial.u0, &mut y)?;
+        initial.error_nominal = error_norm(y_ref, &y);
+        initial.y_nominal = y.clone();
+        SimulatedPlant::new(&actual_model, n, &x0)?.run(&initial.u0, &mut y)?;
+        initial.error_actual = error_norm(y_ref, &y);
+        if initial.kind == "zero" {
+            initial.objective = 0.0;
+            initial.max_abs_input = 0.0;
+        }
+        Ok(Self {
+            config,
+            nominal_model,
+            actual_model,
+            x0,
+            nominal,
+            reference,
+            initial,
+        })
+    }
+
+    /// The lifted actual plant (dense; for certificates and figures).
+    ///
+    /// # Errors
+    /// If lifting fails.
+    pub fn actual_dense(&self) -> Result<DenseLifted> {
+        Ok(DenseLifted::new(
+            &self.actual_model,
+            self.config.steps,
+            &self.x0,
+        )?)
+    }
+
+    /// ‖I − G_actual G_nominal⁻¹‖₂ and its spectral radius.
+    ///
+    /// # Errors
+    /// When G_nominal is singular or not square.
+    pub fn contraction(&self) -> Result<Contraction> {
+        let gn = self.nominal.dense()?;
+        let ga = self.actual_dense()?;
+        Ok(contraction(ga.matrix(), gn.matrix())?)
+    }
+}
