@@ -1,2 +1,61 @@
-//! Criterion benches (being written).
-fn main() {}
+//! Criterion benches of ilc-opt: the direct-collocation solve of the seed's u_0.
+//!
+//! `collocation/solve/default/N` uses clarabel's default settings, `collocation/solve/tuned/N`
+//! turns iterative refinement and equilibration off (the waypoint and terminal errors, checked
+//! by re-simulation before timing, stay below 1e-8). The trial length is fixed at T = 10 s, so
+//! dt = T / N, with the seed's waypoints at N/4, N/2, 3N/4, x_N = 0 and |u|∞ ≤ 2.
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use ilc_model::{Discretization, StateSpace, Waypoint};
+use ilc_opt::{Collocation, QpSettings};
+use std::hint::black_box;
+
+fn seed_collocation(n_steps: usize, settings: QpSettings) -> Collocation {
+    let model = StateSpace::double_integrator_2d(1.0)
+        .and_then(|s| s.discretize(10.0 / n_steps as f64, Discretization::ZeroOrderHold))
+        .expect("the seed model discretizes");
+    let waypoints = [
+        (n_steps / 4, [-1.0, 1.0]),
+        (n_steps / 2, [-2.0, 0.0]),
+        (3 * n_steps / 4, [-1.0, -1.0]),
+    ]
+    .into_iter()
+    .map(|(step, p)| Waypoint {
+        step,
+        position: p.to_vec(),
+    })
+    .collect();
+    Collocation::new(&model, n_steps)
+        .waypoints(waypoints)
+        .terminal_state(vec![0.0; 4])
+        .input_bound(2.0)
+        .settings(settings)
+}
+
+fn collocation(c: &mut Criterion) {
+    faer::set_global_parallelism(faer::Par::Seq);
+    let tuned = QpSettings::builder()
+        .iterative_refinement_enable(false)
+        .equilibrate_enable(false)
+        .build()
+        .expect("valid settings");
+    let mut group = c.benchmark_group("collocation/solve");
+    group.sample_size(20);
+    for n_steps in [200, 2000] {
+        for (name, settings) in [("default", QpSettings::default()), ("tuned", tuned.clone())] {
+            let problem = seed_collocation(n_steps, settings);
+            let check = problem.solve().expect("the seed collocation solves");
+            assert!(check.max_waypoint_error < 1e-8, "{name}/{n_steps}");
+            assert!(
+                check.terminal_error.unwrap_or(0.0) < 1e-8,
+                "{name}/{n_steps}"
+            );
+            group.bench_with_input(BenchmarkId::new(name, n_steps), &problem, |b, p| {
+                b.iter(|| black_box(p.solve().expect("solves")))
+            });
+        }
+    }
+    group.finish();
+}
+
+criterion_group!(benches, collocation);
+criterion_main!(benches);

@@ -64,8 +64,9 @@ fn find(parent: &mut [usize], mut i: usize) -> usize {
 ///
 /// The sparsity graph of P splits into connected components; P is PSD if and only if every
 /// component's principal block is (rows without entries contribute zero eigenvalues). Blocks
-/// of size ≤ `max_block` get a dense eigenvalue decomposition; larger blocks only the
-/// necessary conditions P_ii ≥ 0 and P_ij² ≤ P_ii·P_jj.
+/// of 1 or 2 variables are checked in closed form, blocks of size ≤ `max_block` by a dense
+/// eigenvalue decomposition; larger blocks only by the necessary conditions P_ii ≥ 0 and
+/// P_ij² ≤ P_ii·P_jj.
 pub(crate) fn check_psd(upper: &QpMatrix, max_block: usize) -> Result<(), OptError> {
     let n = upper.ncols();
     let mut parent: Vec<usize> = (0..n).collect();
@@ -96,7 +97,21 @@ pub(crate) fn check_psd(upper: &QpMatrix, max_block: usize) -> Result<(), OptErr
             continue;
         }
         let entries = &block_entries[r];
-        if idx.len() <= max_block {
+        if idx.len() <= 2 {
+            // Closed form for 1×1 and 2×2 blocks (the common diagonal / small-W case).
+            let (i, j) = (idx[0], idx[idx.len() - 1]);
+            let (a, c, b) = (upper.get(i, i), upper.get(j, j), upper.get(i, j));
+            let root = (0.25 * (a - c) * (a - c) + b * b).sqrt();
+            let (lmin, lmax) = (0.5 * (a + c) - root, 0.5 * (a + c) + root);
+            let scale = lmin.abs().max(lmax.abs());
+            if lmin < -PSD_TOL * scale {
+                return Err(OptError::NotPositiveSemidefinite {
+                    min_eigenvalue: lmin,
+                    tolerance: PSD_TOL * scale,
+                    block_size: idx.len(),
+                });
+            }
+        } else if idx.len() <= max_block {
             for (k, &i) in idx.iter().enumerate() {
                 local[i] = k;
             }

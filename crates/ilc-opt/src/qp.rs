@@ -168,8 +168,9 @@ pub struct QpSolution {
 /// - finite P, q, A_eq, b, A_ineq, h (bounds may be ±∞, never NaN);
 /// - P symmetric: |P_ij − P_ji| ≤ 1e-10 · max |P| (the averaged upper triangle is used);
 /// - P positive semidefinite: P is split into the connected components of its sparsity graph
-///   (P is PSD iff every such block is). Blocks of up to `psd_check_max_block` variables
-///   (default 1000) are checked *exactly* by a dense eigenvalue decomposition, with
+///   (P is PSD iff every such block is). Blocks of 1 or 2 variables are checked exactly in
+///   closed form, blocks of up to `psd_check_max_block` variables (default 1000) exactly by
+///   a dense eigenvalue decomposition, both with
 ///   λ_min ≥ −1e-10 · max |λ|; larger blocks only by the necessary conditions P_ii ≥ 0 and
 ///   P_ij² ≤ P_ii P_jj, which miss some indefinite matrices. Set `psd_check_max_block` higher
 ///   for an exact check at O(k³) cost.

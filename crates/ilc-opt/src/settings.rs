@@ -26,6 +26,8 @@ use serde::{Deserialize, Serialize};
 /// | `equilibrate_enable` | `true` | | Ruiz equilibration of the data |
 /// | `static_regularization_constant` | 1e-8 | ≥ 0 | static KKT regularization ε |
 /// | `iterative_refinement_enable` | `true` | | refine each KKT solve |
+/// | `iterative_refinement_reltol` | 1e-13 | > 0 | relative residual that stops the refinement |
+/// | `iterative_refinement_max_iter` | 10 | | refinement steps per KKT solve |
 /// | `psd_check_max_block` | 1000 | ≥ 0 | largest block of P checked exactly for PSD |
 ///
 /// Presolve and structural-zero dropping are always off, so that the data can be updated
@@ -55,6 +57,10 @@ pub struct QpSettings {
     pub static_regularization_constant: f64,
     /// Iterative refinement of each KKT solve.
     pub iterative_refinement_enable: bool,
+    /// Relative KKT residual at which the refinement stops.
+    pub iterative_refinement_reltol: f64,
+    /// Maximum refinement steps per KKT solve.
+    pub iterative_refinement_max_iter: u32,
     /// Connected blocks of P up to this size are checked for positive semidefiniteness by a
     /// dense eigenvalue decomposition; larger blocks only by necessary conditions (see
     /// [`crate::QpSolver::new`]).
@@ -75,6 +81,8 @@ impl Default for QpSettings {
             equilibrate_enable: true,
             static_regularization_constant: 1e-8,
             iterative_refinement_enable: true,
+            iterative_refinement_reltol: 1e-13,
+            iterative_refinement_max_iter: 10,
             psd_check_max_block: 1000,
         }
     }
@@ -111,6 +119,10 @@ impl QpSettings {
             ("tol_feas", self.tol_feas),
             ("tol_infeas_abs", self.tol_infeas_abs),
             ("tol_infeas_rel", self.tol_infeas_rel),
+            (
+                "iterative_refinement_reltol",
+                self.iterative_refinement_reltol,
+            ),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(OptError::InvalidParameter {
@@ -146,6 +158,8 @@ impl QpSettings {
             .static_regularization_enable(self.static_regularization_constant > 0.0)
             .static_regularization_constant(self.static_regularization_constant)
             .iterative_refinement_enable(self.iterative_refinement_enable)
+            .iterative_refinement_reltol(self.iterative_refinement_reltol)
+            .iterative_refinement_max_iter(self.iterative_refinement_max_iter)
             .presolve_enable(false)
             .input_sparse_dropzeros(false)
             .build()
@@ -184,6 +198,8 @@ impl QpSettingsBuilder {
         equilibrate_enable: bool,
         static_regularization_constant: f64,
         iterative_refinement_enable: bool,
+        iterative_refinement_reltol: f64,
+        iterative_refinement_max_iter: u32,
         psd_check_max_block: usize,
     );
 
