@@ -595,6 +595,17 @@ pub fn solve_dare(
         });
     }
     let q = checked_q(q)?;
+    if n == 0 {
+        return Ok(DareSolution {
+            p: Mat::zeros(0, 0),
+            k: Mat::zeros(m, 0),
+            relative_residual: 0.0,
+            closed_loop_eigenvalues: Vec::new(),
+            spectral_radius: 0.0,
+            iterations: 0,
+            refinement_steps: 0,
+        });
+    }
     // G₀ = B R⁻¹ Bᵀ
     let rinv_bt = checked_r_solve(r, b.transpose())?;
     let mut g0 = mul(b, rinv_bt.as_ref());
@@ -708,6 +719,9 @@ fn finish(
         p = p_new;
         ev = ev_new;
         refinement_steps += 1;
+    }
+    if !ev.k.is_all_finite() || !ev.relative_residual.is_finite() {
+        return Err(RiccatiError::Diverged { iterations });
     }
     let acl = closed_loop(a, b, ev.k.as_ref());
     let closed_loop_eigenvalues = acl.eigenvalues().map_err(|_| RiccatiError::Decomposition {
@@ -1000,6 +1014,7 @@ pub fn ilc_lqr_gain_dare(
 ) -> Result<DareSolution, RiccatiError> {
     check_positive("q", q)?;
     check_positive("r", r)?;
+    check_finite("G", g)?;
     let (ne, nu) = g.shape();
     let a = Mat::<f64>::identity(ne, ne);
     let b = Mat::from_fn(ne, nu, |i, j| -g[(i, j)]);

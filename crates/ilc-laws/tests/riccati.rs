@@ -549,8 +549,8 @@ fn seed_n200_structured_vs_dare() {
     let slow = ilc_lqr_gain_dare(g.as_ref(), q, r, &DareSettings::default()).unwrap();
     let dk = rel(fast.k(), slow.k.as_ref());
     eprintln!(
-        "seed N=200: ‖K_svd − K_dare‖_F/‖K_dare‖_F = {dk:e}, DARE residual {:e}, {} doubling steps, ρ = {}",
-        slow.relative_residual, slow.iterations, slow.spectral_radius
+        "seed N=200: ‖K_svd − K_dare‖_F/‖K_dare‖_F = {dk:e}, DARE residual {:e}, {} doubling + {} Newton steps, ρ = {}",
+        slow.relative_residual, slow.iterations, slow.refinement_steps, slow.spectral_radius
     );
     assert!(dk < 1e-7, "K differs by {dk:e}");
     assert!(slow.relative_residual < 1e-12);
@@ -594,4 +594,19 @@ fn seed_n200_structured_vs_dare() {
         .map(|(a, b)| (a - b).abs())
         .fold(0.0, f64::max);
     assert!(worst < 1e-9, "closed-loop singular values off by {worst:e}");
+}
+
+#[test]
+fn empty_state_space_is_trivial() {
+    let e = Mat::<f64>::zeros(0, 0);
+    let sol = solve_dare(
+        e.as_ref(),
+        Mat::<f64>::zeros(0, 1).as_ref(),
+        e.as_ref(),
+        mat![[1.0]].as_ref(),
+        &DareSettings::default(),
+    )
+    .unwrap();
+    assert_eq!((sol.p.shape(), sol.k.shape()), ((0, 0), (1, 0)));
+    assert!(sol.closed_loop_eigenvalues.is_empty());
 }
