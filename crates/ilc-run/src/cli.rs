@@ -43,6 +43,9 @@ pub enum Command {
         /// Override a key before validation, e.g. `--set stop.max_iterations=10` (repeatable).
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
+        /// Cap every run's iterations (a quick smoke run of a config).
+        #[arg(long, value_name = "N")]
+        max_iterations: Option<usize>,
     },
     /// Validate a config and print the convergence certificates, without running.
     Check {
@@ -129,7 +132,8 @@ fn dispatch(cli: Cli) -> Result<i32> {
             quiet,
             no_plots,
             set,
-        } => cmd_run(&configs, out.as_deref(), quiet, no_plots, &set),
+            max_iterations,
+        } => cmd_run(&configs, out.as_deref(), quiet, no_plots, &set, max_iterations),
         Command::Check { config } => cmd_check(&config),
         Command::Sweep {
             config,
@@ -195,11 +199,20 @@ fn cmd_run(
     quiet: bool,
     no_plots: bool,
     set: &[String],
+    cap: Option<usize>,
 ) -> Result<i32> {
     // Validate everything first: nothing is written for invalid input.
     let mut scenarios = Vec::new();
     for path in configs {
-        let loaded = load_with_overrides(path, set)?;
+        let mut loaded = load_with_overrides(path, set)?;
+        if let Some(cap) = cap {
+            for r in &mut loaded.config.runs {
+                r.stop.max_iterations = r.stop.max_iterations.min(cap);
+                if let config::Method::Mpc { trials, .. } = &mut r.method {
+                    *trials = (*trials).min(cap.max(1));
+                }
+            }
+        }
         let scenario = build_scenario(&loaded)?;
         scenarios.push((path.clone(), scenario));
     }

@@ -178,29 +178,9 @@ pub fn lqr_modes(scenario: &Scenario, q: f64, r: f64, gain: Option<f64>) -> Opti
 /// The scalar g with G_actual = g·G_nominal, if the two lifted matrices are proportional
 /// (as for the seed's velocity-gain mismatch).
 pub fn proportional_gain(scenario: &Scenario) -> Option<f64> {
-    let gn = scenario.nominal.dense().ok()?.matrix();
+    let gn = scenario.nominal.dense().ok()?;
     let ga = scenario.actual_dense().ok()?;
-    let ga = ga.matrix();
-    let (mut num, mut den) = (0.0, 0.0);
-    for j in 0..gn.ncols() {
-        for i in 0..gn.nrows() {
-            num += ga[(i, j)] * gn[(i, j)];
-            den += gn[(i, j)] * gn[(i, j)];
-        }
-    }
-    if den <= 0.0 {
-        return None;
-    }
-    let g = num / den;
-    let mut worst: f64 = 0.0;
-    let mut scale: f64 = 0.0;
-    for j in 0..gn.ncols() {
-        for i in 0..gn.nrows() {
-            worst = worst.max((ga[(i, j)] - g * gn[(i, j)]).abs());
-            scale = scale.max(ga[(i, j)].abs());
-        }
-    }
-    (worst <= 1e-9 * scale.max(f64::MIN_POSITIVE)).then_some(g)
+    crate::scenario::proportional(ga.matrix(), gn.matrix())
 }
 
 fn from_outcome(spec: &RunSpec, outcome: Outcome, setup: f64, loop_seconds: f64) -> RunResult {

@@ -72,6 +72,24 @@ pub struct Panel {
     pub equal: bool,
 }
 
+/// A short tick label: up to 4 significant digits, no trailing zeros, exponent when tiny.
+fn tick(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return format!("{v}");
+    }
+    let a = v.abs();
+    if !(1e-3..1e5).contains(&a) {
+        let s = format!("{v:.1e}");
+        return s.replace(".0e", "e");
+    }
+    let s = format!("{:.*}", (3 - a.log10().floor() as i32).clamp(0, 6) as usize, v);
+    if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    }
+}
+
 fn bounds(panel: &Panel) -> ((f64, f64), (f64, f64)) {
     let pts = panel
         .series
@@ -115,6 +133,9 @@ macro_rules! draw_body {
             .y_desc($panel.y_label.as_str())
             .label_style((FONT, 15))
             .axis_desc_style((FONT, 16))
+            .x_labels(7)
+            .x_label_formatter(&|v| tick(*v))
+            .y_label_formatter(&|v| tick(*v))
             .light_line_style(RGBColor(235, 235, 235))
             .draw()
             .map_err(|e| anyhow!("{e}"))?;

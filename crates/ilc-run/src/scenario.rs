@@ -204,9 +204,60 @@ impl Scenario {
     ///
     /// # Errors
     /// When G_nominal is singular or not square.
+    ///
+    /// When G_actual = g·G_nominal exactly (the seed's velocity-gain mismatch), the matrix is
+    /// (1 − g)·I and both numbers are |1 − g|; only the singular values of G_nominal are
+    /// computed then (of its scalar factor when G = G_s ⊗ I_p). Otherwise the general
+    /// dense computation runs.
     pub fn contraction(&self) -> Result<Contraction> {
         let gn = self.nominal.dense()?;
         let ga = self.actual_dense()?;
+        if let Some(g) = proportional(ga.matrix(), gn.matrix()) {
+            let factor = ilc_laws::riccati::kronecker_identity_factor(gn.matrix());
+            let sv = match &factor {
+                Some((gs, _)) => gs.singular_values(),
+                None => gn.matrix().singular_values(),
+            }
+            .map_err(|_| anyhow::anyhow!("SVD of G_nominal did not converge"))?;
+            let sigma_max = sv.first().copied().unwrap_or(0.0);
+            let sigma_min = sv.last().copied().unwrap_or(0.0);
+            let n = gn.matrix().nrows();
+            if sigma_min > f64::EPSILON * n as f64 * sigma_max {
+                return Ok(Contraction {
+                    norm: (1.0 - g).abs(),
+                    spectral_radius: (1.0 - g).abs(),
+                    sigma_min,
+                    sigma_max,
+                });
+            }
+        }
         Ok(contraction(ga.matrix(), gn.matrix())?)
     }
+}
+
+/// The scalar g with `a = g·b` up to round-off (1e-12 of max |a|), if there is one.
+pub fn proportional(a: faer::MatRef<'_, f64>, b: faer::MatRef<'_, f64>) -> Option<f64> {
+    if a.nrows() != b.nrows() || a.ncols() != b.ncols() {
+        return None;
+    }
+    let (mut num, mut den, mut scale) = (0.0, 0.0, 0.0_f64);
+    for j in 0..b.ncols() {
+        for i in 0..b.nrows() {
+            num += a[(i, j)] * b[(i, j)];
+            den += b[(i, j)] * b[(i, j)];
+            scale = scale.max(a[(i, j)].abs()).max(b[(i, j)].abs());
+        }
+    }
+    if !(den > 0.0 && scale.is_finite()) {
+        return None;
+    }
+    let g = num / den;
+    for j in 0..b.ncols() {
+        for i in 0..b.nrows() {
+            if (a[(i, j)] - g * b[(i, j)]).abs() > 1e-12 * scale {
+                return None;
+            }
+        }
+    }
+    Some(g)
 }

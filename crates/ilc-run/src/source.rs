@@ -174,11 +174,59 @@ impl Source {
     /// The deepest key path whose key or value contains byte `offset` (for `toml`'s errors).
     pub fn path_at(&self, offset: usize) -> KeyPath {
         let Some(doc) = self.doc.as_ref() else {
-            return KeyPath::root();
+            return self.guess_path(offset);
         };
         let mut path = KeyPath::root();
         walk_table(doc.as_table(), offset, &mut path);
         path
+    }
+}
+
+impl Source {
+    /// For text that does not parse: the key on the line of `offset` (the text before `=`)
+    /// under the last table header above it (`[[run]]` headers counted for the index).
+    fn guess_path(&self, offset: usize) -> KeyPath {
+        let offset = offset.min(self.text.len());
+        let before = self.text.get(..offset).unwrap_or("");
+        let line_start = before.rfind('\n').map_or(0, |i| i + 1);
+        let line_end = self.text[line_start..]
+            .find('\n')
+            .map_or(self.text.len(), |i| line_start + i);
+        let line = &self.text[line_start..line_end];
+        let mut path = KeyPath::root();
+        let mut counts: Vec<(String, usize)> = Vec::new();
+        for l in self.text[..line_start].lines() {
+            let l = l.trim();
+            if let Some(name) = l.strip_prefix("[[").and_then(|r| r.split("]]").next()) {
+                let name = name.trim().to_string();
+                let n = match counts.iter_mut().find(|(k, _)| *k == name) {
+                    Some((_, c)) => {
+                        *c += 1;
+                        *c
+                    }
+                    None => {
+                        counts.push((name.clone(), 0));
+                        0
+                    }
+                };
+                path = KeyPath::parse(&name).map_or_else(KeyPath::root, |p| p.index(n));
+            } else if let Some(name) = l.strip_prefix('[').and_then(|r| r.split(']').next()) {
+                path = KeyPath::parse(name.trim()).unwrap_or_default();
+            }
+        }
+        match line.split_once('=') {
+            Some((k, _)) if !k.trim().is_empty() && !k.trim_start().starts_with('[') => {
+                match KeyPath::parse(k.trim()) {
+                    Some(kp) => {
+                        let mut v = path.0;
+                        v.extend(kp.0);
+                        KeyPath(v)
+                    }
+                    None => path,
+                }
+            }
+            _ => path,
+        }
     }
 }
 
