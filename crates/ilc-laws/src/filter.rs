@@ -465,3 +465,25 @@ impl LearningLaw for FilterLaw {
         Ok(UpdateInfo::default())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn zero_phase_butterworth_matches_scipy_filtfilt_without_padding() {
+        // scipy: b, a = butter(2, 8/10); lfilter forward, then on the reversed sequence.
+        let s = Sections::butterworth(2, 8.0, 0.05).unwrap();
+        let mut x: Vec<f64> = (0..200).map(|i| (i as f64 * 0.1).sin()).collect();
+        s.run_zero_phase(&mut x);
+        let want = [
+            (0, 0.005750133698067872),
+            (1, 0.09485992206794225),
+            (100, -0.544021072866194),
+            (199, 0.5469259592578315),
+        ];
+        for (i, w) in want {
+            assert!((x[i] - w).abs() < 1e-12, "x[{i}] = {}, scipy {w}", x[i]);
+        }
+    }
+}

@@ -18,5 +18,5 @@ pub use gradient::{GradientLaw, GradientParams, StepRule};
 pub use inverse::{InverseLaw, InverseParams, InverseSolver, NormOptimalLaw, NormOptimalParams};
 pub use law::{Design, LearningLaw, Nominal, TrialView, UpdateInfo};
 pub use lqr::{LqrLaw, LqrMethod, LqrParams};
-pub use plant::{Plant, SimulatedPlant};
+pub use plant::{NoisyPlant, Plant, SimulatedPlant};
 pub use trial::{History, Outcome, Snapshot, Status, StopRules, TrialLoop};

@@ -73,3 +73,75 @@ impl Plant for SimulatedPlant {
         self.trials
     }
 }
+
+/// A plant whose measured output carries white Gaussian noise of standard deviation
+/// `sigma` (seeded, so a study is repeatable). Learning laws only ever see the noisy
+/// measurement; judge them by the noise-free error of their final input.
+///
+/// ```
+/// use ilc_laws::{NoisyPlant, Plant, SimulatedPlant};
+/// use ilc_model::{Discretization, StateSpace};
+/// let sys = StateSpace::double_integrator_2d(1.0)?.discretize(0.05, Discretization::ZeroOrderHold)?;
+/// let mut plant = NoisyPlant::new(SimulatedPlant::new(&sys, 1000, &[0.0; 4])?, 0.01, 7)?;
+/// let mut y = vec![0.0; 2000];
+/// plant.run(&vec![0.0; 2000], &mut y)?;
+/// let rms = (y.iter().map(|v| v * v).sum::<f64>() / 2000.0).sqrt();
+/// assert!((rms - 0.01).abs() < 0.001);
+/// # Ok::<(), ilc_laws::LawError>(())
+/// ```
+#[derive(Debug, Clone)]
+pub struct NoisyPlant<P> {
+    inner: P,
+    noise: rand_distr::Normal<f64>,
+    rng: rand_chacha::ChaCha8Rng,
+}
+
+impl<P: Plant> NoisyPlant<P> {
+    /// Wraps `inner`, adding N(0, sigma²) to every measured sample; `seed` fixes the noise.
+    ///
+    /// # Errors
+    /// [`LawError::InvalidParameter`] for a negative or non-finite `sigma`.
+    pub fn new(inner: P, sigma: f64, seed: u64) -> Result<Self, LawError> {
+        let noise = rand_distr::Normal::new(0.0, sigma).map_err(|_| LawError::InvalidParameter {
+            what: "noise standard deviation",
+            expected: "finite and ≥ 0",
+            value: sigma,
+        })?;
+        if !sigma.is_finite() {
+            return Err(LawError::InvalidParameter {
+                what: "noise standard deviation",
+                expected: "finite and ≥ 0",
+                value: sigma,
+            });
+        }
+        Ok(Self {
+            inner,
+            noise,
+            rng: rand::SeedableRng::seed_from_u64(seed),
+        })
+    }
+    /// The noise-free plant inside.
+    pub fn inner_mut(&mut self) -> &mut P {
+        &mut self.inner
+    }
+}
+
+impl<P: Plant> Plant for NoisyPlant<P> {
+    fn n_inputs(&self) -> usize {
+        self.inner.n_inputs()
+    }
+    fn n_outputs(&self) -> usize {
+        self.inner.n_outputs()
+    }
+    fn run(&mut self, u: &[f64], y: &mut [f64]) -> Result<(), LawError> {
+        use rand::Rng;
+        self.inner.run(u, y)?;
+        for v in y.iter_mut() {
+            *v += self.rng.sample(self.noise);
+        }
+        Ok(())
+    }
+    fn trials(&self) -> usize {
+        self.inner.trials()
+    }
+}

@@ -287,3 +287,103 @@ fn ilc_qp_through_clarabel_matches_the_exact_path() {
         diff / norm
     );
 }
+
+fn lagged_actual(m: f64, tau: f64) -> ilc_model::StateSpace {
+    let mut a = faer::Mat::zeros(6, 6);
+    let mut b = faer::Mat::zeros(6, 2);
+    let mut c = faer::Mat::zeros(2, 6);
+    for axis in 0..2 {
+        let o = 3 * axis;
+        a[(o, o + 1)] = m;
+        a[(o + 1, o + 2)] = 1.0;
+        a[(o + 2, o + 2)] = -1.0 / tau;
+        b[(o + 2, axis)] = 1.0 / tau;
+        c[(axis, o)] = 1.0;
+    }
+    ilc_model::StateSpace::new(a, b, c, None, ilc_model::TimeDomain::Continuous)
+        .unwrap()
+        .discretize(DT, ilc_model::Discretization::ZeroOrderHold)
+        .unwrap()
+}
+
+fn pd_outcome(
+    q_filter: QFilter,
+    actual: &ilc_model::StateSpace,
+    profile: ilc_model::AngleProfile,
+) -> Outcome {
+    let s = seed();
+    let reference = ilc_model::Reference::circle(
+        &ilc_model::Circle {
+            profile,
+            ..ilc_model::Circle::seed()
+        },
+        DT,
+        s.nominal.window(),
+    )
+    .unwrap();
+    let params = FilterParams {
+        learning: LearningFunction::D2 { gamma: 1.0 },
+        q_filter,
+    };
+    let mut law = params.design(&s.nominal).unwrap();
+    let mut plant = SimulatedPlant::new(actual, N, &vec![0.0; actual.n_states()]).unwrap();
+    let rules = StopRules {
+        tolerance: 0.0,
+        max_iterations: 600,
+        stall_window: 0,
+        ..StopRules::default()
+    };
+    TrialLoop::new(rules)
+        .run(
+            law.as_mut(),
+            &mut plant,
+            reference.lifted(),
+            &vec![0.0; 2 * N],
+        )
+        .unwrap()
+}
+
+#[test]
+fn q_filter_leaves_a_floor_on_the_uniform_circle() {
+    // The uniform-ω reference demands v_y(0) = ω: its exact input has an impulse at t = 0,
+    // which a low-pass Q removes.
+    let o = pd_outcome(
+        QFilter::Butterworth {
+            order: 2,
+            cutoff_hz: 4.0,
+        },
+        &zoh(0.8),
+        ilc_model::AngleProfile::Uniform,
+    );
+    assert!(o.final_error() > 10.0, "floor {}", o.final_error());
+    let free = pd_outcome(
+        QFilter::Identity,
+        &zoh(0.8),
+        ilc_model::AngleProfile::Uniform,
+    );
+    assert!(free.final_error() < 1e-3);
+}
+
+#[test]
+fn q_filter_makes_the_d2_law_robust_to_an_unmodeled_actuator_lag() {
+    let actual = lagged_actual(0.8, 0.05);
+    let q = QFilter::Butterworth {
+        order: 2,
+        cutoff_hz: 4.0,
+    };
+    let bare = FilterParams::default();
+    let filtered = FilterParams {
+        q_filter: q,
+        ..FilterParams::default()
+    };
+    // The frequency criterion predicts both outcomes.
+    assert!(bare.frequency_criterion(&actual, 2001).unwrap().sup > 1.05);
+    assert!(filtered.frequency_criterion(&actual, 2001).unwrap().sup < 0.85);
+    let o_bare = pd_outcome(QFilter::Identity, &actual, ilc_model::AngleProfile::Smooth);
+    assert_eq!(o_bare.status, Status::Diverged);
+    // … after a deceptively good start.
+    assert!(o_bare.history.error_2[50] < 1e-2);
+    let o_q = pd_outcome(q, &actual, ilc_model::AngleProfile::Smooth);
+    assert_eq!(o_q.status, Status::MaxIterations);
+    assert!(o_q.final_error() < 0.02, "floor {}", o_q.final_error());
+}
