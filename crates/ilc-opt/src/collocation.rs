@@ -5,6 +5,15 @@
 //! x_N = x_f and |u_k|∞ ≤ u_max. The dynamics are sparse equalities; clarabel's Hessian is
 //! 2W on each u_k block.
 //!
+//! **Closed-form path.** Eliminating the states, the waypoints and the terminal state are a
+//! handful of equality rows M u = b on the inputs alone; row r of M is obtained in O(N·n²) by
+//! the adjoint (backward) recursion of the dynamics, never as an N×N matrix. The least-norm
+//! solution u = W⁻¹Mᵀ(M W⁻¹ Mᵀ)⁻¹ b minimises the strictly convex cost on these equalities;
+//! when it also satisfies the input bound it *is* the QP's unique optimum, and [`Collocation::solve`]
+//! returns it without calling clarabel ([`CollocationMethod::ClosedForm`], 0 iterations).
+//! Otherwise (an active bound, dependent rows) the QP goes to clarabel
+//! ([`CollocationMethod::InteriorPoint`]).
+//!
 //! ```
 //! use ilc_model::{Discretization, StateSpace, Waypoint};
 //! use ilc_opt::Collocation;
@@ -22,8 +31,10 @@
 //! ```
 use crate::psd::SYMMETRY_TOL;
 use crate::{Infeasibility, OptError, QpMatrix, QpProblem, QpSettings, QpSolver, QpStatus};
+use faer::linalg::solvers::Solve;
 use faer::{Mat, Side};
 use ilc_model::{ModelError, Simulation, StateSpace, Waypoint};
+use std::time::Instant;
 
 /// Builder of a direct-collocation problem on a discrete model (see the module docs).
 ///
@@ -35,6 +46,7 @@ use ilc_model::{ModelError, Simulation, StateSpace, Waypoint};
 /// | `input_bound` | none (unbounded) | finite, > 0 |
 /// | `input_weight` W | I | m×m symmetric positive definite |
 /// | `settings` | [`QpSettings::default`] | |
+/// | `closed_form` | true | try the exact closed form before clarabel (module docs) |
 #[derive(Debug, Clone)]
 pub struct Collocation {
     model: StateSpace,
@@ -45,6 +57,17 @@ pub struct Collocation {
     input_bound: Option<f64>,
     input_weight: Option<Mat<f64>>,
     settings: QpSettings,
+    closed_form: bool,
+}
+
+/// Which path produced a [`CollocationSolution`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CollocationMethod {
+    /// The exact least-norm solution of the equality rows (the input bound is inactive);
+    /// clarabel was not called.
+    ClosedForm,
+    /// clarabel's interior-point method on the full sparse QP.
+    InteriorPoint,
 }
 
 /// The collocation's result, checked by re-simulating the inputs with
@@ -63,12 +86,14 @@ pub struct CollocationSolution {
     pub max_waypoint_error: f64,
     /// |x_N − x_f|∞ from the re-simulation, if a terminal state was required.
     pub terminal_error: Option<f64>,
-    /// The QP's status (`Solved` or `AlmostSolved`).
+    /// The QP's status (`Solved` or `AlmostSolved`; `Solved` for the closed form).
     pub status: QpStatus,
-    /// Interior-point iterations.
+    /// Interior-point iterations (0 for the closed form).
     pub iterations: u32,
-    /// clarabel's solve time in seconds.
+    /// clarabel's solve time in seconds (the closed form's own time on that path).
     pub solve_time: f64,
+    /// The path taken: the closed form or clarabel.
+    pub method: CollocationMethod,
 }
 
 fn finite_vec(what: &'static str, v: &[f64]) -> Result<(), OptError> {
@@ -109,6 +134,7 @@ impl Collocation {
             input_bound: None,
             input_weight: None,
             settings: QpSettings::default(),
+            closed_form: true,
         }
     }
 
@@ -145,6 +171,13 @@ impl Collocation {
     /// The QP solver settings.
     pub fn settings(mut self, settings: QpSettings) -> Self {
         self.settings = settings;
+        self
+    }
+
+    /// Whether [`Collocation::solve`] may return the exact closed form when the input bound
+    /// is inactive (default true); `false` always solves the QP with clarabel.
+    pub fn closed_form(mut self, enabled: bool) -> Self {
+        self.closed_form = enabled;
         self
     }
 
@@ -382,6 +415,24 @@ impl Collocation {
     /// - [`OptError::SolveFailed`] for any other status without a solution.
     pub fn solve(&self) -> Result<CollocationSolution, OptError> {
         self.validate()?;
+        if self.closed_form {
+            let started = Instant::now();
+            if let Some(inputs) = self.least_norm() {
+                let within_bound = self
+                    .input_bound
+                    .is_none_or(|u_max| inputs.iter().all(|v| v.abs() <= u_max));
+                if within_bound {
+                    let seconds = started.elapsed().as_secs_f64();
+                    return self.finish(
+                        inputs,
+                        QpStatus::Solved,
+                        0,
+                        seconds,
+                        CollocationMethod::ClosedForm,
+                    );
+                }
+            }
+        }
         let (status, iterations, solve_time, inputs) = self.run(true, true)?;
         if !status.has_solution() {
             if matches!(
@@ -394,6 +445,24 @@ impl Collocation {
             }
             return Err(OptError::SolveFailed { status, iterations });
         }
+        self.finish(
+            inputs,
+            status,
+            iterations,
+            solve_time,
+            CollocationMethod::InteriorPoint,
+        )
+    }
+
+    /// Re-simulates `inputs` and fills in the checked figures.
+    fn finish(
+        &self,
+        inputs: Vec<f64>,
+        status: QpStatus,
+        iterations: u32,
+        solve_time: f64,
+        method: CollocationMethod,
+    ) -> Result<CollocationSolution, OptError> {
         let x0 = self.x0();
         let trajectory = self.model.simulate(&x0, &inputs)?;
         let m = self.model.n_inputs();
@@ -436,7 +505,155 @@ impl Collocation {
             status,
             iterations,
             solve_time,
+            method,
         })
+    }
+
+    /// The equality rows M u = b on the inputs alone (states eliminated): per waypoint the
+    /// p output rows, then the n terminal-state rows. Row-major M (rows × N·m), and b.
+    ///
+    /// Row r is the linear functional ℓᵀ x_s (+ dᵀ u_s) of one step s; its coefficient on
+    /// u_k (k < s) is Bᵀ (Aᵀ)^{s−1−k} ℓ, computed by the backward recursion λ ← Aᵀλ.
+    fn equality_rows(&self) -> (Vec<f64>, Vec<f64>, usize) {
+        let (n, m, p) = (
+            self.model.n_states(),
+            self.model.n_inputs(),
+            self.model.n_outputs(),
+        );
+        let big_n = self.n_steps;
+        let nu = big_n * m;
+        let (a, b, c, d) = (
+            self.model.a(),
+            self.model.b(),
+            self.model.c(),
+            self.model.d(),
+        );
+        // Free states A^s x_0, s = 0..=N.
+        let x0 = self.x0();
+        let mut free = vec![0.0; (big_n + 1) * n];
+        free[..n].copy_from_slice(&x0);
+        for k in 0..big_n {
+            let (done, rest) = free.split_at_mut((k + 1) * n);
+            let x = &done[k * n..];
+            for (i, xi) in rest[..n].iter_mut().enumerate() {
+                *xi = (0..n).map(|j| a[(i, j)] * x[j]).sum();
+            }
+        }
+        // (functional ℓ, feed-through row of D if any, step s, target).
+        let mut specs: Vec<(Vec<f64>, Option<usize>, usize, f64)> = Vec::new();
+        for wp in &self.waypoints {
+            for i in 0..p {
+                let ell = (0..n).map(|j| c[(i, j)]).collect();
+                specs.push((ell, Some(i), wp.step, wp.position[i]));
+            }
+        }
+        if let Some(xf) = &self.terminal_state {
+            for (i, &v) in xf.iter().enumerate() {
+                let mut ell = vec![0.0; n];
+                ell[i] = 1.0;
+                specs.push((ell, None, big_n, v));
+            }
+        }
+        let rows = specs.len();
+        let mut mat = vec![0.0; rows * nu];
+        let mut rhs = Vec::with_capacity(rows);
+        let (mut lam, mut next) = (vec![0.0; n], vec![0.0; n]);
+        for (r, (ell, d_row, s, target)) in specs.iter().enumerate() {
+            let row = &mut mat[r * nu..(r + 1) * nu];
+            let x_s = &free[s * n..(s + 1) * n];
+            let mut value = -target;
+            for (l, x) in ell.iter().zip(x_s) {
+                value += l * x;
+            }
+            if let (Some(i), true) = (d_row, *s < big_n) {
+                for j in 0..m {
+                    row[s * m + j] = d[(*i, j)];
+                }
+            }
+            rhs.push(-value);
+            lam.copy_from_slice(ell);
+            for k in (0..*s).rev() {
+                for j in 0..m {
+                    row[k * m + j] = (0..n).map(|i| b[(i, j)] * lam[i]).sum();
+                }
+                for (j, nj) in next.iter_mut().enumerate() {
+                    *nj = (0..n).map(|i| a[(i, j)] * lam[i]).sum();
+                }
+                std::mem::swap(&mut lam, &mut next);
+            }
+        }
+        (mat, rhs, rows)
+    }
+
+    /// The least-norm solution of the equality rows, u = W⁻¹Mᵀ(M W⁻¹ Mᵀ)⁻¹ b, or `None` when
+    /// the rows are (numerically) dependent or the refined residual is not small; the bound
+    /// is not looked at.
+    fn least_norm(&self) -> Option<Vec<f64>> {
+        let m = self.model.n_inputs();
+        let nu = self.n_steps * m;
+        let (mat, rhs, rows) = self.equality_rows();
+        if rows == 0 {
+            return Some(vec![0.0; nu]);
+        }
+        let w_inv = self
+            .weight()
+            .llt(Side::Lower)
+            .ok()?
+            .solve(Mat::<f64>::identity(m, m));
+        // Z = W⁻¹ Mᵀ, stored like M (row r holds W⁻¹ applied to each m-block of row r).
+        let mut z = vec![0.0; rows * nu];
+        for (zr, mr) in z.chunks_exact_mut(nu).zip(mat.chunks_exact(nu)) {
+            for (zk, mk) in zr.chunks_exact_mut(m).zip(mr.chunks_exact(m)) {
+                for (i, zi) in zk.iter_mut().enumerate() {
+                    *zi = (0..m).map(|j| w_inv[(i, j)] * mk[j]).sum();
+                }
+            }
+        }
+        let dot = |x: &[f64], y: &[f64]| -> f64 { x.iter().zip(y).map(|(a, b)| a * b).sum() };
+        let gram = Mat::from_fn(rows, rows, |i, j| {
+            dot(&mat[i * nu..(i + 1) * nu], &z[j * nu..(j + 1) * nu])
+        });
+        // Jacobi scaling: unit diagonal, so the pivots measure how independent the rows are.
+        let scale: Vec<f64> = (0..rows)
+            .map(|i| {
+                let g = gram[(i, i)];
+                if g > 0.0 && g.is_finite() {
+                    1.0 / g.sqrt()
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        if scale.contains(&0.0) {
+            return None;
+        }
+        let scaled = Mat::from_fn(rows, rows, |i, j| scale[i] * gram[(i, j)] * scale[j]);
+        let llt = scaled.llt(Side::Lower).ok()?;
+        let l = llt.L();
+        if (0..rows).any(|i| {
+            let pivot = l[(i, i)] * l[(i, i)];
+            pivot.is_nan() || pivot <= 1e-10
+        }) {
+            return None;
+        }
+        let mut u = vec![0.0; nu];
+        let mut residual = rhs.clone();
+        let b_inf = rhs.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
+        // One solve and one step of iterative refinement on the residual b − M u.
+        for _ in 0..2 {
+            let y = llt.solve(Mat::from_fn(rows, 1, |i, _| scale[i] * residual[i]));
+            for r in 0..rows {
+                let coef = scale[r] * y[(r, 0)];
+                for (ui, zi) in u.iter_mut().zip(&z[r * nu..(r + 1) * nu]) {
+                    *ui += coef * zi;
+                }
+            }
+            for (r, res) in residual.iter_mut().enumerate() {
+                *res = rhs[r] - dot(&mat[r * nu..(r + 1) * nu], &u);
+            }
+        }
+        let r_inf = residual.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
+        (u.iter().all(|v| v.is_finite()) && r_inf <= 1e-9 * b_inf.max(1.0)).then_some(u)
     }
 
     fn diagnose(&self) -> Result<Infeasibility, OptError> {

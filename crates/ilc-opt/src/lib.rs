@@ -8,7 +8,7 @@ mod psd;
 mod qp;
 mod settings;
 
-pub use collocation::{Collocation, CollocationSolution};
+pub use collocation::{Collocation, CollocationMethod, CollocationSolution};
 pub use error::{Infeasibility, OptError};
 pub use matrix::QpMatrix;
 pub use qp::{QpProblem, QpSolution, QpSolver, QpStatus};
