@@ -73,7 +73,7 @@ if ! have_slurm; then
     POLICY_ADDED=1
   fi
   APT=("${SUDO[@]}" env DEBIAN_FRONTEND=noninteractive timeout 900 apt-get -q -y
-    -o Acquire::Retries=2 -o Acquire::http::Timeout=30 -o Dpkg::Use-Pty=0)
+    -o Acquire::Retries=2 -o Acquire::http::Timeout=30 -o DPkg::Lock::Timeout=180 -o Dpkg::Use-Pty=0)
   APT_LOG=$(mktemp)
   ok=0
   if "${APT[@]}" install --no-install-recommends slurm-wlm munge >"$APT_LOG" 2>&1; then
