@@ -67,17 +67,44 @@ pub struct InverseLaw {
 enum InversePath {
     Lu(PartialPivLu<f64>),
     Recursion(Recursion),
-    Qp(crate::qp_path::EqualityQp),
+    Qp(Box<crate::qp_path::EqualityQp>),
 }
 
 /// The plant-inversion recursion: with w_{j+1} = A w_j + B_r u_j and y_{j+r} = C w_{j+1}
 /// (B_r = A^{r−1}B), u_j = (C B_r)⁻¹ (e_j − C A w_j).
+///
+/// The small matrices are stored row-major in flat vectors and the state lives in a scratch
+/// buffer, so a solve allocates nothing: O(N·(n² + n·m + m²)) flops in tight loops.
 struct Recursion {
-    a: Mat<f64>,
-    b_r: Mat<f64>,
-    ca: Mat<f64>,
-    lead: PartialPivLu<f64>,
+    /// A, row-major n×n.
+    a: Vec<f64>,
+    /// B_r, row-major n×m.
+    b_r: Vec<f64>,
+    /// C A, row-major p×n.
+    ca: Vec<f64>,
+    /// (C B_r)⁻¹, row-major m×p: an m×m matrix, checked well conditioned at design.
+    lead_inv: Vec<f64>,
     n_steps: usize,
+    dims: (usize, usize),
+    /// Scratch: the state w, its successor, and e_j − C A w.
+    w: Vec<f64>,
+    w_next: Vec<f64>,
+    rhs: Vec<f64>,
+}
+
+fn row_major(m: MatRef<'_, f64>) -> Vec<f64> {
+    (0..m.nrows())
+        .flat_map(|i| (0..m.ncols()).map(move |j| m[(i, j)]))
+        .collect()
+}
+
+#[inline(always)]
+fn dot(a: &[f64], x: &[f64]) -> f64 {
+    let mut acc = 0.0;
+    for (ai, xi) in a.iter().zip(x) {
+        acc += ai * xi;
+    }
+    acc
 }
 
 impl Recursion {
@@ -103,27 +130,46 @@ impl Recursion {
         }
         let cb = sys.c() * &b_r;
         check_invertible(cb.as_ref(), "the first Markov parameter C·A^{r−1}·B")?;
+        let m = cb.nrows();
+        let lead_inv = cb.partial_piv_lu().solve(Mat::<f64>::identity(m, m));
+        let n = sys.n_states();
         Ok(Self {
-            a: sys.a().to_owned(),
-            ca: sys.c() * sys.a(),
-            lead: cb.partial_piv_lu(),
-            b_r,
+            a: row_major(sys.a()),
+            ca: row_major((sys.c() * sys.a()).as_ref()),
+            lead_inv: row_major(lead_inv.as_ref()),
+            b_r: row_major(b_r.as_ref()),
             n_steps: nominal.n_steps(),
+            dims: (n, m),
+            w: vec![0.0; n],
+            w_next: vec![0.0; n],
+            rhs: vec![0.0; m],
         })
     }
 
-    fn solve(&self, e: &[f64], du: &mut [f64]) {
-        let (n, m) = (self.a.nrows(), self.b_r.ncols());
-        let p = m;
-        let mut w = Mat::<f64>::zeros(n, 1);
-        for j in 0..self.n_steps {
-            let ej = MatRef::from_column_major_slice(&e[j * p..(j + 1) * p], p, 1);
-            let rhs = ej - &self.ca * &w;
-            let uj = self.lead.solve(&rhs);
-            w = &self.a * &w + &self.b_r * &uj;
-            for i in 0..m {
-                du[j * m + i] = uj[(i, 0)];
+    /// du = G⁻¹ e by the recursion; `e` and `du` have N·m entries.
+    fn solve(&mut self, e: &[f64], du: &mut [f64]) {
+        let (n, m) = self.dims;
+        self.w.fill(0.0);
+        let steps = e
+            .chunks_exact(m)
+            .zip(du.chunks_exact_mut(m))
+            .take(self.n_steps);
+        for (ej, uj) in steps {
+            for ((ri, ei), ca_i) in self.rhs.iter_mut().zip(ej).zip(self.ca.chunks_exact(n)) {
+                *ri = ei - dot(ca_i, &self.w);
             }
+            for (ui, l_i) in uj.iter_mut().zip(self.lead_inv.chunks_exact(m)) {
+                *ui = dot(l_i, &self.rhs);
+            }
+            for ((wn, a_i), b_i) in self
+                .w_next
+                .iter_mut()
+                .zip(self.a.chunks_exact(n))
+                .zip(self.b_r.chunks_exact(m))
+            {
+                *wn = dot(a_i, &self.w) + dot(b_i, uj);
+            }
+            std::mem::swap(&mut self.w, &mut self.w_next);
         }
     }
 }
@@ -164,9 +210,9 @@ impl Design for InverseParams {
                 InversePath::Lu(g.partial_piv_lu())
             }
             InverseSolver::Recursion => InversePath::Recursion(Recursion::new(nominal)?),
-            InverseSolver::Qp => {
-                InversePath::Qp(crate::qp_path::EqualityQp::new(nominal.dense()?.matrix())?)
-            }
+            InverseSolver::Qp => InversePath::Qp(Box::new(crate::qp_path::EqualityQp::new(
+                nominal.dense()?.matrix(),
+            )?)),
         };
         Ok(Box::new(InverseLaw {
             path,
@@ -280,5 +326,116 @@ impl LearningLaw for NormOptimalLaw {
             *n = u + d;
         }
         Ok(UpdateInfo::default())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::SimulatedPlant;
+    use ilc_model::{Discretization, StateSpace};
+
+    fn pseudo_random(len: usize, seed: u64) -> Vec<f64> {
+        let mut s = seed;
+        (0..len)
+            .map(|_| {
+                s = s
+                    .wrapping_mul(6_364_136_223_846_793_005)
+                    .wrapping_add(1_442_695_040_888_963_407);
+                (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+            })
+            .collect()
+    }
+
+    fn update(solver: InverseSolver, nominal: &Nominal, e: &[f64], u: &[f64]) -> Vec<f64> {
+        let sys = nominal.model();
+        let mut plant = SimulatedPlant::new(sys, nominal.n_steps(), nominal.x0()).unwrap();
+        let y = vec![0.0; e.len()];
+        let view = TrialView {
+            iteration: 0,
+            u,
+            y: &y,
+            e,
+            error_norm: 1.0,
+        };
+        let mut law = InverseParams { solver }.design(nominal).unwrap();
+        let mut next = vec![0.0; u.len()];
+        law.update(&view, &mut plant, &mut next).unwrap();
+        next
+    }
+
+    fn assert_same(nominal: &Nominal, seed: u64) {
+        let e = pseudo_random(nominal.n_outputs(), seed);
+        let u = pseudo_random(nominal.n_inputs(), seed + 1);
+        let lu = update(InverseSolver::Lu, nominal, &e, &u);
+        // Twice through the same law's buffers: the scratch state must be reset per solve.
+        let rec = update(InverseSolver::Recursion, nominal, &e, &u);
+        let scale = lu.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
+        let diff = lu
+            .iter()
+            .zip(&rec)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(
+            diff <= 1e-9 * scale,
+            "N = {}: max |Δ| = {diff:e}, scale {scale:e}",
+            nominal.n_steps()
+        );
+    }
+
+    /// The allocation-free recursion gives the LU path's update (the seed plant, where G's
+    /// condition number is ≈ 1e7, and a MIMO plant of relative degree 2).
+    #[test]
+    fn recursion_equals_lu() {
+        let seed = StateSpace::double_integrator_2d(1.0)
+            .unwrap()
+            .discretize(0.05, Discretization::ZeroOrderHold)
+            .unwrap();
+        for n in [1, 7, 200, 1000] {
+            assert_same(
+                &Nominal::new(seed.clone(), n, vec![0.0; 4]).unwrap(),
+                n as u64,
+            );
+        }
+        // Forward Euler: C B = 0, so r = 2 (C A B invertible), with a non-zero x_0.
+        let euler = StateSpace::double_integrator_2d(0.7)
+            .unwrap()
+            .discretize(0.05, Discretization::ForwardEuler)
+            .unwrap();
+        let nominal = Nominal::new(euler, 60, vec![0.1, -0.2, 0.3, 0.0]).unwrap();
+        assert_eq!(nominal.window().relative_degree, 2);
+        assert_same(&nominal, 99);
+    }
+
+    /// Reusing one designed law for two updates gives the same result twice.
+    #[test]
+    fn recursion_scratch_is_reset_between_updates() {
+        let sys = StateSpace::double_integrator_2d(1.0)
+            .unwrap()
+            .discretize(0.05, Discretization::ZeroOrderHold)
+            .unwrap();
+        let nominal = Nominal::new(sys.clone(), 50, vec![0.0; 4]).unwrap();
+        let mut plant = SimulatedPlant::new(&sys, 50, &[0.0; 4]).unwrap();
+        let e = pseudo_random(100, 5);
+        let (u, y) = (vec![0.0; 100], vec![0.0; 100]);
+        let view = TrialView {
+            iteration: 0,
+            u: &u,
+            y: &y,
+            e: &e,
+            error_norm: 1.0,
+        };
+        let mut law = InverseParams {
+            solver: InverseSolver::Recursion,
+        }
+        .design(&nominal)
+        .unwrap();
+        let (mut a, mut b) = (vec![0.0; 100], vec![0.0; 100]);
+        law.update(&view, &mut plant, &mut a).unwrap();
+        law.update(&view, &mut plant, &mut b).unwrap();
+        assert_eq!(
+            a.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            b.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+        );
     }
 }
