@@ -133,7 +133,14 @@ fn dispatch(cli: Cli) -> Result<i32> {
             no_plots,
             set,
             max_iterations,
-        } => cmd_run(&configs, out.as_deref(), quiet, no_plots, &set, max_iterations),
+        } => cmd_run(
+            &configs,
+            out.as_deref(),
+            quiet,
+            no_plots,
+            &set,
+            max_iterations,
+        ),
         Command::Check { config } => cmd_check(&config),
         Command::Sweep {
             config,
@@ -142,7 +149,14 @@ fn dispatch(cli: Cli) -> Result<i32> {
             shard,
             quiet,
             no_plots,
-        } => sweep::cmd_sweep(&config, &set, out.as_deref(), shard.as_deref(), quiet, no_plots),
+        } => sweep::cmd_sweep(
+            &config,
+            &set,
+            out.as_deref(),
+            shard.as_deref(),
+            quiet,
+            no_plots,
+        ),
         Command::Merge { dir, no_plots } => sweep::cmd_merge(&dir, no_plots),
     }
 }
@@ -253,7 +267,9 @@ pub fn run_scenario(
                 _ => r.stop.max_iterations as u64,
             };
             let bar = multi.add(ProgressBar::new(len));
-            if let Ok(style) = ProgressStyle::with_template("{prefix:>12} {bar:30} {pos}/{len} {msg}") {
+            if let Ok(style) =
+                ProgressStyle::with_template("{prefix:>12} {bar:30} {pos}/{len} {msg}")
+            {
                 bar.set_style(style);
             }
             bar.set_prefix(r.name.clone());
@@ -321,7 +337,11 @@ pub fn run_scenario(
         contraction,
         contraction_error,
         runs: &results,
-        failed_runs: results.iter().filter(|r| !r.ok()).map(|r| r.name.as_str()).collect(),
+        failed_runs: results
+            .iter()
+            .filter(|r| !r.ok())
+            .map(|r| r.name.as_str())
+            .collect(),
         wall_seconds: started.elapsed().as_secs_f64(),
     };
     let json = serde_json::to_vec_pretty(&summary).context("encoding summary.json")?;
@@ -347,7 +367,13 @@ fn cmd_check(path: &Path) -> Result<i32> {
     let loaded = load_with_overrides(path, &[])?;
     let scenario = build_scenario(&loaded)?;
     let c = &scenario.config;
-    println!("{}: valid ({} runs, N = {}, dt = {})", path.display(), c.runs.len(), c.steps, c.dt);
+    println!(
+        "{}: valid ({} runs, N = {}, dt = {})",
+        path.display(),
+        c.runs.len(),
+        c.steps,
+        c.dt
+    );
     println!(
         "initial input: {} — ‖e‖₂ {:.4} on the nominal model, {:.4} on the actual plant",
         scenario.initial.kind, scenario.initial.error_nominal, scenario.initial.error_actual
@@ -369,7 +395,13 @@ fn cmd_check(path: &Path) -> Result<i32> {
         match &r.method {
             config::Method::Qp(_) | config::Method::NormOptimal(_) => {
                 if let Ok(k) = &contraction {
-                    println!("  {} ({}): contraction norm {:.6}, spectral radius {:.6}", r.name, r.kind.as_str(), k.norm, k.spectral_radius);
+                    println!(
+                        "  {} ({}): contraction norm {:.6}, spectral radius {:.6}",
+                        r.name,
+                        r.kind.as_str(),
+                        k.norm,
+                        k.spectral_radius
+                    );
                 }
             }
             config::Method::Lqr { q, r: rw, .. } => {
@@ -410,7 +442,9 @@ fn cmd_check(path: &Path) -> Result<i32> {
                 "  {} (gradient): model-free; no certificate (BB steps are not monotone)",
                 r.name
             ),
-            config::Method::Mpc { .. } => println!("  {} (mpc): no learning; no certificate", r.name),
+            config::Method::Mpc { .. } => {
+                println!("  {} (mpc): no learning; no certificate", r.name)
+            }
         }
     }
     Ok(0)

@@ -686,13 +686,12 @@ pub fn load_str(path: &Path, text: String) -> Result<Loaded, ConfigError> {
 /// # Errors
 /// [`ConfigError`] for a schema error or an invalid value.
 pub fn from_tree(tree: &toml::Table, source: &Source) -> Result<Config, ConfigError> {
-    let raw = RawConfig::deserialize(toml::Value::Table(tree.clone())).map_err(|e| {
-        ConfigError {
+    let raw =
+        RawConfig::deserialize(toml::Value::Table(tree.clone())).map_err(|e| ConfigError {
             location: source.path().display().to_string(),
             key: "(override)".into(),
             message: e.message().to_string(),
-        }
-    })?;
+        })?;
     validate(&raw, source)
 }
 
@@ -708,10 +707,14 @@ fn toml_error(source: &Source, e: &toml::de::Error, what: &str) -> ConfigError {
     let mut path = source.path_at(span.start);
     let mut offset = span.start;
     // "unknown field `x`" / "missing field `x`": name the field itself.
-    if let Some(field) = backticked(&message, "unknown field `")
-        .or_else(|| backticked(&message, "missing field `"))
+    if let Some(field) =
+        backticked(&message, "unknown field `").or_else(|| backticked(&message, "missing field `"))
     {
-        if path.0.last().map(|s| s != &crate::source::Segment::Key(field.clone())) != Some(false)
+        if path
+            .0
+            .last()
+            .map(|s| s != &crate::source::Segment::Key(field.clone()))
+            != Some(false)
         {
             let candidate = path.key(&field);
             if let Some(s) = source.span_of(&candidate) {
@@ -785,7 +788,12 @@ impl Ctx<'_> {
             }
         }
     }
-    fn scalar_weight(&self, path: &KeyPath, w: Option<&Weight>, default: f64) -> Result<f64, ConfigError> {
+    fn scalar_weight(
+        &self,
+        path: &KeyPath,
+        w: Option<&Weight>,
+        default: f64,
+    ) -> Result<f64, ConfigError> {
         match w {
             None => Ok(default),
             Some(Weight::Scalar(v)) => self.positive(path, *v),
@@ -798,11 +806,7 @@ impl Ctx<'_> {
 fn plant_dims(spec: &PlantSpec) -> (usize, usize, usize) {
     match spec {
         PlantSpec::DoubleIntegrator { .. } => (4, 2, 2),
-        PlantSpec::StateSpace { a, b, c, .. } => (
-            a.len(),
-            b.first().map_or(0, Vec::len),
-            c.len(),
-        ),
+        PlantSpec::StateSpace { a, b, c, .. } => (a.len(), b.first().map_or(0, Vec::len), c.len()),
     }
 }
 
@@ -840,10 +844,14 @@ fn plant(ctx: &Ctx<'_>, path: &KeyPath, raw: &RawPlant) -> Result<PlantSpec, Con
             })
         }
         PlantKind::StateSpace => {
-            reject(&[("velocity_gain", raw.velocity_gain.is_some())], "state_space")?;
+            reject(
+                &[("velocity_gain", raw.velocity_gain.is_some())],
+                "state_space",
+            )?;
             let get = |k: &str, m: &Option<Vec<Vec<f64>>>| -> Result<Vec<Vec<f64>>, ConfigError> {
-                m.clone()
-                    .ok_or_else(|| ctx.err(&path.key(k), "missing: required for kind `state_space`"))
+                m.clone().ok_or_else(|| {
+                    ctx.err(&path.key(k), "missing: required for kind `state_space`")
+                })
             };
             let (a, b, c) = (get("a", &raw.a)?, get("b", &raw.b)?, get("c", &raw.c)?);
             let n = a.len();
@@ -916,7 +924,10 @@ fn reference(
     let path = KeyPath::root().key("reference");
     match raw.kind {
         ReferenceKind::Circle => {
-            for (k, on) in [("path", raw.path.is_some()), ("columns", raw.columns.is_some())] {
+            for (k, on) in [
+                ("path", raw.path.is_some()),
+                ("columns", raw.columns.is_some()),
+            ] {
                 if on {
                     return Err(ctx.err(&path.key(k), "not a key of kind `circle`"));
                 }
@@ -954,8 +965,8 @@ fn reference(
                 .ok_or_else(|| ctx.err(&key, "missing: required for kind `csv`"))?;
             let base = ctx.source.path().parent().unwrap_or(Path::new(""));
             let file = base.join(rel);
-            let (columns, rows) = read_csv(&file, raw.columns.as_deref())
-                .map_err(|m| ctx.err(&key, m))?;
+            let (columns, rows) =
+                read_csv(&file, raw.columns.as_deref()).map_err(|m| ctx.err(&key, m))?;
             if columns.len() != p {
                 return Err(ctx.err(
                     &key,
@@ -988,7 +999,10 @@ fn reference(
 
 /// Reads a CSV reference: a header row, then one row per output step. Errors name the file,
 /// the 1-based line (row) and the column.
-fn read_csv(file: &Path, wanted: Option<&[String]>) -> Result<(Vec<String>, Vec<Vec<f64>>), String> {
+fn read_csv(
+    file: &Path,
+    wanted: Option<&[String]>,
+) -> Result<(Vec<String>, Vec<Vec<f64>>), String> {
     let mut reader = csv::ReaderBuilder::new()
         .has_headers(true)
         .flexible(true)
@@ -1028,10 +1042,16 @@ fn read_csv(file: &Path, wanted: Option<&[String]>) -> Result<(Vec<String>, Vec<
                 .filter(|c| !c.is_empty())
                 .ok_or_else(|| format!("{}: row {line}, {col}: missing value", file.display()))?;
             let v: f64 = cell.parse().map_err(|_| {
-                format!("{}: row {line}, {col}: not a number: {cell:?}", file.display())
+                format!(
+                    "{}: row {line}, {col}: not a number: {cell:?}",
+                    file.display()
+                )
             })?;
             if !v.is_finite() {
-                return Err(format!("{}: row {line}, {col}: not finite: {cell}", file.display()));
+                return Err(format!(
+                    "{}: row {line}, {col}: not finite: {cell}",
+                    file.display()
+                ));
             }
             row.push(v);
         }
@@ -1078,7 +1098,10 @@ fn apply_stop(
     }
     if let Some(f) = divergence_factor {
         if !(f.is_finite() && f > 1.0) {
-            return Err(ctx.err(&path.key("divergence_factor"), format!("must be > 1, got {f}")));
+            return Err(ctx.err(
+                &path.key("divergence_factor"),
+                format!("must be > 1, got {f}"),
+            ));
         }
         s.divergence_factor = f;
     }
@@ -1096,10 +1119,18 @@ fn run(
     dims: (usize, usize, usize),
 ) -> Result<RunSpec, ConfigError> {
     let path = KeyPath::root().key("run").index(i);
-    if raw.name.trim().is_empty() || !raw.name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) {
+    if raw.name.trim().is_empty()
+        || !raw
+            .name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+    {
         return Err(ctx.err(
             &path.key("name"),
-            format!("must be non-empty ASCII letters, digits, `-`, `_` or `.`, got {:?}", raw.name),
+            format!(
+                "must be non-empty ASCII letters, digits, `-`, `_` or `.`, got {:?}",
+                raw.name
+            ),
         ));
     }
     let allowed = raw.kind.keys();
@@ -1149,10 +1180,16 @@ fn run(
             let step = match kind {
                 StepKind::Fixed => {
                     if raw.fallback_step.is_some() {
-                        return Err(ctx.err(&path.key("fallback_step"), "only for `step = \"barzilai_borwein\"` or `\"safeguarded\"`"));
+                        return Err(ctx.err(
+                            &path.key("fallback_step"),
+                            "only for `step = \"barzilai_borwein\"` or `\"safeguarded\"`",
+                        ));
                     }
                     let alpha = raw.alpha.ok_or_else(|| {
-                        ctx.err(&path.key("alpha"), "missing: required for `step = \"fixed\"`")
+                        ctx.err(
+                            &path.key("alpha"),
+                            "missing: required for `step = \"fixed\"`",
+                        )
                     })?;
                     StepRule::Fixed {
                         alpha: ctx.positive(&path.key("alpha"), alpha)?,
@@ -1175,7 +1212,15 @@ fn run(
         RunKind::Pd => {
             let learning_kind = raw.learning.unwrap_or(LearningKind::D2);
             let need = |k: &str, v: Option<f64>| -> Result<f64, ConfigError> {
-                let v = v.ok_or_else(|| ctx.err(&path.key(k), format!("missing: required for `learning = \"{}\"`", learning_str(learning_kind))))?;
+                let v = v.ok_or_else(|| {
+                    ctx.err(
+                        &path.key(k),
+                        format!(
+                            "missing: required for `learning = \"{}\"`",
+                            learning_str(learning_kind)
+                        ),
+                    )
+                })?;
                 if v.is_finite() {
                     Ok(v)
                 } else {
@@ -1185,32 +1230,63 @@ fn run(
             let only = |keys: &[(&str, bool)]| -> Result<(), ConfigError> {
                 for (k, on) in keys {
                     if *on {
-                        return Err(ctx.err(&path.key(k), format!("not used by `learning = \"{}\"`", learning_str(learning_kind))));
+                        return Err(ctx.err(
+                            &path.key(k),
+                            format!(
+                                "not used by `learning = \"{}\"`",
+                                learning_str(learning_kind)
+                            ),
+                        ));
                     }
                 }
                 Ok(())
             };
             let learning = match learning_kind {
                 LearningKind::D2 => {
-                    only(&[("kp", raw.kp.is_some()), ("kd", raw.kd.is_some()), ("taps", raw.taps.is_some()), ("start", raw.start.is_some())])?;
+                    only(&[
+                        ("kp", raw.kp.is_some()),
+                        ("kd", raw.kd.is_some()),
+                        ("taps", raw.taps.is_some()),
+                        ("start", raw.start.is_some()),
+                    ])?;
                     LearningFunction::D2 {
                         gamma: ctx.positive(&path.key("gamma"), raw.gamma.unwrap_or(1.0))?,
                     }
                 }
                 LearningKind::P => {
-                    only(&[("gamma", raw.gamma.is_some()), ("kd", raw.kd.is_some()), ("taps", raw.taps.is_some()), ("start", raw.start.is_some())])?;
-                    LearningFunction::P { kp: need("kp", raw.kp)? }
+                    only(&[
+                        ("gamma", raw.gamma.is_some()),
+                        ("kd", raw.kd.is_some()),
+                        ("taps", raw.taps.is_some()),
+                        ("start", raw.start.is_some()),
+                    ])?;
+                    LearningFunction::P {
+                        kp: need("kp", raw.kp)?,
+                    }
                 }
                 LearningKind::Pd => {
-                    only(&[("gamma", raw.gamma.is_some()), ("taps", raw.taps.is_some()), ("start", raw.start.is_some())])?;
+                    only(&[
+                        ("gamma", raw.gamma.is_some()),
+                        ("taps", raw.taps.is_some()),
+                        ("start", raw.start.is_some()),
+                    ])?;
                     LearningFunction::Pd {
                         kp: need("kp", raw.kp)?,
                         kd: need("kd", raw.kd)?,
                     }
                 }
                 LearningKind::Taps => {
-                    only(&[("gamma", raw.gamma.is_some()), ("kp", raw.kp.is_some()), ("kd", raw.kd.is_some())])?;
-                    let taps = raw.taps.clone().ok_or_else(|| ctx.err(&path.key("taps"), "missing: required for `learning = \"taps\"`"))?;
+                    only(&[
+                        ("gamma", raw.gamma.is_some()),
+                        ("kp", raw.kp.is_some()),
+                        ("kd", raw.kd.is_some()),
+                    ])?;
+                    let taps = raw.taps.clone().ok_or_else(|| {
+                        ctx.err(
+                            &path.key("taps"),
+                            "missing: required for `learning = \"taps\"`",
+                        )
+                    })?;
                     if taps.is_empty() {
                         return Err(ctx.err(&path.key("taps"), "must not be empty"));
                     }
@@ -1223,9 +1299,14 @@ fn run(
             };
             let q_filter = match raw.q_filter.unwrap_or(QFilterKind::None) {
                 QFilterKind::None => {
-                    for (k, on) in [("order", raw.order.is_some()), ("cutoff_hz", raw.cutoff_hz.is_some())] {
+                    for (k, on) in [
+                        ("order", raw.order.is_some()),
+                        ("cutoff_hz", raw.cutoff_hz.is_some()),
+                    ] {
                         if on {
-                            return Err(ctx.err(&path.key(k), "only for `q_filter = \"butterworth\"`"));
+                            return Err(
+                                ctx.err(&path.key(k), "only for `q_filter = \"butterworth\"`")
+                            );
                         }
                     }
                     QFilter::Identity
@@ -1233,9 +1314,16 @@ fn run(
                 QFilterKind::Butterworth => {
                     let order = raw.order.unwrap_or(2);
                     if !(1..=8).contains(&order) {
-                        return Err(ctx.err(&path.key("order"), format!("must be in 1..=8, got {order}")));
+                        return Err(
+                            ctx.err(&path.key("order"), format!("must be in 1..=8, got {order}"))
+                        );
                     }
-                    let cutoff = raw.cutoff_hz.ok_or_else(|| ctx.err(&path.key("cutoff_hz"), "missing: required for `q_filter = \"butterworth\"`"))?;
+                    let cutoff = raw.cutoff_hz.ok_or_else(|| {
+                        ctx.err(
+                            &path.key("cutoff_hz"),
+                            "missing: required for `q_filter = \"butterworth\"`",
+                        )
+                    })?;
                     QFilter::Butterworth {
                         order,
                         cutoff_hz: ctx.positive(&path.key("cutoff_hz"), cutoff)?,
@@ -1389,7 +1477,10 @@ pub fn validate(raw: &RawConfig, source: &Source) -> Result<Config, ConfigError>
         return Err(ctx.err(&time.key("steps"), "must be ≥ 1, got 0"));
     }
     if steps > 20_000 {
-        return Err(ctx.err(&time.key("steps"), format!("must be ≤ 20000 (dense lifting is O(N²)), got {steps}")));
+        return Err(ctx.err(
+            &time.key("steps"),
+            format!("must be ≤ 20000 (dense lifting is O(N²)), got {steps}"),
+        ));
     }
     let plant_path = root.key("plant");
     let nominal = plant(&ctx, &plant_path.key("nominal"), &raw.plant.nominal)?;
@@ -1476,7 +1567,12 @@ pub fn validate(raw: &RawConfig, source: &Source) -> Result<Config, ConfigError>
     if runs.is_empty() {
         return Err(ctx.err(&root, "no `[[run]]` entries: nothing to run"));
     }
-    let sweep = raw.sweep.as_ref().map(|s| sweep(&ctx, s)).transpose()?.unwrap_or_default();
+    let sweep = raw
+        .sweep
+        .as_ref()
+        .map(|s| sweep(&ctx, s))
+        .transpose()?
+        .unwrap_or_default();
     Ok(Config {
         name: raw.name.clone(),
         dt,

@@ -214,12 +214,18 @@ fn from_outcome(spec: &RunSpec, outcome: Outcome, setup: f64, loop_seconds: f64)
 }
 
 /// Runs one entry. Never panics on a failing law: a failure is a `failed` result.
-pub fn run_one(scenario: &Scenario, spec: &RunSpec, observe: &mut dyn FnMut(usize, f64)) -> RunResult {
+pub fn run_one(
+    scenario: &Scenario,
+    spec: &RunSpec,
+    observe: &mut dyn FnMut(usize, f64),
+) -> RunResult {
     let started = Instant::now();
     if let Method::Mpc { settings, trials } = &spec.method {
         let mut mpc = match Mpc::new(&scenario.nominal_model, settings.clone()) {
             Ok(m) => m,
-            Err(e) => return RunResult::failed(spec, e.to_string(), started.elapsed().as_secs_f64()),
+            Err(e) => {
+                return RunResult::failed(spec, e.to_string(), started.elapsed().as_secs_f64())
+            }
         };
         let setup = started.elapsed().as_secs_f64();
         let y_ref = scenario.reference.lifted();
@@ -232,16 +238,21 @@ pub fn run_one(scenario: &Scenario, spec: &RunSpec, observe: &mut dyn FnMut(usiz
         let mut per = Vec::new();
         for k in 0..*trials {
             let t0 = Instant::now();
-            let trial = match mpc.run_trial(&scenario.actual_model, &scenario.x0, &scenario.reference) {
-                Ok(t) => t,
-                Err(e) => {
-                    return RunResult::failed(spec, e.to_string(), setup);
-                }
-            };
+            let trial =
+                match mpc.run_trial(&scenario.actual_model, &scenario.x0, &scenario.reference) {
+                    Ok(t) => t,
+                    Err(e) => {
+                        return RunResult::failed(spec, e.to_string(), setup);
+                    }
+                };
             per.push(t0.elapsed().as_secs_f64());
             match trial.status {
                 MpcStatus::Completed => {}
-                MpcStatus::QpFailed { first_step, count, status: qs } => {
+                MpcStatus::QpFailed {
+                    first_step,
+                    count,
+                    status: qs,
+                } => {
                     message = Some(format!(
                         "{count} steps had no QP solution (first at step {first_step}: {qs:?}); the clipped unconstrained input was applied"
                     ));
@@ -302,13 +313,20 @@ pub fn run_one(scenario: &Scenario, spec: &RunSpec, observe: &mut dyn FnMut(usiz
     let mut law = match design(&spec.method, scenario) {
         Ok(Some(l)) => l,
         Ok(None) => return RunResult::failed(spec, "no law".into(), 0.0),
-        Err(e) => return RunResult::failed(spec, format!("design: {e}"), started.elapsed().as_secs_f64()),
+        Err(e) => {
+            return RunResult::failed(
+                spec,
+                format!("design: {e}"),
+                started.elapsed().as_secs_f64(),
+            )
+        }
     };
     let setup = started.elapsed().as_secs_f64();
-    let mut plant = match SimulatedPlant::new(&scenario.actual_model, scenario.config.steps, &scenario.x0) {
-        Ok(p) => p,
-        Err(e) => return RunResult::failed(spec, e.to_string(), setup),
-    };
+    let mut plant =
+        match SimulatedPlant::new(&scenario.actual_model, scenario.config.steps, &scenario.x0) {
+            Ok(p) => p,
+            Err(e) => return RunResult::failed(spec, e.to_string(), setup),
+        };
     let t0 = Instant::now();
     let outcome = TrialLoop::new(spec.stop).run_observed(
         law.as_mut(),

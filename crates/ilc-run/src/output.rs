@@ -11,7 +11,8 @@ use std::fmt::Write as _;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
-/// Writes `bytes` to `path` through a temporary file in the same folder and a rename.
+/// Writes `bytes` to `path` through a temporary file in the same folder and a rename, so a
+/// reader never sees a half-written file (no fsync: results are cheap to recompute).
 ///
 /// # Errors
 /// I/O errors, with the path.
@@ -25,7 +26,6 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let result = (|| -> std::io::Result<()> {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
-        f.sync_data().ok();
         std::fs::rename(&tmp, path)
     })();
     if result.is_err() {
@@ -101,9 +101,17 @@ pub fn history_csv(r: &RunResult) -> Vec<u8> {
             "{k},{},{},{},{},{}",
             fmt_f(r.error_norms[k]),
             r.error_inf.get(k).map_or(String::new(), |v| fmt_f(*v)),
-            r.trials_per_iteration.get(k).map_or(String::new(), |v| v.to_string()),
-            r.steps.get(k).copied().flatten().map_or(String::new(), fmt_f),
-            r.iteration_seconds.get(k).map_or(String::new(), |v| fmt_f(*v)),
+            r.trials_per_iteration
+                .get(k)
+                .map_or(String::new(), |v| v.to_string()),
+            r.steps
+                .get(k)
+                .copied()
+                .flatten()
+                .map_or(String::new(), fmt_f),
+            r.iteration_seconds
+                .get(k)
+                .map_or(String::new(), |v| fmt_f(*v)),
         );
     }
     s.into_bytes()
@@ -127,9 +135,16 @@ pub fn trajectory_csv(scenario: &Scenario, r: &RunResult) -> Vec<u8> {
     for i in 0..window.n_steps {
         let step = window.step(i);
         let _ = write!(s, "{step},{}", fmt_f(step as f64 * scenario.config.dt));
-        for src in [Some(y_ref), first.map(|x| x.y.as_slice()), last.map(|x| x.y.as_slice())] {
+        for src in [
+            Some(y_ref),
+            first.map(|x| x.y.as_slice()),
+            last.map(|x| x.y.as_slice()),
+        ] {
             for j in 0..p {
-                let v = src.and_then(|v| v.get(i * p + j)).copied().unwrap_or(f64::NAN);
+                let v = src
+                    .and_then(|v| v.get(i * p + j))
+                    .copied()
+                    .unwrap_or(f64::NAN);
                 let _ = write!(s, ",{}", fmt_f(v));
             }
         }
@@ -263,10 +278,9 @@ fn verdict(r: &RunResult, other: &[RunResult]) -> String {
             "Agrees: {} iterations; the error shrinks by ‖I − G_a G_n⁻¹‖ = |1 − m| each iteration.",
             r.iterations
         ),
-        ("lqr", "converged") if r.iterations < 10 => format!(
-            "Agrees: {} iterations.",
-            r.iterations
-        ),
+        ("lqr", "converged") if r.iterations < 10 => {
+            format!("Agrees: {} iterations.", r.iterations)
+        }
         ("lqr", _) => {
             let mut s = format!(
                 "Differs: {} iterations, not < 10. ",
@@ -310,19 +324,30 @@ fn verdict(r: &RunResult, other: &[RunResult]) -> String {
             )
         }
         ("pd", "converged") => {
-            let qp = other.iter().find(|o| o.kind == "qp" && o.status == "converged");
+            let qp = other
+                .iter()
+                .find(|o| o.kind == "qp" && o.status == "converged");
             format!(
                 "Not in Table 1 (the presentation's future work): {} iterations, {}model-free apart from the double-integrator structure of L(q), at O(N) per update.",
                 r.iterations,
                 qp.map(|q| format!("like ILC-QP's {} but ", q.iterations)).unwrap_or_default()
             )
         }
-        (_, st) => format!("{}: {} after {} iterations.", st.replace('_', " "), r.final_error, r.iterations),
+        (_, st) => format!(
+            "{}: {} after {} iterations.",
+            st.replace('_', " "),
+            r.final_error,
+            r.iterations
+        ),
     }
 }
 
 /// `report.md`.
-pub fn report_md(scenario: &Scenario, contraction: Option<&ContractionSummary>, runs: &[RunResult]) -> String {
+pub fn report_md(
+    scenario: &Scenario,
+    contraction: Option<&ContractionSummary>,
+    runs: &[RunResult],
+) -> String {
     let c = &scenario.config;
     let mut s = String::new();
     let _ = writeln!(s, "# {}: results\n", c.name);
@@ -368,9 +393,19 @@ pub fn report_md(scenario: &Scenario, contraction: Option<&ContractionSummary>, 
     }
     let _ = writeln!(s, "\n## Row by row\n");
     for r in runs {
-        let _ = writeln!(s, "- **{}** (`{}`): {}", label(r.kind), r.name, verdict(r, runs));
+        let _ = writeln!(
+            s,
+            "- **{}** (`{}`): {}",
+            label(r.kind),
+            r.name,
+            verdict(r, runs)
+        );
     }
-    let failed: Vec<&str> = runs.iter().filter(|r| !r.ok()).map(|r| r.name.as_str()).collect();
+    let failed: Vec<&str> = runs
+        .iter()
+        .filter(|r| !r.ok())
+        .map(|r| r.name.as_str())
+        .collect();
     if !failed.is_empty() {
         let _ = writeln!(
             s,

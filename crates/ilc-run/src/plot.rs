@@ -74,15 +74,22 @@ pub struct Panel {
 
 /// A short tick label: up to 4 significant digits, no trailing zeros, exponent when tiny.
 fn tick(v: f64) -> String {
-    if v == 0.0 || !v.is_finite() {
+    let a = v.abs();
+    if a < 1e-12 {
+        return "0".into();
+    }
+    if !v.is_finite() {
         return format!("{v}");
     }
-    let a = v.abs();
     if !(1e-3..1e5).contains(&a) {
         let s = format!("{v:.1e}");
         return s.replace(".0e", "e");
     }
-    let s = format!("{:.*}", (3 - a.log10().floor() as i32).clamp(0, 6) as usize, v);
+    let s = format!(
+        "{:.*}",
+        (3 - a.log10().floor() as i32).clamp(0, 6) as usize,
+        v
+    );
     if s.contains('.') {
         s.trim_end_matches('0').trim_end_matches('.').to_string()
     } else {
@@ -96,7 +103,12 @@ fn bounds(panel: &Panel) -> ((f64, f64), (f64, f64)) {
         .iter()
         .flat_map(|s| s.points.iter())
         .filter(|(x, y)| x.is_finite() && y.is_finite() && (!panel.log_y || *y > 0.0));
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
     for &(x, y) in pts {
         x0 = x0.min(x);
         x1 = x1.max(x);
@@ -112,7 +124,10 @@ fn bounds(panel: &Panel) -> ((f64, f64), (f64, f64)) {
     if panel.log_y {
         let (l0, l1) = (y0.log10(), y1.log10());
         let pad = ((l1 - l0) * 0.05).max(0.1);
-        return ((x0, x1.max(x0 + 1.0)), (10f64.powf(l0 - pad), 10f64.powf(l1 + pad)));
+        return (
+            (x0, x1.max(x0 + 1.0)),
+            (10f64.powf(l0 - pad), 10f64.powf(l1 + pad)),
+        );
     }
     if panel.equal {
         let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
@@ -198,7 +213,11 @@ where
     Ok(())
 }
 
-fn draw_all<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, cols: usize, panels: &[Panel]) -> Result<()>
+fn draw_all<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    cols: usize,
+    panels: &[Panel],
+) -> Result<()>
 where
     DB::ErrorType: 'static,
 {
@@ -227,9 +246,17 @@ pub fn save(dir: &Path, name: &str, cols: usize, panels: &[Panel]) -> Result<Vec
         let tmp = dir.join(format!(".{name}.tmp-{pid}.{ext}"));
         let path = dir.join(format!("{name}.{ext}"));
         let drawn = if ext == "svg" {
-            draw_all(SVGBackend::new(&tmp, size).into_drawing_area(), cols, panels)
+            draw_all(
+                SVGBackend::new(&tmp, size).into_drawing_area(),
+                cols,
+                panels,
+            )
         } else {
-            draw_all(BitMapBackend::new(&tmp, size).into_drawing_area(), cols, panels)
+            draw_all(
+                BitMapBackend::new(&tmp, size).into_drawing_area(),
+                cols,
+                panels,
+            )
         };
         if let Err(e) = drawn.and_then(|_| std::fs::rename(&tmp, &path).map_err(Into::into)) {
             std::fs::remove_file(&tmp).ok();
@@ -270,12 +297,18 @@ fn law_label(r: &RunResult) -> String {
 ///
 /// # Errors
 /// Drawing or I/O errors.
-pub fn scenario_figures(dir: &Path, scenario: &Scenario, runs: &[RunResult]) -> Result<Vec<PathBuf>> {
+pub fn scenario_figures(
+    dir: &Path,
+    scenario: &Scenario,
+    runs: &[RunResult],
+) -> Result<Vec<PathBuf>> {
     let mut files = Vec::new();
     let c = &scenario.config;
     let p = scenario.nominal_model.n_outputs();
     let window = scenario.reference.window();
-    let t: Vec<f64> = (0..window.n_steps).map(|i| window.step(i) as f64 * c.dt).collect();
+    let t: Vec<f64> = (0..window.n_steps)
+        .map(|i| window.step(i) as f64 * c.dt)
+        .collect();
     let y_ref = scenario.reference.lifted();
     let names: Vec<String> = if p == 2 {
         vec!["x".into(), "y".into()]
@@ -304,7 +337,15 @@ pub fn scenario_figures(dir: &Path, scenario: &Scenario, runs: &[RunResult]) -> 
         x_label: "t [s]".into(),
         y_label: "position".into(),
         series: (0..p)
-            .map(|j| series(&names[j], &t, &channel(y_ref, p, j), PALETTE[j % 8], Look::Line))
+            .map(|j| {
+                series(
+                    &names[j],
+                    &t,
+                    &channel(y_ref, p, j),
+                    PALETTE[j % 8],
+                    Look::Line,
+                )
+            })
             .collect(),
         ..Panel::default()
     });
@@ -313,7 +354,13 @@ pub fn scenario_figures(dir: &Path, scenario: &Scenario, runs: &[RunResult]) -> 
             title: "Reference: X-Y plane".into(),
             x_label: "x".into(),
             y_label: "y".into(),
-            series: vec![series("reference", &channel(y_ref, 2, 0), &channel(y_ref, 2, 1), PALETTE[0], Look::Line)],
+            series: vec![series(
+                "reference",
+                &channel(y_ref, 2, 0),
+                &channel(y_ref, 2, 1),
+                PALETTE[0],
+                Look::Line,
+            )],
             equal: true,
             ..Panel::default()
         });
@@ -323,7 +370,9 @@ pub fn scenario_figures(dir: &Path, scenario: &Scenario, runs: &[RunResult]) -> 
 
     // MPC tracking (Fig. 7) and XY trajectories.
     for r in runs.iter().filter(|r| r.ok()) {
-        let Some(last) = r.snapshots.last() else { continue };
+        let Some(last) = r.snapshots.last() else {
+            continue;
+        };
         if r.kind == "mpc" {
             let mut panels: Vec<Panel> = (0..p)
                 .map(|j| Panel {
@@ -332,7 +381,13 @@ pub fn scenario_figures(dir: &Path, scenario: &Scenario, runs: &[RunResult]) -> 
                     y_label: names[j].clone(),
                     series: vec![
                         series("reference", &t, &channel(y_ref, p, j), GREY, Look::Dashed),
-                        series("MPC on the actual plant", &t, &channel(&last.y, p, j), PALETTE[1], Look::Line),
+                        series(
+                            "MPC on the actual plant",
+                            &t,
+                            &channel(&last.y, p, j),
+                            PALETTE[1],
+                            Look::Line,
+                        ),
                     ],
                     ..Panel::default()
                 })
@@ -343,8 +398,20 @@ pub fn scenario_figures(dir: &Path, scenario: &Scenario, runs: &[RunResult]) -> 
                     x_label: "x".into(),
                     y_label: "y".into(),
                     series: vec![
-                        series("reference", &channel(y_ref, 2, 0), &channel(y_ref, 2, 1), GREY, Look::Dashed),
-                        series("MPC", &channel(&last.y, 2, 0), &channel(&last.y, 2, 1), PALETTE[1], Look::Line),
+                        series(
+                            "reference",
+                            &channel(y_ref, 2, 0),
+                            &channel(y_ref, 2, 1),
+                            GREY,
+                            Look::Dashed,
+                        ),
+                        series(
+                            "MPC",
+                            &channel(&last.y, 2, 0),
+                            &channel(&last.y, 2, 1),
+                            PALETTE[1],
+                            Look::Line,
+                        ),
                     ],
                     equal: true,
                     ..Panel::default()
@@ -355,7 +422,13 @@ pub fn scenario_figures(dir: &Path, scenario: &Scenario, runs: &[RunResult]) -> 
             continue;
         }
         if p == 2 {
-            let mut s = vec![series("reference", &channel(y_ref, 2, 0), &channel(y_ref, 2, 1), GREY, Look::Dashed)];
+            let mut s = vec![series(
+                "reference",
+                &channel(y_ref, 2, 0),
+                &channel(y_ref, 2, 1),
+                GREY,
+                Look::Dashed,
+            )];
             for (i, snap) in r.snapshots.iter().enumerate() {
                 s.push(series(
                     &format!("iteration {}", snap.iteration),
@@ -365,6 +438,14 @@ pub fn scenario_figures(dir: &Path, scenario: &Scenario, runs: &[RunResult]) -> 
                     Look::Line,
                 ));
             }
+            // Drawn last, so that it stays visible on top of a converged trajectory.
+            s.push(series(
+                "reference",
+                &channel(y_ref, 2, 0),
+                &channel(y_ref, 2, 1),
+                RGBColor(0, 0, 0),
+                Look::Dashed,
+            ));
             let panel = Panel {
                 title: format!("{}: X-Y trajectories", law_label(r)),
                 x_label: "x".into(),
@@ -379,7 +460,15 @@ pub fn scenario_figures(dir: &Path, scenario: &Scenario, runs: &[RunResult]) -> 
 
     // Convergence (Figs. 11, 12, 14) and all together.
     let learning: Vec<&RunResult> = runs.iter().filter(|r| r.ok() && r.kind != "mpc").collect();
-    let tol_line = |n: usize, tol: f64| series(&format!("tolerance {tol}"), &[0.0, n.max(1) as f64], &[tol, tol], GREY, Look::Dashed);
+    let tol_line = |n: usize, tol: f64| {
+        series(
+            &format!("tolerance {tol}"),
+            &[0.0, n.max(1) as f64],
+            &[tol, tol],
+            GREY,
+            Look::Dashed,
+        )
+    };
     for (i, r) in learning.iter().enumerate() {
         let k: Vec<f64> = (0..r.error_norms.len()).map(|k| k as f64).collect();
         let panel = Panel {
@@ -387,7 +476,17 @@ pub fn scenario_figures(dir: &Path, scenario: &Scenario, runs: &[RunResult]) -> 
             x_label: "iteration".into(),
             y_label: "‖e‖₂".into(),
             series: vec![
-                series("‖e‖₂", &k, &r.error_norms, PALETTE[i % 8], if r.error_norms.len() <= 30 { Look::LinePoints } else { Look::Line }),
+                series(
+                    "‖e‖₂",
+                    &k,
+                    &r.error_norms,
+                    PALETTE[i % 8],
+                    if r.error_norms.len() <= 30 {
+                        Look::LinePoints
+                    } else {
+                        Look::Line
+                    },
+                ),
                 tol_line(r.error_norms.len().saturating_sub(1), r.tolerance),
             ],
             log_y: true,
@@ -396,17 +495,33 @@ pub fn scenario_figures(dir: &Path, scenario: &Scenario, runs: &[RunResult]) -> 
         files.extend(save(dir, &format!("convergence_{}", r.name), 1, &[panel])?);
     }
     if !learning.is_empty() {
-        let longest = learning.iter().map(|r| r.error_norms.len()).max().unwrap_or(1);
+        let longest = learning
+            .iter()
+            .map(|r| r.error_norms.len())
+            .max()
+            .unwrap_or(1);
         let mut s: Vec<Series> = learning
             .iter()
             .enumerate()
             .map(|(i, r)| {
                 let k: Vec<f64> = (0..r.error_norms.len()).map(|k| k as f64).collect();
-                series(&law_label(r), &k, &r.error_norms, PALETTE[i % 8], Look::Line)
+                series(
+                    &law_label(r),
+                    &k,
+                    &r.error_norms,
+                    PALETTE[i % 8],
+                    Look::Line,
+                )
             })
             .collect();
         if let Some(m) = runs.iter().find(|r| r.kind == "mpc" && r.ok()) {
-            s.push(series(&format!("{} (no learning)", law_label(m)), &[0.0, (longest - 1) as f64], &[m.final_error, m.final_error], PALETTE[7], Look::Dashed));
+            s.push(series(
+                &format!("{} (no learning)", law_label(m)),
+                &[0.0, (longest - 1) as f64],
+                &[m.final_error, m.final_error],
+                PALETTE[7],
+                Look::Dashed,
+            ));
         }
         s.push(tol_line(longest - 1, learning[0].tolerance));
         let panel = Panel {
@@ -442,7 +557,12 @@ pub fn sweep_figure(dir: &Path, keys: &[String], rows: &[SweepRow]) -> Result<Ve
             points: rows
                 .iter()
                 .filter(|r| &r.run == name && r.status == "converged")
-                .map(|r| (r.values.first().copied().unwrap_or(f64::NAN), r.iterations.max(1) as f64))
+                .map(|r| {
+                    (
+                        r.values.first().copied().unwrap_or(f64::NAN),
+                        r.iterations.max(1) as f64,
+                    )
+                })
                 .collect(),
             color: PALETTE[i % 8],
             look: Look::LinePoints,
@@ -456,10 +576,19 @@ pub fn sweep_figure(dir: &Path, keys: &[String], rows: &[SweepRow]) -> Result<Ve
             seen.push(r.point);
             fresh
         })
-        .map(|r| (r.values.first().copied().unwrap_or(f64::NAN), r.contraction_norm))
+        .map(|r| {
+            (
+                r.values.first().copied().unwrap_or(f64::NAN),
+                r.contraction_norm,
+            )
+        })
         .collect();
     let xs: Vec<f64> = contraction.iter().map(|p| p.0).collect();
-    let (lo, hi) = xs.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
+    let (lo, hi) = xs
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+            (a.min(x), b.max(x))
+        });
     let panels = [
         Panel {
             title: format!("Iterations to tolerance vs {key}"),

@@ -73,10 +73,8 @@ pub fn discrete_model(spec: &PlantSpec, dt: f64) -> Result<StateSpace> {
             d,
             discretization,
         } => match discretization {
-            Some(method) => {
-                StateSpace::from_rows(a, b, c, d.as_deref(), TimeDomain::Continuous)?
-                    .discretize(dt, *method)?
-            }
+            Some(method) => StateSpace::from_rows(a, b, c, d.as_deref(), TimeDomain::Continuous)?
+                .discretize(dt, *method)?,
             None => StateSpace::from_rows(a, b, c, d.as_deref(), TimeDomain::Discrete { dt })?,
         },
     })
@@ -99,8 +97,7 @@ impl Scenario {
     /// With context naming the config key at fault (`plant.nominal`, `reference`,
     /// `initial_input`).
     pub fn build(config: Config) -> Result<Self> {
-        let nominal_model =
-            discrete_model(&config.nominal, config.dt).context("plant.nominal")?;
+        let nominal_model = discrete_model(&config.nominal, config.dt).context("plant.nominal")?;
         let actual_model = discrete_model(&config.actual, config.dt).context("plant.actual")?;
         let x0 = config
             .initial_state

@@ -146,11 +146,15 @@ impl Source {
         for seg in &path.0 {
             let (span, next) = match (seg, node) {
                 (Segment::Key(k), Node::Table(t)) => match t.get_key_value(k) {
-                    Some((key, item)) => (key.span().or_else(|| item.span()), Node::from_item(item)),
+                    Some((key, item)) => {
+                        (key.span().or_else(|| item.span()), Node::from_item(item))
+                    }
                     None => break,
                 },
                 (Segment::Key(k), Node::Inline(t)) => match t.get_key_value(k) {
-                    Some((key, item)) => (key.span().or_else(|| item.span()), Node::from_item(item)),
+                    Some((key, item)) => {
+                        (key.span().or_else(|| item.span()), Node::from_item(item))
+                    }
                     None => break,
                 },
                 (Segment::Index(i), Node::Tables(ts)) => match ts.get(*i) {

@@ -47,10 +47,7 @@ pub fn number_value(v: f64) -> toml::Value {
 /// A message when the path does not lead to a table.
 pub fn set_key(tree: &mut toml::Table, key: &str, value: toml::Value) -> Result<(), String> {
     let path = parse_path(key, tree)?;
-    let (last, parents) = path
-        .0
-        .split_last()
-        .ok_or_else(|| "empty key".to_string())?;
+    let (last, parents) = path.0.split_last().ok_or_else(|| "empty key".to_string())?;
     let mut root = toml::Value::Table(std::mem::take(tree));
     let result = set_in(&mut root, parents, last, value, key);
     if let toml::Value::Table(t) = root {
@@ -109,9 +106,8 @@ fn parse_path(key: &str, tree: &toml::Table) -> Result<KeyPath, String> {
                 .get(table)
                 .and_then(|v| v.as_array())
                 .and_then(|a| {
-                    a.iter().position(|r| {
-                        r.get("name").and_then(|n| n.as_str()) == Some(inner)
-                    })
+                    a.iter()
+                        .position(|r| r.get("name").and_then(|n| n.as_str()) == Some(inner))
                 })
                 .ok_or_else(|| format!("no `[[{table}]]` named {inner:?}"))?;
             text = format!("{table}[{idx}]{}", &text[close + 1..]);
@@ -186,8 +182,12 @@ fn parse_shard(text: &str) -> Result<(usize, usize), String> {
         .split_once('/')
         .ok_or_else(|| format!("--shard {text}: expected I/N"))?;
     let (i, n): (usize, usize) = (
-        i.trim().parse().map_err(|_| format!("--shard {text}: bad I"))?,
-        n.trim().parse().map_err(|_| format!("--shard {text}: bad N"))?,
+        i.trim()
+            .parse()
+            .map_err(|_| format!("--shard {text}: bad I"))?,
+        n.trim()
+            .parse()
+            .map_err(|_| format!("--shard {text}: bad N"))?,
     );
     if n == 0 || i >= n {
         return Err(format!("--shard {text}: need 0 ≤ I < N"));
@@ -235,9 +235,15 @@ pub fn rows_csv(keys: &[String], rows: &[SweepRow]) -> Result<Vec<u8>> {
     let mut header = vec!["point".to_string()];
     header.extend(keys.iter().cloned());
     header.extend(
-        ["run", "status", "iterations", "final_error", "contraction_norm"]
-            .iter()
-            .map(|s| s.to_string()),
+        [
+            "run",
+            "status",
+            "iterations",
+            "final_error",
+            "contraction_norm",
+        ]
+        .iter()
+        .map(|s| s.to_string()),
     );
     w.write_record(&header)?;
     for r in rows {
@@ -258,7 +264,8 @@ pub fn rows_csv(keys: &[String], rows: &[SweepRow]) -> Result<Vec<u8>> {
 /// # Errors
 /// Malformed files.
 pub fn read_rows(path: &Path) -> Result<(Vec<String>, Vec<SweepRow>)> {
-    let mut r = csv::Reader::from_path(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut r =
+        csv::Reader::from_path(path).with_context(|| format!("reading {}", path.display()))?;
     let header: Vec<String> = r.headers()?.iter().map(str::to_string).collect();
     let nk = header.len().checked_sub(6).context("too few columns")?;
     let keys = header[1..1 + nk].to_vec();
@@ -301,7 +308,10 @@ fn rows_json(keys: &[String], rows: &[SweepRow]) -> Result<Vec<u8>> {
             m.insert("run".into(), r.run.clone().into());
             m.insert("status".into(), r.status.clone().into());
             m.insert("iterations".into(), r.iterations.into());
-            m.insert("final_error".into(), serde_json::json!(finite_or_null(r.final_error)));
+            m.insert(
+                "final_error".into(),
+                serde_json::json!(finite_or_null(r.final_error)),
+            );
             m.insert(
                 "contraction_norm".into(),
                 serde_json::json!(finite_or_null(r.contraction_norm)),
@@ -328,7 +338,11 @@ fn table(keys: &[String], rows: &[SweepRow]) -> String {
     for r in rows {
         out.push([
             r.point.to_string(),
-            r.values.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(", "),
+            r.values
+                .iter()
+                .map(|v| v.to_string())
+                .collect::<Vec<_>>()
+                .join(", "),
             r.run.clone(),
             r.status.clone(),
             r.iterations.to_string(),
@@ -386,18 +400,16 @@ pub fn cmd_sweep(
         ))
         .into());
     }
-    let shard = shard
-        .map(parse_shard)
-        .transpose()
-        .map_err(InputError)?;
+    let shard = shard.map(parse_shard).transpose().map_err(InputError)?;
     let points = grid(&axes);
     // Validate every point before running anything (exit 2, nothing written).
     for (i, values) in points.iter().enumerate() {
         let mut tree = loaded.tree.clone();
         tree.remove("sweep");
         for (axis, v) in axes.iter().zip(values) {
-            set_key(&mut tree, &axis.key, number_value(*v))
-                .map_err(|m| InputError(format!("{}: sweep `{}`: {m}", path.display(), axis.key)))?;
+            set_key(&mut tree, &axis.key, number_value(*v)).map_err(|m| {
+                InputError(format!("{}: sweep `{}`: {m}", path.display(), axis.key))
+            })?;
         }
         config::from_tree(&tree, &loaded.source)
             .map_err(|e| InputError(format!("sweep point {i} ({values:?}): {e}")))?;
@@ -460,11 +472,14 @@ pub fn cmd_sweep(
 /// [`InputError`] for missing or inconsistent shards.
 pub fn cmd_merge(dir: &Path, no_plots: bool) -> Result<i32> {
     let mut shards = Vec::new();
-    let entries = std::fs::read_dir(dir)
-        .map_err(|e| InputError(format!("{}: {e}", dir.display())))?;
+    let entries =
+        std::fs::read_dir(dir).map_err(|e| InputError(format!("{}: {e}", dir.display())))?;
     for entry in entries.flatten() {
         let name = entry.file_name().to_string_lossy().into_owned();
-        if let Some(rest) = name.strip_prefix("shard-").and_then(|r| r.strip_suffix(".csv")) {
+        if let Some(rest) = name
+            .strip_prefix("shard-")
+            .and_then(|r| r.strip_suffix(".csv"))
+        {
             if let Some((k, n)) = rest.split_once("-of-") {
                 if let (Ok(k), Ok(n)) = (k.parse::<usize>(), n.parse::<usize>()) {
                     shards.push((k, n, entry.path()));
@@ -483,7 +498,10 @@ pub fn cmd_merge(dir: &Path, no_plots: bool) -> Result<i32> {
         return Err(InputError(format!(
             "{}: need shards 0..{n} of {n} exactly once, found {:?}",
             dir.display(),
-            shards.iter().map(|s| format!("{}/{}", s.0, s.1)).collect::<Vec<_>>()
+            shards
+                .iter()
+                .map(|s| format!("{}/{}", s.0, s.1))
+                .collect::<Vec<_>>()
         ))
         .into());
     }
@@ -492,7 +510,9 @@ pub fn cmd_merge(dir: &Path, no_plots: bool) -> Result<i32> {
     for (_, _, p) in &shards {
         let (k, mut r) = read_rows(p).map_err(|e| InputError(format!("{e:#}")))?;
         if keys.as_ref().is_some_and(|old| old != &k) {
-            return Err(InputError(format!("{}: swept keys differ between shards", p.display())).into());
+            return Err(
+                InputError(format!("{}: swept keys differ between shards", p.display())).into(),
+            );
         }
         keys = Some(k);
         rows.append(&mut r);
@@ -501,7 +521,12 @@ pub fn cmd_merge(dir: &Path, no_plots: bool) -> Result<i32> {
     rows.sort_by_key(|r| r.point);
     let keys = keys.unwrap_or_default();
     write_sweep(dir, &keys, &rows, no_plots)?;
-    println!("merged {} shards, {} rows into {}", n, rows.len(), dir.join("sweep.csv").display());
+    println!(
+        "merged {} shards, {} rows into {}",
+        n,
+        rows.len(),
+        dir.join("sweep.csv").display()
+    );
     Ok(0)
 }
 
@@ -524,12 +549,21 @@ mod tests {
 
     #[test]
     fn values_and_grid() {
-        assert_eq!(parse_values("1,2,3").unwrap_or_default(), vec![1.0, 2.0, 3.0]);
+        assert_eq!(
+            parse_values("1,2,3").unwrap_or_default(),
+            vec![1.0, 2.0, 3.0]
+        );
         assert_eq!(parse_values("0.2:2.2:0.1").unwrap_or_default().len(), 21);
         assert!(parse_values("1:2").is_err());
         let axes = vec![
-            SweepAxis { key: "a".into(), values: vec![1.0, 2.0] },
-            SweepAxis { key: "b".into(), values: vec![3.0, 4.0, 5.0] },
+            SweepAxis {
+                key: "a".into(),
+                values: vec![1.0, 2.0],
+            },
+            SweepAxis {
+                key: "b".into(),
+                values: vec![3.0, 4.0, 5.0],
+            },
         ];
         let g = grid(&axes);
         assert_eq!(g.len(), 6);

@@ -58,12 +58,16 @@ fn history(run: &Value) -> Vec<f64> {
 fn seed_reproduces_the_spec_figures_with_plots() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let out = tmp.path().join("seed");
-    let o = ilc(&["run", "configs/seed.toml", "--out", out.to_str().unwrap_or("")]);
+    let o = ilc(&[
+        "run",
+        "configs/seed.toml",
+        "--out",
+        out.to_str().unwrap_or(""),
+    ]);
     assert_eq!(o.status.code(), Some(0), "{}", text(&o));
-    let summary: Value = serde_json::from_slice(
-        &std::fs::read(out.join("summary.json")).expect("summary.json"),
-    )
-    .expect("valid JSON");
+    let summary: Value =
+        serde_json::from_slice(&std::fs::read(out.join("summary.json")).expect("summary.json"))
+            .expect("valid JSON");
 
     let dc = &summary["initial_input"];
     close(num(&dc["objective"]), 50.479, 1e-3, "DC objective");
@@ -71,8 +75,18 @@ fn seed_reproduces_the_spec_figures_with_plots() {
     assert!(num(&dc["waypoint_error"]) < 1e-9, "waypoints met");
     close(num(&dc["error_nominal"]), 1.9969, 1e-3, "‖e(u0)‖ nominal");
     close(num(&dc["error_actual"]), 4.6250, 1e-3, "‖e(u0)‖ actual");
-    close(num(&summary["contraction"]["norm"]), 0.2, 1e-6, "contraction norm");
-    close(num(&summary["contraction"]["spectral_radius"]), 0.2, 1e-6, "spectral radius");
+    close(
+        num(&summary["contraction"]["norm"]),
+        0.2,
+        1e-6,
+        "contraction norm",
+    );
+    close(
+        num(&summary["contraction"]["spectral_radius"]),
+        0.2,
+        1e-6,
+        "spectral radius",
+    );
 
     let mpc = run_named(&summary, "mpc");
     assert_eq!(mpc["status"], "no_learning");
@@ -80,12 +94,20 @@ fn seed_reproduces_the_spec_figures_with_plots() {
     for e in history(mpc) {
         close(e, 1.2426, 1e-3, "MPC ‖e‖₂ every trial");
     }
-    close(num(&mpc["max_abs_error"]), 0.1394, 1e-3, "MPC max abs error");
+    close(
+        num(&mpc["max_abs_error"]),
+        0.1394,
+        1e-3,
+        "MPC max abs error",
+    );
 
     let qp = run_named(&summary, "ilc-qp");
     assert_eq!(qp["status"], "converged");
     assert_eq!(qp["iterations"], 4);
-    for (got, want) in history(qp).iter().zip([4.6250, 0.92499, 0.18500, 0.037000, 0.0074]) {
+    for (got, want) in history(qp)
+        .iter()
+        .zip([4.6250, 0.92499, 0.18500, 0.037000, 0.0074])
+    {
         rel(*got, want, 1e-3, "QP history");
     }
     assert_eq!(history(qp).len(), 5);
@@ -98,7 +120,10 @@ fn seed_reproduces_the_spec_figures_with_plots() {
     }
     let it = lqr["iterations"].as_u64().unwrap_or(0);
     assert!((99..=101).contains(&it), "LQR iterations {it}");
-    assert!(num(&lqr["lqr_modes"]["slowest_factor"]) > 0.999, "a slow LQR mode");
+    assert!(
+        num(&lqr["lqr_modes"]["slowest_factor"]) > 0.999,
+        "a slow LQR mode"
+    );
 
     let mf = run_named(&summary, "ilc-mf");
     assert_eq!(mf["status"], "max_iterations");
@@ -111,7 +136,10 @@ fn seed_reproduces_the_spec_figures_with_plots() {
     let pd = run_named(&summary, "ilc-pd");
     assert_eq!(pd["status"], "converged");
     assert_eq!(pd["iterations"], 4);
-    for (got, want) in history(pd).iter().zip([4.6250, 0.92787, 0.18639, 0.037870, 0.00901]) {
+    for (got, want) in history(pd)
+        .iter()
+        .zip([4.6250, 0.92787, 0.18639, 0.037870, 0.00901])
+    {
         rel(*got, want, 1e-3, "PD history");
     }
 
@@ -148,7 +176,9 @@ fn seed_reproduces_the_spec_figures_with_plots() {
     assert!(npy.starts_with(b"\x93NUMPY"));
     assert!(
         std::fs::read_dir(&out)
-            .map(|d| d.flatten().all(|e| !e.file_name().to_string_lossy().contains(".tmp-")))
+            .map(|d| d
+                .flatten()
+                .all(|e| !e.file_name().to_string_lossy().contains(".tmp-")))
             .unwrap_or(false),
         "no temporary files left"
     );
@@ -167,7 +197,11 @@ fn every_config_checks_and_runs() {
     assert!(configs.len() >= 4, "{configs:?}");
     let tmp = tempfile::tempdir().expect("tempdir");
     for c in &configs {
-        let rel = c.strip_prefix(workspace()).unwrap_or(c).to_string_lossy().into_owned();
+        let rel = c
+            .strip_prefix(workspace())
+            .unwrap_or(c)
+            .to_string_lossy()
+            .into_owned();
         let o = ilc(&["check", &rel]);
         assert_eq!(o.status.code(), Some(0), "check {rel}: {}", text(&o));
         let out = tmp.path().join(c.file_stem().unwrap_or_default());
@@ -185,8 +219,14 @@ fn every_config_checks_and_runs() {
         let summary: Value =
             serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap_or_default())
                 .unwrap_or(Value::Null);
-        assert!(summary["runs"].as_array().is_some_and(|r| !r.is_empty()), "{rel}");
-        assert!(summary["failed_runs"].as_array().is_some_and(Vec::is_empty), "{rel}: {summary}");
+        assert!(
+            summary["runs"].as_array().is_some_and(|r| !r.is_empty()),
+            "{rel}"
+        );
+        assert!(
+            summary["failed_runs"].as_array().is_some_and(Vec::is_empty),
+            "{rel}: {summary}"
+        );
     }
 }
 
@@ -194,10 +234,17 @@ fn every_config_checks_and_runs() {
 fn lqr_fast_converges_in_under_ten_iterations() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let out = tmp.path().join("lqr");
-    let o = ilc(&["run", "configs/lqr-fast.toml", "--out", out.to_str().unwrap_or(""), "--no-plots"]);
+    let o = ilc(&[
+        "run",
+        "configs/lqr-fast.toml",
+        "--out",
+        out.to_str().unwrap_or(""),
+        "--no-plots",
+    ]);
     assert_eq!(o.status.code(), Some(0), "{}", text(&o));
-    let s: Value = serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap_or_default())
-        .unwrap_or(Value::Null);
+    let s: Value =
+        serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap_or_default())
+            .unwrap_or(Value::Null);
     let fast = run_named(&s, "ilc-lqr-fast");
     assert_eq!(fast["status"], "converged");
     assert!(fast["iterations"].as_u64().unwrap_or(99) < 10, "{fast}");
@@ -222,11 +269,16 @@ fn mismatch_sweep_matches_the_spec_and_shards_merge() {
         lines.next(),
         Some("point,plant.actual.velocity_gain,run,status,iterations,final_error,contraction_norm")
     );
-    let rows: Vec<Vec<String>> = lines.map(|l| l.split(',').map(str::to_string).collect()).collect();
+    let rows: Vec<Vec<String>> = lines
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect();
     assert_eq!(rows.len(), 10, "5 points × 2 runs");
     let qp: Vec<&Vec<String>> = rows.iter().filter(|r| r[2] == "ilc-qp").collect();
     let iters: Vec<&str> = qp.iter().map(|r| r[4].as_str()).collect();
-    assert_eq!(&iters[..4], &["4", "1", "4", "70"]);
+    // The spec says "70 at 1.9"; with its own definition (updates until ‖e‖₂ ≤ 0.01) it is 71:
+    // ‖e₀‖₂ = 17.5517 at m = 1.9 and the error shrinks by exactly |1 − m| = 0.9 per iteration,
+    // so ‖e₇₀‖₂ = 17.5517 · 0.9⁷⁰ = 0.010998 > 0.01 and ‖e₇₁‖₂ = 0.009898.
+    assert_eq!(&iters[..4], &["4", "1", "4", "71"]);
     assert_ne!(qp[4][3], "converged", "no convergence at m = 2");
     for (r, m) in qp.iter().zip([0.8, 1.0, 1.2, 1.9, 2.0]) {
         let c: f64 = r[6].parse().unwrap_or(f64::NAN);
@@ -268,7 +320,12 @@ fn rejects(text: &str, needle: &str, key: &str) {
     let cfg = tmp.path().join("bad.toml");
     std::fs::write(&cfg, text).expect("write config");
     let out = tmp.path().join("out");
-    let o = ilc(&["run", cfg.to_str().unwrap_or(""), "--out", out.to_str().unwrap_or("")]);
+    let o = ilc(&[
+        "run",
+        cfg.to_str().unwrap_or(""),
+        "--out",
+        out.to_str().unwrap_or(""),
+    ]);
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
     assert_eq!(o.status.code(), Some(2), "{}", text_of(&o));
     let line = text
@@ -291,9 +348,17 @@ fn text_of(o: &Output) -> String {
 #[test]
 fn invalid_input_exits_2_with_location_and_key() {
     // syntax error
-    rejects(&SEED.replace("dt = 0.05", "dt = = 0.05"), "dt = =", "time.dt");
+    rejects(
+        &SEED.replace("dt = 0.05", "dt = = 0.05"),
+        "dt = =",
+        "time.dt",
+    );
     // unknown key, top level
-    rejects(&SEED.replace("name = \"seed\"", "name = \"seed\"\nnmae = \"x\""), "nmae", "nmae");
+    rejects(
+        &SEED.replace("name = \"seed\"", "name = \"seed\"\nnmae = \"x\""),
+        "nmae",
+        "nmae",
+    );
     // unknown key inside a run
     rejects(
         &SEED.replace("fallback_step = 0.01", "fallback_step = 0.01\nstpe = 2"),
@@ -301,16 +366,36 @@ fn invalid_input_exits_2_with_location_and_key() {
         "run[3].stpe",
     );
     // wrong type
-    rejects(&SEED.replace("steps = 200", "steps = \"200\""), "steps = \"200\"", "time.steps");
+    rejects(
+        &SEED.replace("steps = 200", "steps = \"200\""),
+        "steps = \"200\"",
+        "time.steps",
+    );
     // missing key
     rejects(&SEED.replace("dt = 0.05\n", ""), "[time]", "time.dt");
     // dt ≤ 0
-    rejects(&SEED.replace("dt = 0.05", "dt = -0.05"), "dt = -0.05", "time.dt");
-    rejects(&SEED.replace("dt = 0.05", "dt = 0.0"), "dt = 0.0", "time.dt");
+    rejects(
+        &SEED.replace("dt = 0.05", "dt = -0.05"),
+        "dt = -0.05",
+        "time.dt",
+    );
+    rejects(
+        &SEED.replace("dt = 0.05", "dt = 0.0"),
+        "dt = 0.0",
+        "time.dt",
+    );
     // steps = 0
-    rejects(&SEED.replace("steps = 200", "steps = 0"), "steps = 0", "time.steps");
+    rejects(
+        &SEED.replace("steps = 200", "steps = 0"),
+        "steps = 0",
+        "time.steps",
+    );
     // waypoint step out of range
-    rejects(&SEED.replace("step = 150", "step = 250"), "step = 250", "initial_input.waypoints[2].step");
+    rejects(
+        &SEED.replace("step = 150", "step = 250"),
+        "step = 250",
+        "initial_input.waypoints[2].step",
+    );
     // negative weight (the LQR run's q)
     rejects(
         &SEED.replace("kind = \"lqr\"\nq = 10.0", "kind = \"lqr\"\nq = -1.0"),
@@ -318,10 +403,17 @@ fn invalid_input_exits_2_with_location_and_key() {
         "run[2].q",
     );
     // unknown kind
-    rejects(&SEED.replace("kind = \"lqr\"", "kind = \"lqrr\""), "\"lqrr\"", "run[2].kind");
+    rejects(
+        &SEED.replace("kind = \"lqr\"", "kind = \"lqrr\""),
+        "\"lqrr\"",
+        "run[2].kind",
+    );
     // a key of another kind
     rejects(
-        &SEED.replace("name = \"ilc-qp\"\nkind = \"qp\"", "name = \"ilc-qp\"\nkind = \"qp\"\nhorizon = 3"),
+        &SEED.replace(
+            "name = \"ilc-qp\"\nkind = \"qp\"",
+            "name = \"ilc-qp\"\nkind = \"qp\"\nhorizon = 3",
+        ),
         "horizon = 3",
         "run[1].horizon",
     );
@@ -330,7 +422,8 @@ fn invalid_input_exits_2_with_location_and_key() {
 #[test]
 fn csv_reference_errors_name_file_row_and_column() {
     let tmp = tempfile::tempdir().expect("tempdir");
-    let general = std::fs::read_to_string(workspace().join("configs/general-plant.toml")).unwrap_or_default();
+    let general =
+        std::fs::read_to_string(workspace().join("configs/general-plant.toml")).unwrap_or_default();
     let cfg = tmp.path().join("csv.toml");
     std::fs::write(&cfg, general.replace("data/figure8.csv", "ref.csv")).expect("write");
     let mut rows = String::from("x,y\n");
@@ -341,12 +434,18 @@ fn csv_reference_errors_name_file_row_and_column() {
     let o = ilc(&["check", cfg.to_str().unwrap_or("")]);
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
-    assert!(err.contains("ref.csv: row 9, column 2 (`y`): not a number"), "{err}");
+    assert!(
+        err.contains("ref.csv: row 9, column 2 (`y`): not a number"),
+        "{err}"
+    );
     assert!(err.contains("reference.path"), "{err}");
 
     std::fs::write(tmp.path().join("ref.csv"), rows.replace("abc", "")).expect("write");
     let o = ilc(&["check", cfg.to_str().unwrap_or("")]);
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
-    assert!(err.contains("row 9, column 2 (`y`): missing value"), "{err}");
+    assert!(
+        err.contains("row 9, column 2 (`y`): missing value"),
+        "{err}"
+    );
 }
