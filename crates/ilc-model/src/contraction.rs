@@ -64,12 +64,16 @@ pub fn contraction(
         .map_err(|_| ModelError::NoConvergence("SVD of G_nominal"))?;
     let sigma_max = sv.first().copied().unwrap_or(0.0);
     let sigma_min = sv.last().copied().unwrap_or(0.0);
-    if !(sigma_min > f64::EPSILON * n as f64 * sigma_max) {
+    // σ_min must exceed n·eps·σ_max (a NaN or an empty matrix fails the comparison too).
+    let threshold = f64::EPSILON * n as f64 * sigma_max;
+    if sigma_min.partial_cmp(&threshold) != Some(std::cmp::Ordering::Greater) {
         return Err(ModelError::Singular {
             ratio: sigma_min / sigma_max,
         });
     }
-    let mt = g_nominal.partial_piv_lu().solve_transpose(g_actual.transpose());
+    let mt = g_nominal
+        .partial_piv_lu()
+        .solve_transpose(g_actual.transpose());
     let m = Mat::from_fn(n, n, |i, j| f64::from(u8::from(i == j)) - mt[(j, i)]);
     let norm = m
         .singular_values()

@@ -79,10 +79,12 @@ impl StateSpace {
 }
 
 // Higham (2005), "The scaling and squaring method for the matrix exponential revisited",
-// Table 2.3 (θ_m for double precision) and the Padé coefficients b_j of r_m.
+// Table 2.3 (θ_m for double precision) and the Padé coefficients b_j of r_m,
+// b_j = (2m − j)! m! / ((2m)! j! (m − j)!), scaled so that b_m = 1 (the integers
+// (2m − j)! / (j! (m − j)!) divided by the last one).
 const THETA: [(usize, f64); 4] = [
     (3, 1.495_585_217_958_292e-2),
-    (5, 2.539_398_330_063_230e-1),
+    (5, 2.539_398_330_063_23e-1),
     (7, 9.504_178_996_162_932e-1),
     (9, 2.097_847_961_257_068e0),
 ];
@@ -104,10 +106,10 @@ const B9: [f64; 10] = [
     8_821_612_800.0,
     2_075_673_600.0,
     302_702_400.0,
-    23_063_040.0,
-    1_235_520.0,
-    45_360.0,
-    1_120.0,
+    30_270_240.0,
+    2_162_160.0,
+    110_880.0,
+    3_960.0,
     90.0,
     1.0,
 ];
@@ -167,7 +169,10 @@ pub fn expm(a: MatRef<'_, f64>) -> Result<Mat<f64>, ModelError> {
             // Even powers A^0, A^2, …, A^{m−1}; U = A Σ b_{2k+1} A^{2k}, V = Σ b_{2k} A^{2k}.
             let mut powers = vec![ident.clone(), a2.clone()];
             while powers.len() < m.div_ceil(2) {
-                let next = powers.last().map(|p| p * &a2).unwrap_or_else(|| ident.clone());
+                let next = powers
+                    .last()
+                    .map(|p| p * &a2)
+                    .unwrap_or_else(|| ident.clone());
                 powers.push(next);
             }
             let odd: Vec<(f64, &Mat<f64>)> = powers
@@ -198,17 +203,9 @@ pub fn expm(a: MatRef<'_, f64>) -> Result<Mat<f64>, ModelError> {
     let b = &B13;
     let inner_u = lin_comb(&[(b[13], &a6), (b[11], &a4), (b[9], &a2)], n);
     let u = &a1
-        * (&a6 * inner_u
-            + lin_comb(
-                &[(b[7], &a6), (b[5], &a4), (b[3], &a2), (b[1], &ident)],
-                n,
-            ));
+        * (&a6 * inner_u + lin_comb(&[(b[7], &a6), (b[5], &a4), (b[3], &a2), (b[1], &ident)], n));
     let inner_v = lin_comb(&[(b[12], &a6), (b[10], &a4), (b[8], &a2)], n);
-    let v = &a6 * inner_v
-        + lin_comb(
-            &[(b[6], &a6), (b[4], &a4), (b[2], &a2), (b[0], &ident)],
-            n,
-        );
+    let v = &a6 * inner_v + lin_comb(&[(b[6], &a6), (b[4], &a4), (b[2], &a2), (b[0], &ident)], n);
     pade_solve(&u, &v, s)
 }
 

@@ -169,10 +169,27 @@ impl DenseLifted {
     /// Wraps a given dense matrix (no free response), e.g. a matrix measured on a machine.
     ///
     /// # Errors
-    /// [`ModelError::NonFinite`] for non-finite entries.
+    /// [`ModelError::NonFinite`] for non-finite entries, [`ModelError::InvalidParameter`] for
+    /// an empty window, [`ModelError::Dimension`] when the number of rows or columns is not a
+    /// multiple of the window length N (G must consist of N×N blocks of size p×m).
     pub fn from_matrix(g: Mat<f64>, window: OutputWindow) -> Result<Self, ModelError> {
+        let n = window.n_steps;
+        if n == 0 {
+            return Err(ModelError::InvalidParameter {
+                what: "number of steps",
+                expected: "at least 1",
+                value: 0.0,
+            });
+        }
+        if g.nrows() % n != 0 || g.ncols() % n != 0 {
+            return Err(ModelError::Dimension {
+                what: "G",
+                rows: g.nrows(),
+                cols: g.ncols(),
+                expected: format!("(N·p)×(N·m) with N = {n}"),
+            });
+        }
         check::finite_mat("G", g.as_ref())?;
-        let n = window.n_steps.max(1);
         let block = (g.nrows() / n, g.ncols() / n);
         Ok(Self {
             d: vec![0.0; g.nrows()],
@@ -238,33 +255,68 @@ fn row_major(m: MatRef<'_, f64>) -> Vec<f64> {
         .collect()
 }
 
+/// Σ a_i x_i, accumulated left to right from −0.0 (the neutral element of `Iterator::sum`).
+#[inline(always)]
+fn dot(a: &[f64], x: &[f64]) -> f64 {
+    let mut acc = -0.0;
+    for (ai, xi) in a.iter().zip(x) {
+        acc += ai * xi;
+    }
+    acc
+}
+
+/// `acc + Σ a_i x_i`, accumulated left to right.
+#[inline(always)]
+fn dot_onto(mut acc: f64, a: &[f64], x: &[f64]) -> f64 {
+    for (ai, xi) in a.iter().zip(x) {
+        acc += ai * xi;
+    }
+    acc
+}
+
 /// out = M x for a row-major `rows`×`cols` matrix.
 #[inline]
 fn gemv(m: &[f64], cols: usize, x: &[f64], out: &mut [f64]) {
+    if cols == 0 {
+        // A p×0 matrix (a static gain has no state): M x = 0.
+        out.fill(0.0);
+        return;
+    }
     for (row, o) in m.chunks_exact(cols).zip(out.iter_mut()) {
-        *o = row.iter().zip(x).map(|(a, b)| a * b).sum();
+        *o = dot(row, x);
     }
 }
 
-/// out += Mᵀ x for a row-major `rows`×`cols` matrix.
-#[inline]
-fn gemv_t_add(m: &[f64], cols: usize, x: &[f64], out: &mut [f64]) {
-    for (row, xi) in m.chunks_exact(cols).zip(x) {
-        for (o, a) in out.iter_mut().zip(row) {
-            *o += a * xi;
-        }
-    }
+/// A row-major `N`×`N` matrix as a stack array, so the fixed-size kernels keep it in registers.
+#[inline(always)]
+fn fixed_square<const N: usize>(m: &[f64]) -> [[f64; N]; N] {
+    std::array::from_fn(|i| std::array::from_fn(|j| m[i * N + j]))
 }
 
 /// The lifted plant without the N² matrix: G u by forward simulation and Gᵀ e by the
 /// reverse-time adjoint recursion, O(N·n²) time and O(n) extra memory per product.
+///
+/// The products allocate nothing per time step. For n ≤ 8 states they run a kernel
+/// specialised to n (state in registers, loops unrolled); both paths perform the same floating
+/// point operations in the same order, so their results are identical.
 #[derive(Debug, Clone)]
 pub struct StateSpaceLifted {
+    /// A, row-major.
     a: Vec<f64>,
-    /// A^{r−1} B for r ≥ 1, B for r = 0.
+    /// Aᵀ, row-major (column j of A is contiguous).
+    a_t: Vec<f64>,
+    /// A^{r−1} B for r ≥ 1, B for r = 0, row-major.
     b_eff: Vec<f64>,
+    /// (A^{r−1} B)ᵀ, row-major.
+    b_eff_t: Vec<f64>,
+    /// C, row-major.
     c: Vec<f64>,
+    /// Cᵀ, row-major.
+    c_t: Vec<f64>,
+    /// D, row-major.
     d: Vec<f64>,
+    /// Dᵀ, row-major.
+    d_t: Vec<f64>,
     dims: (usize, usize, usize),
     window: OutputWindow,
     free: Vec<f64>,
@@ -284,9 +336,13 @@ impl StateSpaceLifted {
         }
         Ok(Self {
             a: row_major(sys.a()),
+            a_t: row_major(sys.a().transpose()),
             b_eff: row_major(b_eff.as_ref()),
+            b_eff_t: row_major(b_eff.as_ref().transpose()),
             c: row_major(sys.c()),
+            c_t: row_major(sys.c().transpose()),
             d: row_major(sys.d()),
+            d_t: row_major(sys.d().transpose()),
             dims: (sys.n_states(), sys.n_inputs(), sys.n_outputs()),
             window,
             free: free_response(sys, window, x0)?,
@@ -300,6 +356,128 @@ impl StateSpaceLifted {
     pub fn window(&self) -> OutputWindow {
         self.window
     }
+
+    /// y = G u for any n.
+    ///
+    /// r ≥ 1: w_{k+1} = A w_k + A^{r−1}B u_k and y_{k+r} = C w_{k+1}.
+    /// r = 0: y_k = C w_k + D u_k, then w_{k+1} = A w_k + B u_k.
+    fn apply_dyn(&self, u: &[f64], y: &mut [f64]) {
+        let (n, m, p) = self.dims;
+        let direct = self.window.relative_degree == 0;
+        let (mut w, mut next) = (vec![0.0; n], vec![0.0; n]);
+        for (uk, yk) in u.chunks_exact(m).zip(y.chunks_exact_mut(p)) {
+            if direct {
+                for (i, yi) in yk.iter_mut().enumerate() {
+                    *yi =
+                        dot(&self.c[i * n..(i + 1) * n], &w) + dot(&self.d[i * m..(i + 1) * m], uk);
+                }
+            }
+            for (i, xi) in next.iter_mut().enumerate() {
+                *xi =
+                    dot(&self.a[i * n..(i + 1) * n], &w) + dot(&self.b_eff[i * m..(i + 1) * m], uk);
+            }
+            std::mem::swap(&mut w, &mut next);
+            if !direct {
+                gemv(&self.c, n, &w, yk);
+            }
+        }
+    }
+
+    /// y = G u with the state dimension `N` known at compile time.
+    fn apply_fixed<const N: usize>(&self, u: &[f64], y: &mut [f64]) {
+        let (_, m, p) = self.dims;
+        let direct = self.window.relative_degree == 0;
+        let a = fixed_square::<N>(&self.a);
+        let b = &self.b_eff[..N * m];
+        let c = &self.c[..p * N];
+        let mut w = [0.0; N];
+        for (uk, yk) in u.chunks_exact(m).zip(y.chunks_exact_mut(p)) {
+            if direct {
+                for (i, yi) in yk.iter_mut().enumerate() {
+                    *yi = dot(&c[i * N..(i + 1) * N], &w) + dot(&self.d[i * m..(i + 1) * m], uk);
+                }
+            }
+            let next: [f64; N] =
+                std::array::from_fn(|i| dot(&a[i], &w) + dot(&b[i * m..(i + 1) * m], uk));
+            w = next;
+            if !direct {
+                for (i, yi) in yk.iter_mut().enumerate() {
+                    *yi = dot(&c[i * N..(i + 1) * N], &w);
+                }
+            }
+        }
+    }
+
+    /// g = Gᵀ e for any n, by the reverse-time recursion
+    /// λ_j = Cᵀ e_j + Aᵀ λ_{j+1}; g_j = (A^{r−1}B)ᵀ λ_j (r ≥ 1), g_j = Dᵀ e_j + Bᵀ λ_{j+1} (r = 0).
+    fn apply_transpose_dyn(&self, e: &[f64], g: &mut [f64]) {
+        let (n, m, p) = self.dims;
+        let direct = self.window.relative_degree == 0;
+        let (mut lam, mut next) = (vec![0.0; n], vec![0.0; n]);
+        for (ek, gk) in e.chunks_exact(p).zip(g.chunks_exact_mut(m)).rev() {
+            if direct {
+                for (j, gj) in gk.iter_mut().enumerate() {
+                    let acc = dot_onto(0.0, &self.d_t[j * p..(j + 1) * p], ek);
+                    *gj = dot_onto(acc, &self.b_eff_t[j * n..(j + 1) * n], &lam);
+                }
+            }
+            for (j, xj) in next.iter_mut().enumerate() {
+                let acc = dot_onto(0.0, &self.a_t[j * n..(j + 1) * n], &lam);
+                *xj = dot_onto(acc, &self.c_t[j * p..(j + 1) * p], ek);
+            }
+            std::mem::swap(&mut lam, &mut next);
+            if !direct {
+                for (j, gj) in gk.iter_mut().enumerate() {
+                    *gj = dot_onto(0.0, &self.b_eff_t[j * n..(j + 1) * n], &lam);
+                }
+            }
+        }
+    }
+
+    /// g = Gᵀ e with the state dimension `N` known at compile time.
+    fn apply_transpose_fixed<const N: usize>(&self, e: &[f64], g: &mut [f64]) {
+        let (_, m, p) = self.dims;
+        let direct = self.window.relative_degree == 0;
+        let a_t = fixed_square::<N>(&self.a_t);
+        let b_t = &self.b_eff_t[..m * N];
+        let c_t = &self.c_t[..N * p];
+        let mut lam = [0.0; N];
+        for (ek, gk) in e.chunks_exact(p).zip(g.chunks_exact_mut(m)).rev() {
+            if direct {
+                for (j, gj) in gk.iter_mut().enumerate() {
+                    let acc = dot_onto(0.0, &self.d_t[j * p..(j + 1) * p], ek);
+                    *gj = dot_onto(acc, &b_t[j * N..(j + 1) * N], &lam);
+                }
+            }
+            let next: [f64; N] = std::array::from_fn(|j| {
+                let acc = dot_onto(0.0, &a_t[j], &lam);
+                dot_onto(acc, &c_t[j * p..(j + 1) * p], ek)
+            });
+            lam = next;
+            if !direct {
+                for (j, gj) in gk.iter_mut().enumerate() {
+                    *gj = dot_onto(0.0, &b_t[j * N..(j + 1) * N], &lam);
+                }
+            }
+        }
+    }
+}
+
+/// Dispatches `$self.$fixed::<n>` for n = 1..=8 and `$dyn` otherwise (n = 0 or n > 8).
+macro_rules! dispatch_states {
+    ($self:ident, $fixed:ident, $dyn:ident, $x:expr, $out:expr) => {
+        match $self.dims.0 {
+            1 => $self.$fixed::<1>($x, $out),
+            2 => $self.$fixed::<2>($x, $out),
+            3 => $self.$fixed::<3>($x, $out),
+            4 => $self.$fixed::<4>($x, $out),
+            5 => $self.$fixed::<5>($x, $out),
+            6 => $self.$fixed::<6>($x, $out),
+            7 => $self.$fixed::<7>($x, $out),
+            8 => $self.$fixed::<8>($x, $out),
+            _ => $self.$dyn($x, $out),
+        }
+    };
 }
 
 impl LiftedOperator for StateSpaceLifted {
@@ -311,50 +489,65 @@ impl LiftedOperator for StateSpaceLifted {
     }
     fn apply(&self, u: &[f64], y: &mut [f64]) -> Result<(), ModelError> {
         check_io(self, u, self.n_inputs(), y, self.n_outputs())?;
-        let (n, m, p) = self.dims;
-        let direct = self.window.relative_degree == 0;
-        let (mut w, mut next, mut bu) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
-        let mut du = vec![0.0; p];
-        for (uk, yk) in u.chunks_exact(m).zip(y.chunks_exact_mut(p)) {
-            // r ≥ 1: w_{k+1} = A w_k + A^{r−1}B u_k and y_{k+r} = C w_{k+1}.
-            // r = 0: y_k = C w_k + D u_k, then w_{k+1} = A w_k + B u_k.
-            if direct {
-                gemv(&self.c, n, &w, yk);
-                gemv(&self.d, m, uk, &mut du);
-                yk.iter_mut().zip(&du).for_each(|(a, b)| *a += b);
-            }
-            gemv(&self.a, n, &w, &mut next);
-            gemv(&self.b_eff, m, uk, &mut bu);
-            next.iter_mut().zip(&bu).for_each(|(a, b)| *a += b);
-            std::mem::swap(&mut w, &mut next);
-            if !direct {
-                gemv(&self.c, n, &w, yk);
-            }
-        }
+        dispatch_states!(self, apply_fixed, apply_dyn, u, y);
         Ok(())
     }
     fn apply_transpose(&self, e: &[f64], g: &mut [f64]) -> Result<(), ModelError> {
         check_io(self, e, self.n_outputs(), g, self.n_inputs())?;
-        let (n, m, p) = self.dims;
-        let direct = self.window.relative_degree == 0;
-        // λ_j = Cᵀ e_j + Aᵀ λ_{j+1}; g_j = (A^{r−1}B)ᵀ λ_j  (r ≥ 1),
-        // g_j = Dᵀ e_j + Bᵀ λ_{j+1}                          (r = 0).
-        let (mut lam, mut next) = (vec![0.0; n], vec![0.0; n]);
-        for (ek, gk) in e.chunks_exact(p).zip(g.chunks_exact_mut(m)).rev() {
-            if direct {
-                gk.fill(0.0);
-                gemv_t_add(&self.d, m, ek, gk);
-                gemv_t_add(&self.b_eff, m, &lam, gk);
-            }
-            next.fill(0.0);
-            gemv_t_add(&self.a, n, &lam, &mut next);
-            gemv_t_add(&self.c, n, ek, &mut next);
-            std::mem::swap(&mut lam, &mut next);
-            if !direct {
-                gk.fill(0.0);
-                gemv_t_add(&self.b_eff, m, &lam, gk);
+        dispatch_states!(self, apply_transpose_fixed, apply_transpose_dyn, e, g);
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::TimeDomain;
+
+    fn pseudo_random(len: usize, seed: u64) -> Vec<f64> {
+        let mut s = seed;
+        (0..len)
+            .map(|_| {
+                s = s
+                    .wrapping_mul(6_364_136_223_846_793_005)
+                    .wrapping_add(1_442_695_040_888_963_407);
+                (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+            })
+            .collect()
+    }
+
+    /// The fixed-size kernels and the generic loops give bit-identical products.
+    #[test]
+    fn fixed_kernels_are_bit_identical_to_generic_loops() {
+        for n in 0..=9 {
+            for (m, p, with_d) in [(1, 1, false), (2, 2, false), (2, 3, true), (3, 1, true)] {
+                let seed = (n * 100 + m * 10 + p) as u64;
+                let raw = pseudo_random(n * n + n * m + p * n + p * m, seed);
+                let (a, rest) = raw.split_at(n * n);
+                let (b, rest) = rest.split_at(n * m);
+                let (c, d) = rest.split_at(p * n);
+                let a = Mat::from_fn(n, n, |i, j| 0.3 * a[i * n + j]);
+                let b = Mat::from_fn(n, m, |i, j| b[i * m + j]);
+                let c = Mat::from_fn(p, n, |i, j| c[i * n + j]);
+                let d = with_d.then(|| Mat::from_fn(p, m, |i, j| d[i * m + j]));
+                let Ok(sys) = StateSpace::new(a, b, c, d, TimeDomain::Discrete { dt: 1.0 }) else {
+                    continue;
+                };
+                let Ok(op) = StateSpaceLifted::new(&sys, 23, &vec![0.0; n]) else {
+                    continue;
+                };
+                let u = pseudo_random(op.n_inputs(), seed + 1);
+                let e = pseudo_random(op.n_outputs(), seed + 2);
+                let (mut y1, mut y2) = (vec![0.0; op.n_outputs()], vec![0.0; op.n_outputs()]);
+                op.apply(&u, &mut y1).unwrap();
+                op.apply_dyn(&u, &mut y2);
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&y1), bits(&y2), "apply, n = {n}, m = {m}, p = {p}");
+                let (mut g1, mut g2) = (vec![0.0; op.n_inputs()], vec![0.0; op.n_inputs()]);
+                op.apply_transpose(&e, &mut g1).unwrap();
+                op.apply_transpose_dyn(&e, &mut g2);
+                assert_eq!(bits(&g1), bits(&g2), "transpose, n = {n}, m = {m}, p = {p}");
             }
         }
-        Ok(())
     }
 }

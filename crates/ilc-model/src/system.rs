@@ -40,6 +40,7 @@ pub struct StateSpace {
 /// States and outputs of a simulated trial, time-major.
 #[derive(Debug, Clone)]
 pub struct Simulation {
+    n_steps: usize,
     n_states: usize,
     n_outputs: usize,
     states: Vec<f64>,
@@ -49,7 +50,8 @@ pub struct Simulation {
 impl Simulation {
     /// Number of simulated steps N (states x_0..x_N are stored).
     pub fn n_steps(&self) -> usize {
-        self.states.len() / self.n_states.max(1) - 1
+        // Stored, not derived from `states.len()`, which is 0 for a static gain (n = 0).
+        self.n_steps
     }
     /// x_k, for k in 0..=N.
     pub fn state(&self, k: usize) -> &[f64] {
@@ -308,6 +310,7 @@ impl StateSpace {
             }
         }
         Ok(Simulation {
+            n_steps: steps,
             n_states: n,
             n_outputs: p,
             states,
