@@ -422,13 +422,7 @@ pub fn scenario_figures(
             continue;
         }
         if p == 2 {
-            let mut s = vec![series(
-                "reference",
-                &channel(y_ref, 2, 0),
-                &channel(y_ref, 2, 1),
-                GREY,
-                Look::Dashed,
-            )];
+            let mut s = Vec::with_capacity(r.snapshots.len() + 1);
             for (i, snap) in r.snapshots.iter().enumerate() {
                 s.push(series(
                     &format!("iteration {}", snap.iteration),
