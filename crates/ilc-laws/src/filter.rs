@@ -392,9 +392,39 @@ impl FilterLaw {
     }
 
     /// out = L e, per channel (lifted e index t ↔ output sample t + r).
+    ///
+    /// In the interior, where every tap falls inside the trial, the taps run over one
+    /// contiguous window of e without bounds tests; only the few edge samples take the checked
+    /// loop. Both add the same products in the same order, so the result is bit-identical to
+    /// [`FilterLaw::learn_checked`] over the whole trial.
     fn learn(&self, e: &[f64], out: &mut [f64]) {
+        let n = self.n_steps as i64;
+        let ch = self.channels;
+        let k = self.taps.len();
+        // t is interior when t + start ≥ 0 and t + start + k − 1 < n.
+        let t_lo = (-self.start).clamp(0, n);
+        let t_hi = (n - self.start - k as i64 + 1).clamp(t_lo, n);
+        self.learn_checked(e, out, 0..t_lo);
+        self.learn_checked(e, out, t_hi..n);
+        let first = (t_lo + self.start).max(0) as usize;
+        let interior = out[t_lo as usize * ch..t_hi as usize * ch].chunks_exact_mut(ch);
+        for (i, o) in interior.enumerate() {
+            let base = (first + i) * ch;
+            let window = &e[base..base + k * ch];
+            for (c, oc) in o.iter_mut().enumerate() {
+                let mut acc = 0.0;
+                for (tap, ej) in self.taps.iter().zip(window[c..].iter().step_by(ch)) {
+                    acc += tap * ej;
+                }
+                *oc = acc;
+            }
+        }
+    }
+
+    /// out = L e for the samples t in `range`, testing every tap against the trial's ends.
+    fn learn_checked(&self, e: &[f64], out: &mut [f64], range: std::ops::Range<i64>) {
         let (n, ch) = (self.n_steps as i64, self.channels);
-        for t in 0..n {
+        for t in range {
             for c in 0..ch {
                 let mut acc = 0.0;
                 for (j, tap) in self.taps.iter().enumerate() {
@@ -469,6 +499,46 @@ impl LearningLaw for FilterLaw {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The interior fast path of `learn` is bit-identical to the checked loop everywhere,
+    /// including trials shorter than the filter and taps entirely outside the trial.
+    #[test]
+    fn learn_fast_path_is_bit_identical_to_the_checked_loop() {
+        let cases: &[(Vec<f64>, i64)] = &[
+            (vec![1.0, -2.0, 1.0], -2),
+            (vec![0.3], 0),
+            (vec![0.7, 0.2], 0),
+            (vec![0.1, 0.2, 0.3, 0.4, 0.5], -7),
+            (vec![0.1, -0.2, 0.3, 0.4], 3),
+            (vec![0.5, 0.25], 40),
+            (vec![0.5, 0.25], -40),
+        ];
+        for (taps, start) in cases {
+            for n_steps in [1, 2, 3, 5, 17, 64] {
+                for channels in [1, 2, 3] {
+                    let params = FilterParams {
+                        learning: LearningFunction::Taps {
+                            taps: taps.clone(),
+                            start: *start,
+                        },
+                        q_filter: QFilter::Identity,
+                    };
+                    let law = FilterLaw::new(&params, n_steps, channels, 0.05).unwrap();
+                    let len = n_steps * channels;
+                    let e: Vec<f64> = (0..len).map(|i| ((i * 7 + 3) as f64).sin()).collect();
+                    let (mut fast, mut slow) = (vec![f64::NAN; len], vec![f64::NAN; len]);
+                    law.learn(&e, &mut fast);
+                    law.learn_checked(&e, &mut slow, 0..n_steps as i64);
+                    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(
+                        bits(&fast),
+                        bits(&slow),
+                        "taps {taps:?}, start {start}, N {n_steps}, channels {channels}"
+                    );
+                }
+            }
+        }
+    }
 
     #[test]
     fn zero_phase_butterworth_matches_scipy_filtfilt_without_padding() {
