@@ -3,16 +3,12 @@
 //! Exit codes: 0 when every run completed (not converging is a result), 2 for invalid input
 //! (reported before anything is written), 1 for an internal failure.
 use crate::config::{self, ConfigError, Loaded};
-use crate::execute::{self, RunResult};
-use crate::output::{self, ContractionSummary, Summary};
+use crate::execute;
 use crate::scenario::Scenario;
-use crate::{plot, sweep};
-use anyhow::{Context, Result};
+use crate::sweep;
+use anyhow::Result;
 use clap::{Parser, Subcommand};
-use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 /// Iterative learning control experiments from TOML configs.
 #[derive(Debug, Parser)]
@@ -46,6 +42,12 @@ pub enum Command {
         /// Cap every run's iterations (a quick smoke run of a config).
         #[arg(long, value_name = "N")]
         max_iterations: Option<usize>,
+        /// Replace an existing output folder (built beside it, then swapped in whole).
+        #[arg(long, conflicts_with = "resume")]
+        force: bool,
+        /// Complete an existing output folder: keep its complete runs, run the others.
+        #[arg(long)]
+        resume: bool,
     },
     /// Validate a config and print the convergence certificates, without running.
     Check {
@@ -62,8 +64,10 @@ pub enum Command {
         /// Output folder (default `results/<name>-sweep/`).
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Run only the points with point mod N = I, as `I/N`; writes `shard-I-of-N.csv`.
-        #[arg(long, value_name = "I/N")]
+        /// Run only the points with point mod N = I (0-based), as `I/N`, or `env/N` to take I
+        /// from `SLURM_ARRAY_TASK_ID` or `JOB_COMPLETION_INDEX`; writes `shard-I-of-N.csv`
+        /// (atomically, with a completeness marker) instead of `sweep.csv`.
+        #[arg(long, value_name = "I/N|env/N")]
         shard: Option<String>,
         /// No progress bar, no table.
         #[arg(long)]
@@ -72,7 +76,8 @@ pub enum Command {
         #[arg(long)]
         no_plots: bool,
     },
-    /// Merge `shard-*-of-N.csv` files in DIR into `sweep.csv`, `sweep.json` and the figure.
+    /// Merge `shard-*-of-N.csv` files in DIR into `sweep.csv`, `sweep.json` and the figure
+    /// (byte for byte those of the unsharded sweep); names missing or truncated shards.
     Merge {
         /// Folder with the shard files.
         dir: PathBuf,
@@ -133,14 +138,18 @@ fn dispatch(cli: Cli) -> Result<i32> {
             no_plots,
             set,
             max_iterations,
-        } => cmd_run(
-            &configs,
-            out.as_deref(),
+            force,
+            resume,
+        } => execute::run_command(&execute::RunOptions {
+            configs: &configs,
+            out: out.as_deref(),
             quiet,
             no_plots,
-            &set,
+            set: &set,
             max_iterations,
-        ),
+            force,
+            resume,
+        }),
         Command::Check { config } => cmd_check(&config),
         Command::Sweep {
             config,
@@ -197,170 +206,6 @@ pub fn build_scenario(loaded: &Loaded) -> Result<Scenario> {
             loaded.source.locate(&path)
         )))
     })
-}
-
-fn progress(quiet: bool) -> MultiProgress {
-    if quiet || !std::io::stderr().is_terminal() {
-        MultiProgress::with_draw_target(ProgressDrawTarget::hidden())
-    } else {
-        MultiProgress::new()
-    }
-}
-
-fn cmd_run(
-    configs: &[PathBuf],
-    out: Option<&Path>,
-    quiet: bool,
-    no_plots: bool,
-    set: &[String],
-    cap: Option<usize>,
-) -> Result<i32> {
-    // Validate everything first: nothing is written for invalid input.
-    let mut scenarios = Vec::new();
-    for path in configs {
-        let mut loaded = load_with_overrides(path, set)?;
-        if let Some(cap) = cap {
-            for r in &mut loaded.config.runs {
-                r.stop.max_iterations = r.stop.max_iterations.min(cap);
-                if let config::Method::Mpc { trials, .. } = &mut r.method {
-                    *trials = (*trials).min(cap.max(1));
-                }
-            }
-        }
-        let scenario = build_scenario(&loaded)?;
-        scenarios.push((path.clone(), scenario));
-    }
-    let several = scenarios.len() > 1;
-    let mut all_ok = true;
-    for (path, scenario) in &scenarios {
-        let dir = match out {
-            Some(o) if several => o.join(&scenario.config.name),
-            Some(o) => o.to_path_buf(),
-            None => Path::new("results").join(&scenario.config.name),
-        };
-        let ok = run_scenario(path, scenario, &dir, quiet, no_plots)?;
-        all_ok &= ok;
-    }
-    Ok(if all_ok { 0 } else { 1 })
-}
-
-/// Runs one scenario and writes its results into `dir`; returns whether every run completed.
-///
-/// # Errors
-/// I/O failures.
-pub fn run_scenario(
-    path: &Path,
-    scenario: &Scenario,
-    dir: &Path,
-    quiet: bool,
-    no_plots: bool,
-) -> Result<bool> {
-    let started = Instant::now();
-    let multi = progress(quiet);
-    let bars: Vec<ProgressBar> = scenario
-        .config
-        .runs
-        .iter()
-        .map(|r| {
-            let len = match r.method {
-                config::Method::Mpc { trials, .. } => trials as u64,
-                _ => r.stop.max_iterations as u64,
-            };
-            let bar = multi.add(ProgressBar::new(len));
-            if let Ok(style) =
-                ProgressStyle::with_template("{prefix:>12} {bar:30} {pos}/{len} {msg}")
-            {
-                bar.set_style(style);
-            }
-            bar.set_prefix(r.name.clone());
-            bar
-        })
-        .collect();
-    let (contraction, results): (Result<ilc_model::Contraction>, Vec<RunResult>) = rayon::join(
-        || {
-            faer::set_global_parallelism(faer::Par::Seq);
-            scenario.contraction()
-        },
-        || {
-            execute::run_all(scenario, |i| {
-                let bar = bars[i].clone();
-                Box::new(move |k, e| {
-                    if k % 16 == 0 {
-                        bar.set_position(k as u64);
-                        bar.set_message(format!("‖e‖₂ = {e:.3e}"));
-                    }
-                })
-            })
-        },
-    );
-    for (bar, r) in bars.iter().zip(&results) {
-        bar.set_position(r.iterations.max(r.trials.min(1)) as u64);
-        bar.finish_with_message(format!("{} ‖e‖₂ = {:.3e}", r.status, r.final_error));
-    }
-    let _ = multi.clear();
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let (contraction, contraction_error) = match contraction {
-        Ok(c) => (Some(ContractionSummary::from(c)), None),
-        Err(e) => (None, Some(format!("{e:#}"))),
-    };
-    let mut write_errors = Vec::new();
-    for r in &results {
-        if let Err(e) = output::write_run_files(dir, scenario, r) {
-            write_errors.push(format!("{}: {e:#}", r.name));
-        }
-    }
-    let u0 = &scenario.initial.u0;
-    let m = scenario.nominal_model.n_inputs();
-    output::write_atomic(
-        &dir.join("u0.npy"),
-        &output::npy_2d(u0, u0.len() / m.max(1), m)?,
-    )?;
-    let p = scenario.nominal_model.n_outputs();
-    let y_ref = scenario.reference.lifted();
-    output::write_atomic(
-        &dir.join("y_ref.npy"),
-        &output::npy_2d(y_ref, y_ref.len() / p.max(1), p)?,
-    )?;
-    if !no_plots {
-        if let Err(e) = plot::scenario_figures(dir, scenario, &results) {
-            write_errors.push(format!("figures: {e:#}"));
-        }
-    }
-    let report = output::report_md(scenario, contraction.as_ref(), &results);
-    output::write_atomic(&dir.join("report.md"), report.as_bytes())?;
-    let summary = Summary {
-        name: &scenario.config.name,
-        config: path.display().to_string(),
-        dt: scenario.config.dt,
-        steps: scenario.config.steps,
-        initial_input: &scenario.initial,
-        contraction,
-        contraction_error,
-        runs: &results,
-        failed_runs: results
-            .iter()
-            .filter(|r| !r.ok())
-            .map(|r| r.name.as_str())
-            .collect(),
-        wall_seconds: started.elapsed().as_secs_f64(),
-    };
-    let json = serde_json::to_vec_pretty(&summary).context("encoding summary.json")?;
-    output::write_atomic(&dir.join("summary.json"), &json)?;
-    if !quiet {
-        print!("{}", output::table(&results));
-        println!("results in {}", dir.display());
-    }
-    for r in results.iter().filter(|r| !r.ok()) {
-        eprintln!(
-            "run {} failed: {} (the other runs' results are intact)",
-            r.name,
-            r.message.as_deref().unwrap_or("?")
-        );
-    }
-    for e in &write_errors {
-        eprintln!("error writing {e}");
-    }
-    Ok(results.iter().all(RunResult::ok) && write_errors.is_empty())
 }
 
 fn cmd_check(path: &Path) -> Result<i32> {

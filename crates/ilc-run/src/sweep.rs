@@ -2,6 +2,16 @@
 //! so any numeric key can be swept. Points run in parallel; rows are ordered by point, then
 //! run. A point belongs to shard I of N when point mod N = I, so `--shard I/N` runs can be
 //! spread over machines (e.g. a Slurm array) and put together with `ilc merge`.
+//!
+//! A point's result depends only on the config and the point's values (nothing is random,
+//! and each point runs sequentially), never on N or on which machine ran it; numbers are
+//! written with Rust's shortest round-trip formatting. So the merged `sweep.csv` and
+//! `sweep.json` are byte for byte those of the unsharded sweep.
+//!
+//! A shard file is `sweep.csv`'s rows for its points followed by one completeness marker
+//! line (`# ilc-shard I/N complete: points=… rows=… grid=… fingerprint=…`), written
+//! atomically; `ilc merge` rejects missing, truncated, foreign (other fingerprint) and mixed-N
+//! shards, naming each.
 use crate::cli::{load_with_overrides, InputError};
 use crate::config::{self, range_values, SweepAxis};
 use crate::execute::{run_one, RunResult};
@@ -12,6 +22,7 @@ use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressDrawTarget};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
@@ -177,22 +188,193 @@ pub fn grid(axes: &[SweepAxis]) -> Vec<Vec<f64>> {
     points
 }
 
-fn parse_shard(text: &str) -> Result<(usize, usize), String> {
+/// The variables `--shard env/N` reads the shard index from, in order: Slurm job arrays,
+/// then Kubernetes indexed jobs.
+pub const SHARD_ENV: [&str; 2] = ["SLURM_ARRAY_TASK_ID", "JOB_COMPLETION_INDEX"];
+
+/// Parses `--shard I/N` (0-based I) or `--shard env/N` (I from the first of [`SHARD_ENV`]
+/// that `env` knows).
+///
+/// # Errors
+/// A message for a malformed spec, an unset variable, or I ≥ N.
+pub fn parse_shard(
+    text: &str,
+    env: impl Fn(&str) -> Option<String>,
+) -> Result<(usize, usize), String> {
     let (i, n) = text
         .split_once('/')
-        .ok_or_else(|| format!("--shard {text}: expected I/N"))?;
-    let (i, n): (usize, usize) = (
-        i.trim()
-            .parse()
-            .map_err(|_| format!("--shard {text}: bad I"))?,
-        n.trim()
-            .parse()
-            .map_err(|_| format!("--shard {text}: bad N"))?,
-    );
-    if n == 0 || i >= n {
-        return Err(format!("--shard {text}: need 0 ≤ I < N"));
+        .ok_or_else(|| format!("--shard {text}: expected I/N or env/N"))?;
+    let n: usize = n
+        .trim()
+        .parse()
+        .map_err(|_| format!("--shard {text}: N must be a positive integer"))?;
+    if n == 0 {
+        return Err(format!("--shard {text}: N must be at least 1"));
+    }
+    let (i, what) = if i.trim() == "env" {
+        let (var, value) = SHARD_ENV
+            .iter()
+            .find_map(|v| env(v).filter(|s| !s.trim().is_empty()).map(|s| (*v, s)))
+            .ok_or_else(|| {
+                format!(
+                    "--shard {text}: neither {} is set (use --shard I/{n} outside a job array)",
+                    SHARD_ENV.join(" nor ")
+                )
+            })?;
+        let i = value
+            .trim()
+            .parse::<usize>()
+            .map_err(|_| format!("--shard {text}: {var}={value:?} is not a shard index"))?;
+        (i, format!("{var}={i}"))
+    } else {
+        let i = i
+            .trim()
+            .parse::<usize>()
+            .map_err(|_| format!("--shard {text}: I must be an integer ≥ 0"))?;
+        (i, format!("I = {i}"))
+    };
+    if i >= n {
+        return Err(format!(
+            "--shard {text}: {what} is not below N = {n} (shards are 0-based: 0..={}; \
+             a Slurm array for N = {n} is --array=0-{})",
+            n - 1,
+            n - 1
+        ));
     }
     Ok((i, n))
+}
+
+/// The completeness marker: the last line of a shard file.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ShardMarker {
+    /// I.
+    pub shard: usize,
+    /// N.
+    pub shards: usize,
+    /// Points whose rows are in the file.
+    pub points: usize,
+    /// Data rows in the file.
+    pub rows: usize,
+    /// Points in the whole grid.
+    pub grid: usize,
+    /// Hash of the config tree and the axes: shards of different sweeps do not merge.
+    pub fingerprint: String,
+    /// Points of this shard that failed (no rows; `ilc sweep` reported them).
+    pub failed: Vec<usize>,
+}
+
+const MARKER: &str = "# ilc-shard ";
+
+impl ShardMarker {
+    /// The marker line, with its newline.
+    pub fn line(&self) -> String {
+        let mut s = format!(
+            "{MARKER}{}/{} complete: points={} rows={} grid={} fingerprint={}",
+            self.shard, self.shards, self.points, self.rows, self.grid, self.fingerprint
+        );
+        if !self.failed.is_empty() {
+            let failed: Vec<String> = self.failed.iter().map(usize::to_string).collect();
+            s.push_str(&format!(" failed={}", failed.join(",")));
+        }
+        s.push('\n');
+        s
+    }
+
+    /// Parses a marker line (without its newline).
+    pub fn parse(line: &str) -> Option<Self> {
+        let rest = line.strip_prefix(MARKER)?;
+        let mut words = rest.split_whitespace();
+        let (i, n) = words.next()?.split_once('/')?;
+        if words.next()? != "complete:" {
+            return None;
+        }
+        let mut fields = BTreeMap::new();
+        for w in words {
+            let (k, v) = w.split_once('=')?;
+            fields.insert(k, v);
+        }
+        let num = |k: &str| fields.get(k).and_then(|v| v.parse::<usize>().ok());
+        let failed = match fields.get("failed") {
+            Some(v) => v
+                .split(',')
+                .map(|x| x.parse::<usize>().ok())
+                .collect::<Option<Vec<_>>>()?,
+            None => Vec::new(),
+        };
+        Some(Self {
+            shard: i.parse().ok()?,
+            shards: n.parse().ok()?,
+            points: num("points")?,
+            rows: num("rows")?,
+            grid: num("grid")?,
+            fingerprint: (*fields.get("fingerprint")?).to_string(),
+            failed,
+        })
+    }
+}
+
+/// FNV-1a, 64 bit: a stable hash (std's `DefaultHasher` may change between releases).
+fn fnv1a64(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ u64::from(*b)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+
+/// Fingerprint of a sweep: the config tree (without `[sweep]`) and the axes.
+pub fn fingerprint(tree: &toml::Table, axes: &[SweepAxis]) -> String {
+    let mut t = tree.clone();
+    t.remove("sweep");
+    let mut text = toml::to_string(&t).unwrap_or_default();
+    for a in axes {
+        text.push_str(&a.key);
+        for v in &a.values {
+            text.push_str(&format!(" {v}"));
+        }
+        text.push('\n');
+    }
+    format!("{:016x}", fnv1a64(text.as_bytes()))
+}
+
+/// A shard file read back: its marker, swept keys and rows.
+#[derive(Debug)]
+pub struct Shard {
+    /// The completeness marker.
+    pub marker: ShardMarker,
+    /// Swept keys.
+    pub keys: Vec<String>,
+    /// Rows.
+    pub rows: Vec<SweepRow>,
+}
+
+/// Reads a shard file and checks it is whole (marker present, row count as marked).
+///
+/// # Errors
+/// A message starting with the file name.
+pub fn read_shard(path: &Path) -> Result<Shard, String> {
+    let name = path.file_name().map_or_else(
+        || path.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    );
+    let bytes = std::fs::read(path).map_err(|e| format!("{name}: {e}"))?;
+    let text = String::from_utf8(bytes).map_err(|_| format!("{name}: not UTF-8 text"))?;
+    let truncated = || {
+        format!("{name}: truncated or incomplete (no completeness marker at its end); run that shard again")
+    };
+    let body = text.strip_suffix('\n').ok_or_else(truncated)?;
+    let (body, last) = match body.rfind('\n') {
+        Some(at) => (&text[..=at], &body[at + 1..]),
+        None => ("", body),
+    };
+    let marker = ShardMarker::parse(last).ok_or_else(truncated)?;
+    let (keys, rows) = parse_rows(body.as_bytes(), &name).map_err(|e| format!("{e:#}"))?;
+    if rows.len() != marker.rows {
+        return Err(format!(
+            "{name}: {} rows, but its marker says {} (damaged); run that shard again",
+            rows.len(),
+            marker.rows
+        ));
+    }
+    Ok(Shard { marker, keys, rows })
 }
 
 /// Runs one grid point: all runs sequentially (the points are the parallel unit).
@@ -259,21 +441,37 @@ pub fn rows_csv(keys: &[String], rows: &[SweepRow]) -> Result<Vec<u8>> {
     w.into_inner().context("csv")
 }
 
-/// Reads a `sweep.csv` / shard file back.
+/// Reads a `sweep.csv` back.
 ///
 /// # Errors
 /// Malformed files.
 pub fn read_rows(path: &Path) -> Result<(Vec<String>, Vec<SweepRow>)> {
-    let mut r =
-        csv::Reader::from_path(path).with_context(|| format!("reading {}", path.display()))?;
-    let header: Vec<String> = r.headers()?.iter().map(str::to_string).collect();
-    let nk = header.len().checked_sub(6).context("too few columns")?;
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    parse_rows(&bytes, &path.display().to_string())
+}
+
+/// Parses `sweep.csv` rows; `label` names the file in errors.
+///
+/// # Errors
+/// Malformed text.
+pub fn parse_rows(bytes: &[u8], label: &str) -> Result<(Vec<String>, Vec<SweepRow>)> {
+    let mut r = csv::Reader::from_reader(bytes);
+    let header: Vec<String> = r
+        .headers()
+        .with_context(|| format!("{label}: no header"))?
+        .iter()
+        .map(str::to_string)
+        .collect();
+    let nk = header
+        .len()
+        .checked_sub(6)
+        .with_context(|| format!("{label}: too few columns"))?;
     let keys = header[1..1 + nk].to_vec();
     let mut rows = Vec::new();
     for (i, rec) in r.records().enumerate() {
-        let rec = rec?;
+        let bad = || format!("{label}: row {}: malformed", i + 2);
+        let rec = rec.with_context(bad)?;
         let get = |j: usize| rec.get(j).unwrap_or("").to_string();
-        let bad = || format!("{}: row {}: malformed", path.display(), i + 2);
         rows.push(SweepRow {
             point: get(0).parse().with_context(bad)?,
             values: (0..nk)
@@ -400,7 +598,10 @@ pub fn cmd_sweep(
         ))
         .into());
     }
-    let shard = shard.map(parse_shard).transpose().map_err(InputError)?;
+    let shard = shard
+        .map(|s| parse_shard(s, |v| std::env::var(v).ok()))
+        .transpose()
+        .map_err(InputError)?;
     let points = grid(&axes);
     // Validate every point before running anything (exit 2, nothing written).
     for (i, values) in points.iter().enumerate() {
@@ -435,99 +636,185 @@ pub fn cmd_sweep(
         .collect();
     bar.finish_and_clear();
     let mut rows = Vec::new();
-    let mut failures = Vec::new();
+    let mut failures: Vec<(usize, String)> = Vec::new();
     for ((i, values), r) in selected.iter().zip(results) {
         match r {
             Ok(mut v) => rows.append(&mut v),
-            Err(e) => failures.push(format!("point {i} ({values:?}): {e}")),
+            Err(e) => failures.push((*i, format!("point {i} ({values:?}): {e}"))),
         }
     }
     let keys: Vec<String> = axes.iter().map(|a| a.key.clone()).collect();
     let dir: PathBuf = out
         .map(Path::to_path_buf)
         .unwrap_or_else(|| Path::new("results").join(format!("{}-sweep", loaded.config.name)));
-    match shard {
+    let written = match shard {
         Some((k, n)) => {
             std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-            write_atomic(
-                &dir.join(format!("shard-{k}-of-{n}.csv")),
-                &rows_csv(&keys, &rows)?,
-            )?;
+            let marker = ShardMarker {
+                shard: k,
+                shards: n,
+                points: selected.len() - failures.len(),
+                rows: rows.len(),
+                grid: points.len(),
+                fingerprint: fingerprint(&loaded.tree, &axes),
+                failed: failures.iter().map(|f| f.0).collect(),
+            };
+            let mut bytes = rows_csv(&keys, &rows)?;
+            bytes.extend_from_slice(marker.line().as_bytes());
+            let file = dir.join(format!("shard-{k}-of-{n}.csv"));
+            write_atomic(&file, &bytes)?;
+            format!(
+                "shard {k}/{n}: {} of {} points in {}",
+                selected.len(),
+                points.len(),
+                file.display()
+            )
         }
-        None => write_sweep(&dir, &keys, &rows, no_plots)?,
-    }
+        None => {
+            write_sweep(&dir, &keys, &rows, no_plots)?;
+            format!("results in {}", dir.display())
+        }
+    };
     if !quiet {
         print!("{}", table(&keys, &rows));
-        println!("results in {}", dir.display());
+        println!("{written}");
     }
-    for f in &failures {
+    for (_, f) in &failures {
         eprintln!("sweep {f}");
     }
     Ok(if failures.is_empty() { 0 } else { 1 })
 }
 
-/// `ilc merge DIR`: puts `shard-*-of-N.csv` together (all N shards must be there).
+/// `ilc merge DIR`: puts `shard-*-of-N.csv` together into `sweep.csv`, `sweep.json` and the
+/// figure — the same bytes as the unsharded sweep. Every one of the N shards must be there
+/// and whole, all from the same sweep; otherwise nothing is written and each problem is
+/// named. Exit 1 (after writing) when some points failed in their shard, like `ilc sweep`.
 ///
 /// # Errors
-/// [`InputError`] for missing or inconsistent shards.
+/// [`InputError`] for missing, truncated or inconsistent shards; others for I/O.
 pub fn cmd_merge(dir: &Path, no_plots: bool) -> Result<i32> {
-    let mut shards = Vec::new();
     let entries =
         std::fs::read_dir(dir).map_err(|e| InputError(format!("{}: {e}", dir.display())))?;
+    // N → (I → file)
+    let mut found: BTreeMap<usize, BTreeMap<usize, PathBuf>> = BTreeMap::new();
     for entry in entries.flatten() {
         let name = entry.file_name().to_string_lossy().into_owned();
-        if let Some(rest) = name
+        let parsed = name
             .strip_prefix("shard-")
             .and_then(|r| r.strip_suffix(".csv"))
-        {
-            if let Some((k, n)) = rest.split_once("-of-") {
-                if let (Ok(k), Ok(n)) = (k.parse::<usize>(), n.parse::<usize>()) {
-                    shards.push((k, n, entry.path()));
-                }
+            .and_then(|r| r.split_once("-of-"))
+            .and_then(|(k, n)| Some((k.parse::<usize>().ok()?, n.parse::<usize>().ok()?)));
+        if let Some((k, n)) = parsed {
+            found.entry(n).or_default().insert(k, entry.path());
+        }
+    }
+    let n = match found.len() {
+        0 => {
+            return Err(InputError(format!(
+                "{}: no shard-I-of-N.csv files (from `ilc sweep --shard I/N --out {}`)",
+                dir.display(),
+                dir.display()
+            ))
+            .into())
+        }
+        1 => found.keys().next().copied().unwrap_or(0),
+        _ => {
+            let kinds: Vec<String> = found
+                .iter()
+                .map(|(n, f)| format!("N = {n} ({} files)", f.len()))
+                .collect();
+            return Err(InputError(format!(
+                "{}: shards of different sweeps: {}; remove the stale ones",
+                dir.display(),
+                kinds.join(", ")
+            ))
+            .into());
+        }
+    };
+    let files = found.remove(&n).unwrap_or_default();
+    let mut problems = Vec::new();
+    let missing: Vec<String> = (0..n)
+        .filter(|i| !files.contains_key(i))
+        .map(|i| format!("shard-{i}-of-{n}.csv"))
+        .collect();
+    if !missing.is_empty() {
+        problems.push(format!(
+            "missing {} of {n} shards: {}",
+            missing.len(),
+            missing.join(", ")
+        ));
+    }
+    let mut shards = Vec::new();
+    for (i, p) in &files {
+        if *i >= n {
+            problems.push(format!("shard-{i}-of-{n}.csv: I is not below N"));
+            continue;
+        }
+        match read_shard(p) {
+            Ok(s) if (s.marker.shard, s.marker.shards) != (*i, n) => problems.push(format!(
+                "shard-{i}-of-{n}.csv: its marker says shard {}/{} (renamed?)",
+                s.marker.shard, s.marker.shards
+            )),
+            Ok(s) => shards.push(s),
+            Err(m) => problems.push(m),
+        }
+    }
+    if let Some(first) = shards.first() {
+        let (keys, fp, grid) = (&first.keys, &first.marker.fingerprint, first.marker.grid);
+        for s in &shards[1..] {
+            let name = format!("shard-{}-of-{n}.csv", s.marker.shard);
+            if &s.keys != keys || &s.marker.fingerprint != fp || s.marker.grid != grid {
+                problems.push(format!(
+                    "{name}: from another sweep than shard-{}-of-{n}.csv (config, grid or keys differ); \
+                     rerun it or remove the stale files",
+                    first.marker.shard
+                ));
+            }
+        }
+        for s in &shards {
+            let k = s.marker.shard;
+            let expected: Vec<usize> = (k..s.marker.grid)
+                .step_by(n)
+                .filter(|p| !s.marker.failed.contains(p))
+                .collect();
+            let mut present: Vec<usize> = s.rows.iter().map(|r| r.point).collect();
+            present.dedup();
+            if present != expected || s.marker.points != expected.len() {
+                problems.push(format!(
+                    "shard-{k}-of-{n}.csv: holds points {present:?}, expected {expected:?}"
+                ));
             }
         }
     }
-    if shards.is_empty() {
-        return Err(InputError(format!("{}: no shard-I-of-N.csv files", dir.display())).into());
-    }
-    let n = shards[0].1;
-    let mut have: Vec<usize> = shards.iter().filter(|s| s.1 == n).map(|s| s.0).collect();
-    have.sort_unstable();
-    have.dedup();
-    if shards.iter().any(|s| s.1 != n) || have != (0..n).collect::<Vec<_>>() {
+    if !problems.is_empty() {
         return Err(InputError(format!(
-            "{}: need shards 0..{n} of {n} exactly once, found {:?}",
+            "{}: cannot merge:\n  {}",
             dir.display(),
-            shards
-                .iter()
-                .map(|s| format!("{}/{}", s.0, s.1))
-                .collect::<Vec<_>>()
+            problems.join("\n  ")
         ))
         .into());
     }
-    let mut keys: Option<Vec<String>> = None;
-    let mut rows = Vec::new();
-    for (_, _, p) in &shards {
-        let (k, mut r) = read_rows(p).map_err(|e| InputError(format!("{e:#}")))?;
-        if keys.as_ref().is_some_and(|old| old != &k) {
-            return Err(
-                InputError(format!("{}: swept keys differ between shards", p.display())).into(),
-            );
-        }
-        keys = Some(k);
-        rows.append(&mut r);
-    }
+    let keys = shards.first().map(|s| s.keys.clone()).unwrap_or_default();
+    let mut failed: Vec<usize> = shards
+        .iter()
+        .flat_map(|s| s.marker.failed.iter().copied())
+        .collect();
+    failed.sort_unstable();
+    let mut rows: Vec<SweepRow> = shards.into_iter().flat_map(|s| s.rows).collect();
     // Stable sort by point keeps the run order within a point.
     rows.sort_by_key(|r| r.point);
-    let keys = keys.unwrap_or_default();
     write_sweep(dir, &keys, &rows, no_plots)?;
     println!(
-        "merged {} shards, {} rows into {}",
-        n,
+        "merged {n} shards, {} rows into {}",
         rows.len(),
         dir.join("sweep.csv").display()
     );
-    Ok(0)
+    if failed.is_empty() {
+        Ok(0)
+    } else {
+        eprintln!("points that failed in their shard (no rows): {failed:?}");
+        Ok(1)
+    }
 }
 
 #[cfg(test)]
@@ -568,7 +855,57 @@ mod tests {
         let g = grid(&axes);
         assert_eq!(g.len(), 6);
         assert_eq!(g[1], vec![1.0, 4.0]);
-        assert_eq!(parse_shard("1/3"), Ok((1, 3)));
-        assert!(parse_shard("3/3").is_err());
+        let none = |_: &str| None;
+        assert_eq!(parse_shard("1/3", none), Ok((1, 3)));
+        assert!(parse_shard("3/3", none).is_err());
+        assert!(parse_shard("0/0", none).is_err());
+        assert!(parse_shard("env/3", none).is_err());
+    }
+
+    #[test]
+    fn shard_from_the_environment() {
+        let slurm = |v: &str| (v == "SLURM_ARRAY_TASK_ID").then(|| "2".to_string());
+        let k8s = |v: &str| (v == "JOB_COMPLETION_INDEX").then(|| "1".to_string());
+        let both = |v: &str| Some(if v == "SLURM_ARRAY_TASK_ID" { "0" } else { "1" }.into());
+        let empty_slurm = |v: &str| Some(if v == "SLURM_ARRAY_TASK_ID" { "" } else { "1" }.into());
+        assert_eq!(parse_shard("env/3", slurm), Ok((2, 3)));
+        assert_eq!(parse_shard("env/3", k8s), Ok((1, 3)));
+        assert_eq!(parse_shard("env/3", both), Ok((0, 3)));
+        assert_eq!(parse_shard("env/3", empty_slurm), Ok((1, 3)));
+        let e = parse_shard("env/2", slurm).err().unwrap_or_default();
+        assert!(
+            e.contains("SLURM_ARRAY_TASK_ID=2") && e.contains("--array=0-1"),
+            "{e}"
+        );
+        let e = parse_shard("env/2", |_| None).err().unwrap_or_default();
+        assert!(e.contains("JOB_COMPLETION_INDEX"), "{e}");
+        let bad = |_: &str| Some("x".to_string());
+        assert!(parse_shard("env/2", bad).is_err());
+    }
+
+    #[test]
+    fn marker_round_trips() {
+        let m = ShardMarker {
+            shard: 1,
+            shards: 3,
+            points: 7,
+            rows: 14,
+            grid: 21,
+            fingerprint: "00ff".into(),
+            failed: vec![],
+        };
+        let line = m.line();
+        assert!(line.ends_with('\n'));
+        assert_eq!(ShardMarker::parse(line.trim_end()), Some(m.clone()));
+        let f = ShardMarker {
+            failed: vec![4, 10],
+            ..m
+        };
+        assert_eq!(ShardMarker::parse(f.line().trim_end()), Some(f));
+        assert_eq!(
+            ShardMarker::parse("# ilc-shard 1/3 complete: points=7 rows="),
+            None
+        );
+        assert_eq!(ShardMarker::parse("0,0.2,ilc-qp,converged"), None);
     }
 }

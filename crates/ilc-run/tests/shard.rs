@@ -1,0 +1,339 @@
+//! Sharded sweeps (`ilc sweep --shard I/N`, `--shard env/N`) merged with `ilc merge` give byte
+//! for byte the unsharded `sweep.csv` and `sweep.json`, whatever N; merge names missing,
+//! truncated, damaged and foreign shards and exits non-zero without writing anything.
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const CONFIG: &str = "configs/mismatch-sweep.toml";
+/// The seed mismatch sweep of the issue: 21 points.
+const GRID: &str = "plant.actual.velocity_gain=0.2:2.2:0.1";
+/// A coarser grid (0.2, 0.7, 1.2, 1.7, 2.2) for the tests of the mechanics: the debug binary
+/// takes about half a second a point.
+const COARSE: &str = "plant.actual.velocity_gain=0.2:2.2:0.5";
+const HEADER: &str =
+    "point,plant.actual.velocity_gain,run,status,iterations,final_error,contraction_norm";
+
+fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// Runs `ilc` in the workspace with the shard variables cleared, then `env` set.
+fn ilc(args: &[&str], env: &[(&str, &str)]) -> Output {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_ilc"));
+    c.args(args).current_dir(workspace());
+    for v in ["SLURM_ARRAY_TASK_ID", "JOB_COMPLETION_INDEX"] {
+        c.env_remove(v);
+    }
+    for (k, v) in env {
+        c.env(k, v);
+    }
+    c.output().expect("the ilc binary runs")
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "status {:?}\nstdout:\n{}\nstderr:\n{}",
+        o.status.code(),
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+fn p(path: &Path) -> &str {
+    path.to_str().unwrap_or("")
+}
+
+/// `ilc sweep` of the seed mismatch grid into `out`, with `extra` arguments.
+fn sweep(out: &Path, grid: &str, extra: &[&str], env: &[(&str, &str)]) -> Output {
+    let mut args = vec![
+        "sweep",
+        CONFIG,
+        "--set",
+        grid,
+        "--out",
+        p(out),
+        "--quiet",
+        "--no-plots",
+    ];
+    args.extend_from_slice(extra);
+    ilc(&args, env)
+}
+
+fn ok(o: &Output) {
+    assert_eq!(o.status.code(), Some(0), "{}", text(o));
+}
+
+fn read(path: &Path) -> Vec<u8> {
+    std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// Runs all N shards of `grid` with `--shard I/N` into `dir` and merges them.
+fn sharded(dir: &Path, grid: &str, n: usize) {
+    for i in 0..n {
+        ok(&sweep(dir, grid, &["--shard", &format!("{i}/{n}")], &[]));
+        assert!(dir.join(format!("shard-{i}-of-{n}.csv")).exists());
+    }
+    assert!(
+        !dir.join("sweep.csv").exists(),
+        "shards do not write sweep.csv"
+    );
+    ok(&ilc(&["merge", p(dir), "--no-plots"], &[]));
+}
+
+#[test]
+fn three_shards_merged_equal_the_unsharded_sweep_and_qp_converges_exactly_for_0_lt_m_lt_2() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let full = tmp.path().join("full");
+    ok(&sweep(&full, GRID, &[], &[]));
+    let three = tmp.path().join("three");
+    sharded(&three, GRID, 3);
+    assert!(
+        read(&three.join("sweep.csv")) == read(&full.join("sweep.csv")),
+        "merged sweep.csv differs from the unsharded one"
+    );
+    assert!(
+        read(&three.join("sweep.json")) == read(&full.join("sweep.json")),
+        "merged sweep.json differs from the unsharded one"
+    );
+    check_mismatch_grid(&String::from_utf8(read(&three.join("sweep.csv"))).unwrap_or_default());
+}
+
+/// The seed's mismatch study: ILC-QP converges exactly where 0 < m < 2, and
+/// ‖I − G_a G_n⁻¹‖₂ = |1 − m|.
+fn check_mismatch_grid(csv: &str) {
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some(HEADER));
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 21 * 2, "21 points × 2 runs");
+    for (j, r) in rows.iter().enumerate() {
+        assert_eq!(r.len(), 7, "{r:?}");
+        // Ordered by point, then run (in config order).
+        let k = j / 2;
+        assert_eq!(r[0], k.to_string());
+        assert_eq!(r[2], if j % 2 == 0 { "ilc-qp" } else { "ilc-pd" });
+        // The grid is start + k·step, rounded to the step's decimals: 2.0 is exactly 2.0.
+        let m: f64 = r[1].parse().unwrap_or(f64::NAN);
+        let want: f64 = format!("{:.1}", 0.2 + k as f64 * 0.1)
+            .parse()
+            .unwrap_or(f64::NAN);
+        assert_eq!(
+            m.to_bits(),
+            want.to_bits(),
+            "point {k}: m = {m}, want {want}"
+        );
+        let contraction: f64 = r[6].parse().unwrap_or(f64::NAN);
+        assert!(
+            (contraction - (1.0 - m).abs()).abs() <= 1e-6,
+            "point {k}: contraction norm {contraction}, want |1 − {m}|"
+        );
+        if r[2] == "ilc-qp" {
+            assert_eq!(
+                r[3] == "converged",
+                m > 0.0 && m < 2.0,
+                "ilc-qp at m = {m}: status {} after {} iterations",
+                r[3],
+                r[4]
+            );
+            if m.to_bits() == 1.0f64.to_bits() {
+                assert_eq!(r[4], "1", "m = 1: one iteration");
+            }
+        }
+    }
+    // m = 2.0 is a grid point and is not converged (|1 − m| = 1: no contraction).
+    assert!(
+        rows.iter()
+            .any(|r| r[1] == "2" && r[2] == "ilc-qp" && r[3] != "converged"),
+        "m = 2 present and not converged"
+    );
+}
+
+#[test]
+fn shard_index_from_slurm_or_kubernetes_gives_the_same_shards() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let explicit = tmp.path().join("explicit");
+    let env = tmp.path().join("env");
+    for (i, var) in [
+        (0, "SLURM_ARRAY_TASK_ID"),
+        (1, "SLURM_ARRAY_TASK_ID"),
+        (2, "JOB_COMPLETION_INDEX"),
+    ] {
+        ok(&sweep(
+            &explicit,
+            COARSE,
+            &["--shard", &format!("{i}/3")],
+            &[],
+        ));
+        let index = i.to_string();
+        ok(&sweep(
+            &env,
+            COARSE,
+            &["--shard", "env/3"],
+            &[(var, &index)],
+        ));
+        let name = format!("shard-{i}-of-3.csv");
+        assert!(
+            read(&env.join(&name)) == read(&explicit.join(&name)),
+            "{name} from {var} differs from --shard {i}/3"
+        );
+    }
+    // Slurm's variable wins when both are set.
+    let both = tmp.path().join("both");
+    ok(&sweep(
+        &both,
+        COARSE,
+        &["--shard", "env/3"],
+        &[("SLURM_ARRAY_TASK_ID", "2"), ("JOB_COMPLETION_INDEX", "0")],
+    ));
+    assert!(both.join("shard-2-of-3.csv").exists());
+    // No temp files left behind by the atomic writes.
+    let leftovers: Vec<String> = std::fs::read_dir(&env)
+        .map(|d| {
+            d.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| !n.starts_with("shard-"))
+                .collect()
+        })
+        .unwrap_or_default();
+    assert!(leftovers.is_empty(), "stray files: {leftovers:?}");
+}
+
+#[test]
+fn results_do_not_depend_on_the_number_of_shards() {
+    // 7 shards of a 5-point grid: two of them are empty, and still merge to the same bytes.
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let full = tmp.path().join("full");
+    ok(&sweep(&full, COARSE, &[], &[]));
+    for n in [1, 2, 7] {
+        let dir = tmp.path().join(format!("n{n}"));
+        sharded(&dir, COARSE, n);
+        assert!(
+            read(&dir.join("sweep.csv")) == read(&full.join("sweep.csv")),
+            "{n} shards: merged sweep.csv differs"
+        );
+        assert!(
+            read(&dir.join("sweep.json")) == read(&full.join("sweep.json")),
+            "{n} shards: merged sweep.json differs"
+        );
+    }
+    let empty =
+        String::from_utf8(read(&tmp.path().join("n7/shard-6-of-7.csv"))).unwrap_or_default();
+    assert!(
+        empty.starts_with(HEADER) && empty.contains("complete: points=0 rows=0 grid=5"),
+        "{empty}"
+    );
+}
+
+fn merge_fails(dir: &Path) -> String {
+    let o = ilc(&["merge", p(dir), "--no-plots"], &[]);
+    assert_ne!(o.status.code(), Some(0), "{}", text(&o));
+    assert!(
+        !dir.join("sweep.csv").exists(),
+        "nothing written on failure"
+    );
+    assert!(
+        !dir.join("sweep.json").exists(),
+        "nothing written on failure"
+    );
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn merge_names_missing_and_truncated_shards() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let dir = tmp.path().join("broken");
+    for i in [0, 2] {
+        ok(&sweep(&dir, COARSE, &["--shard", &format!("{i}/3")], &[]));
+    }
+    let two = dir.join("shard-2-of-3.csv");
+    let bytes = read(&two);
+    // Cut in the middle: the completeness marker is gone.
+    std::fs::write(&two, &bytes[..bytes.len() / 2]).expect("truncate");
+    let err = merge_fails(&dir);
+    assert!(
+        err.contains("missing 1 of 3 shards: shard-1-of-3.csv"),
+        "{err}"
+    );
+    assert!(
+        err.contains("shard-2-of-3.csv: truncated"),
+        "truncated shard named: {err}"
+    );
+    assert!(
+        !err.contains("shard-0-of-3.csv"),
+        "the good shard is not blamed: {err}"
+    );
+
+    // Cut exactly at a line end: only part of the marker line is left.
+    let at = bytes.len() - 1 - 10;
+    std::fs::write(&two, &bytes[..at]).expect("truncate");
+    assert!(merge_fails(&dir).contains("shard-2-of-3.csv: truncated"));
+
+    // A row lost, the marker intact: the row count does not match.
+    let text = String::from_utf8(bytes).unwrap_or_default();
+    let mut lines: Vec<&str> = text.lines().collect();
+    lines.remove(1);
+    std::fs::write(&two, lines.join("\n") + "\n").expect("damage");
+    let err = merge_fails(&dir);
+    assert!(
+        err.contains("shard-2-of-3.csv") && err.contains("marker says"),
+        "{err}"
+    );
+
+    // Re-running the missing and the damaged shard repairs the folder.
+    for i in [1, 2] {
+        ok(&sweep(&dir, COARSE, &["--shard", &format!("{i}/3")], &[]));
+    }
+    ok(&ilc(&["merge", p(&dir), "--no-plots"], &[]));
+}
+
+#[test]
+fn merge_rejects_shards_of_another_sweep_or_another_n() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let dir = tmp.path().join("mixed");
+    ok(&sweep(&dir, COARSE, &["--shard", "0/2"], &[]));
+    // Shard 1 of a different grid.
+    ok(&sweep(
+        &dir,
+        "plant.actual.velocity_gain=0.2:2.2:0.4",
+        &["--shard", "1/2"],
+        &[],
+    ));
+    let err = merge_fails(&dir);
+    assert!(
+        err.contains("shard-1-of-2.csv: from another sweep"),
+        "{err}"
+    );
+    ok(&sweep(&dir, COARSE, &["--shard", "1/2"], &[]));
+    // A stale shard of a 3-way run in the same folder.
+    ok(&sweep(&dir, COARSE, &["--shard", "0/3"], &[]));
+    let err = merge_fails(&dir);
+    assert!(err.contains("N = 2 (2 files), N = 3 (1 files)"), "{err}");
+    std::fs::remove_file(dir.join("shard-0-of-3.csv")).expect("rm");
+    ok(&ilc(&["merge", p(&dir), "--no-plots"], &[]));
+}
+
+#[test]
+fn shard_from_the_environment_needs_a_valid_index() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let dir = tmp.path().join("env");
+    let o = sweep(&dir, COARSE, &["--shard", "env/3"], &[]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("SLURM_ARRAY_TASK_ID") && err.contains("JOB_COMPLETION_INDEX"),
+        "{err}"
+    );
+    // A 1-based array (--array=1-3) overshoots.
+    let o = sweep(
+        &dir,
+        COARSE,
+        &["--shard", "env/3"],
+        &[("SLURM_ARRAY_TASK_ID", "3")],
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--array=0-2"));
+    for bad in ["3/3", "1/0", "a/3", "1"] {
+        let o = sweep(&dir, COARSE, &["--shard", bad], &[]);
+        assert_eq!(o.status.code(), Some(2), "--shard {bad}: {}", text(&o));
+    }
+    assert!(!dir.exists(), "nothing written for invalid input");
+}
