@@ -706,6 +706,29 @@ fn toml_error(source: &Source, e: &toml::de::Error, what: &str) -> ConfigError {
     };
     let mut path = source.path_at(span.start);
     let mut offset = span.start;
+    // "missing field `x`": the span is the table's, which may start where its first key
+    // does; the table is the deepest enclosing one that lacks `x` and requires it.
+    if let Some(field) = backticked(&message, "missing field `") {
+        let mut p = path.clone();
+        loop {
+            if source.table_has(&p, &field) == Some(false) && requires(&p, &field) {
+                let candidate = p.key(&field);
+                let location = if p.0.is_empty() {
+                    source.location(0)
+                } else {
+                    source.locate(&p)
+                };
+                return ConfigError {
+                    location,
+                    key: candidate.to_string(),
+                    message,
+                };
+            }
+            if p.0.pop().is_none() {
+                break;
+            }
+        }
+    }
     // "unknown field `x`" / "missing field `x`": name the field itself.
     if let Some(field) =
         backticked(&message, "unknown field `").or_else(|| backticked(&message, "missing field `"))
@@ -732,6 +755,31 @@ fn toml_error(source: &Source, e: &toml::de::Error, what: &str) -> ConfigError {
         key: path.to_string(),
         message,
     }
+}
+
+/// Whether the table at `path` (indices ignored) has `field` as a required key.
+fn requires(path: &KeyPath, field: &str) -> bool {
+    use crate::source::Segment;
+    let keys: Vec<&str> = path
+        .0
+        .iter()
+        .filter_map(|s| match s {
+            Segment::Key(k) => Some(k.as_str()),
+            Segment::Index(_) => None,
+        })
+        .collect();
+    let required: &[&str] = match keys.as_slice() {
+        [] => &["name", "time", "plant", "reference"],
+        ["time"] => &["dt", "steps"],
+        ["plant"] => &["nominal", "actual"],
+        ["plant", "nominal" | "actual"] | ["reference"] | ["initial_input"] => &["kind"],
+        ["initial_input", "waypoints"] => &["step", "position"],
+        ["run"] => &["name", "kind"],
+        ["sweep"] => &["axis"],
+        ["sweep", "axis"] => &["key"],
+        _ => &[],
+    };
+    required.contains(&field)
 }
 
 fn backticked(message: &str, prefix: &str) -> Option<String> {

@@ -69,8 +69,12 @@ pub struct Summary<'a> {
     pub dt: f64,
     /// Trial length.
     pub steps: usize,
-    /// u_0.
-    pub initial_input: &'a InitialInput,
+    /// u_0 (None when the scenario could not be built, see `scenario_error`).
+    pub initial_input: Option<&'a InitialInput>,
+    /// Why the scenario (models, reference, initial input) could not be built; every run is
+    /// then `failed` with this reason.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub scenario_error: Option<String>,
     /// Certificate (None if it could not be computed, see `contraction_error`).
     pub contraction: Option<ContractionSummary>,
     /// Why the certificate is missing.
@@ -80,6 +84,10 @@ pub struct Summary<'a> {
     pub runs: &'a [RunResult],
     /// Names of runs that failed (their entries say why; the others are complete).
     pub failed_runs: Vec<&'a str>,
+    /// Runs whose complete results were kept from an earlier, interrupted `ilc run`
+    /// (`--resume`).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub resumed_runs: Vec<&'a str>,
     /// Seconds for the whole command up to writing the summary.
     pub wall_seconds: f64,
 }
@@ -176,7 +184,19 @@ pub fn npy_2d(data: &[f64], rows: usize, cols: usize) -> Result<Vec<u8>> {
 /// # Errors
 /// I/O errors.
 pub fn write_run_files(dir: &Path, scenario: &Scenario, r: &RunResult) -> Result<Vec<PathBuf>> {
-    let run_dir = dir.join(&r.name);
+    write_run_files_in(&dir.join(&r.name), scenario, r)
+}
+
+/// Writes a run's files into `run_dir` (created if needed).
+///
+/// # Errors
+/// I/O errors.
+pub fn write_run_files_in(
+    run_dir: &Path,
+    scenario: &Scenario,
+    r: &RunResult,
+) -> Result<Vec<PathBuf>> {
+    let run_dir = run_dir.to_path_buf();
     std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
     let mut files = Vec::new();
     let mut put = |name: &str, bytes: Vec<u8>| -> Result<()> {

@@ -175,6 +175,27 @@ impl Source {
         best
     }
 
+    /// Whether the table (or inline table) at `path` has `key`; None when `path` is not a
+    /// table of the file (or the file does not parse).
+    pub fn table_has(&self, path: &KeyPath, key: &str) -> Option<bool> {
+        let doc = self.doc.as_ref()?;
+        let mut node = Node::Table(doc.as_table());
+        for seg in &path.0 {
+            node = match (seg, node) {
+                (Segment::Key(k), Node::Table(t)) => Node::from_item(t.get(k)?),
+                (Segment::Key(k), Node::Inline(t)) => Node::from_value(t.get(k)?),
+                (Segment::Index(i), Node::Tables(ts)) => Node::Table(ts.get(*i)?),
+                (Segment::Index(i), Node::Array(a)) => Node::from_value(a.get(*i)?),
+                _ => return None,
+            };
+        }
+        match node {
+            Node::Table(t) => Some(t.contains_key(key)),
+            Node::Inline(t) => Some(t.contains_key(key)),
+            _ => None,
+        }
+    }
+
     /// The deepest key path whose key or value contains byte `offset` (for `toml`'s errors).
     pub fn path_at(&self, offset: usize) -> KeyPath {
         let Some(doc) = self.doc.as_ref() else {
