@@ -696,7 +696,14 @@ pub fn from_tree(tree: &toml::Table, source: &Source) -> Result<Config, ConfigEr
 }
 
 fn toml_error(source: &Source, e: &toml::de::Error, what: &str) -> ConfigError {
-    let message = e.message().trim().to_string();
+    // One line: toml's syntax messages put "expected ..." on a second line.
+    let message = e
+        .message()
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect::<Vec<_>>()
+        .join("; ");
     let Some(span) = e.span() else {
         return ConfigError {
             location: source.path().display().to_string(),
@@ -802,8 +809,10 @@ impl Ctx<'_> {
     fn positive(&self, path: &KeyPath, v: f64) -> Result<f64, ConfigError> {
         if v.is_finite() && v > 0.0 {
             Ok(v)
-        } else {
+        } else if v.is_finite() {
             Err(self.err(path, format!("must be > 0, got {v}")))
+        } else {
+            Err(self.err(path, format!("must be a finite number > 0, got {v}")))
         }
     }
     fn finite(&self, path: &KeyPath, v: &[f64]) -> Result<(), ConfigError> {
@@ -928,6 +937,15 @@ fn plant(ctx: &Ctx<'_>, path: &KeyPath, raw: &RawPlant) -> Result<PlantSpec, Con
                 }
                 Ok(width)
             };
+            if let Some((i, row)) = a.iter().enumerate().find(|(_, r)| r.len() != n) {
+                return Err(ctx.err(
+                    &path.key("a").index(i),
+                    format!(
+                        "A must be square: {n} rows, so {n} entries per row, got {}",
+                        row.len()
+                    ),
+                ));
+            }
             check("a", &a, Some(n), Some(n))?;
             let m = check("b", &b, Some(n), None)?;
             let p = c.len();
