@@ -339,26 +339,29 @@ else
   log "unsharded reference sweep: ilc sweep $CONFIG --set $SWEEP_SET"
   "$ILC" sweep "$CONFIG" --set "$SWEEP_SET" --out "$WORK/reference" --quiet --no-plots \
     >"$WORK/log/reference.log" 2>&1 || fail "unsharded ilc sweep failed (see reference.log)"
+  # The recipe of docs/cluster.md: srun in the batch step, N passed as SHARDS.
   cat >jobs/task.sh <<EOF
 #!/bin/bash
 # One shard of the sweep: the points with point mod N = SLURM_ARRAY_TASK_ID.
-set -eu
+set -euo pipefail
 export RAYON_NUM_THREADS=\${SLURM_CPUS_PER_TASK:-1}
-exec "$ILC" sweep "$CONFIG" --set "$SWEEP_SET" --shard env/$NSHARDS --out "$WORK/out" --quiet
+srun "$ILC" sweep "$CONFIG" --set "$SWEEP_SET" --shard "env/\${SHARDS:?}" --out "$WORK/out" --quiet --no-plots
 EOF
   cat >jobs/merge.sh <<EOF
 #!/bin/bash
-set -eu
-exec "$ILC" merge "$WORK/out"
+set -euo pipefail
+srun "$ILC" merge "$WORK/out"
 EOF
 fi
 chmod +x jobs/*.sh
 
 ARRAY=$(sbatch --parsable --job-name=e2e-shards --array=0-$((NSHARDS - 1)) --cpus-per-task=1 \
-  --chdir="$WORK" --output="$WORK/jobs/shard-%a.out" jobs/task.sh) || fail "sbatch (array) failed"
+  --export=ALL,SHARDS=$NSHARDS --chdir="$WORK" --output="$WORK/jobs/shard-%a.out" jobs/task.sh) ||
+  fail "sbatch (array) failed"
 ARRAY=${ARRAY%%;*}
-MERGE=$(sbatch --parsable --job-name=e2e-merge --dependency=afterok:"$ARRAY" --cpus-per-task=1 \
-  --chdir="$WORK" --output="$WORK/jobs/merge.out" jobs/merge.sh) || fail "sbatch (merge) failed"
+MERGE=$(sbatch --parsable --job-name=e2e-merge --dependency=afterok:"$ARRAY" --kill-on-invalid-dep=yes \
+  --cpus-per-task=1 --chdir="$WORK" --output="$WORK/jobs/merge.out" jobs/merge.sh) ||
+  fail "sbatch (merge) failed"
 MERGE=${MERGE%%;*}
 log "submitted array job $ARRAY (tasks 0-$((NSHARDS - 1))) and merge job $MERGE (afterok:$ARRAY)"
 wait_jobs "$ARRAY" "$MERGE"
