@@ -337,3 +337,30 @@ fn shard_from_the_environment_needs_a_valid_index() {
     }
     assert!(!dir.exists(), "nothing written for invalid input");
 }
+
+#[test]
+fn a_failed_point_is_recorded_and_merges_like_the_unsharded_sweep() {
+    // A nominal gain of 0 makes the lifted nominal model singular: that point fails to build
+    // (no rows, exit 1), the others run.
+    let grid = "plant.nominal.velocity_gain=0,1,2";
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let full = tmp.path().join("full");
+    assert_eq!(sweep(&full, grid, &[], &[]).status.code(), Some(1));
+    let dir = tmp.path().join("sharded");
+    assert_eq!(
+        sweep(&dir, grid, &["--shard", "0/2"], &[]).status.code(),
+        Some(1)
+    );
+    ok(&sweep(&dir, grid, &["--shard", "1/2"], &[]));
+    let marker = String::from_utf8(read(&dir.join("shard-0-of-2.csv"))).unwrap_or_default();
+    assert!(marker.contains("points=1 rows=2 grid=3") && marker.contains("failed=0"));
+    let o = ilc(&["merge", p(&dir), "--no-plots"], &[]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("[0]"),
+        "{}",
+        text(&o)
+    );
+    assert!(read(&dir.join("sweep.csv")) == read(&full.join("sweep.csv")));
+    assert!(read(&dir.join("sweep.json")) == read(&full.join("sweep.json")));
+}
