@@ -16,6 +16,12 @@ use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::path::{Path, PathBuf};
 
+/// The largest `time.steps`. The laws that need the dense lifted G (qp with `lu`/`qp`,
+/// norm_optimal, lqr) and the contraction certificate are limited further, to N·p and N·m
+/// ≤ [`crate::scenario::DENSE_MAX`]; the matrix-free ones (gradient, pd, qp `recursion`,
+/// mpc) run up to this.
+pub const MAX_STEPS: usize = 1_000_000;
+
 /// An invalid config: where, which key, what was expected.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ConfigError {
@@ -1542,10 +1548,10 @@ pub fn validate(raw: &RawConfig, source: &Source) -> Result<Config, ConfigError>
     if steps == 0 {
         return Err(ctx.err(&time.key("steps"), "must be ≥ 1, got 0"));
     }
-    if steps > 20_000 {
+    if steps > MAX_STEPS {
         return Err(ctx.err(
             &time.key("steps"),
-            format!("must be ≤ 20000 (dense lifting is O(N²)), got {steps}"),
+            format!("must be ≤ {MAX_STEPS}, got {steps}"),
         ));
     }
     let plant_path = root.key("plant");

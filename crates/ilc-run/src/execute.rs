@@ -136,6 +136,16 @@ pub fn design(
     scenario: &Scenario,
 ) -> Result<Option<Box<dyn LearningLaw>>, ilc_laws::LawError> {
     let nominal = &scenario.nominal;
+    let dense = match method {
+        Method::Qp(p) => p.solver != ilc_laws::InverseSolver::Recursion,
+        Method::NormOptimal(_) | Method::Lqr { .. } => true,
+        _ => false,
+    };
+    if dense {
+        if let Err(e) = scenario.dense_allowed() {
+            return Err(ilc_laws::LawError::Unsupported(e.to_string()));
+        }
+    }
     Ok(Some(match method {
         Method::Qp(p) => p.design(nominal)?,
         Method::NormOptimal(p) => p.design(nominal)?,
@@ -161,6 +171,7 @@ pub fn lqr_params(q: f64, r: f64, method: LqrMethodKind) -> LqrParams {
 /// The modal analysis of ILC-LQR for weights (q, r) on the scenario's nominal G; `gain` is
 /// the scalar mismatch factor when G_actual = gain·G_nominal.
 pub fn lqr_modes(scenario: &Scenario, q: f64, r: f64, gain: Option<f64>) -> Option<LqrModes> {
+    scenario.dense_allowed().ok()?;
     let g = scenario.nominal.dense().ok()?;
     let lqr = ilc_lqr_gain(g.matrix(), q, r).ok()?;
     let modes = lqr.modes();
@@ -180,6 +191,7 @@ pub fn lqr_modes(scenario: &Scenario, q: f64, r: f64, gain: Option<f64>) -> Opti
 /// The scalar g with G_actual = g·G_nominal, if the two lifted matrices are proportional
 /// (as for the seed's velocity-gain mismatch).
 pub fn proportional_gain(scenario: &Scenario) -> Option<f64> {
+    scenario.dense_allowed().ok()?;
     let gn = scenario.nominal.dense().ok()?;
     let ga = scenario.actual_dense().ok()?;
     crate::scenario::proportional(ga.matrix(), gn.matrix())
@@ -592,7 +604,11 @@ fn remove_stale_siblings(dir: &Path) {
     let Some(name) = dir.file_name().map(|n| n.to_string_lossy().into_owned()) else {
         return;
     };
-    for e in std::fs::read_dir(parent_of(dir)).into_iter().flatten().flatten() {
+    for e in std::fs::read_dir(parent_of(dir))
+        .into_iter()
+        .flatten()
+        .flatten()
+    {
         let f = e.file_name().to_string_lossy().into_owned();
         for tag in [".partial-", ".old-"] {
             let prefix = format!(".{name}{tag}");
@@ -724,31 +740,33 @@ fn run_config(path: &Path, loaded: &Loaded, dir: &Path, o: &RunOptions<'_>) -> R
             bar
         })
         .collect();
-    let (contraction, fresh): (Result<ilc_model::Contraction>, Vec<(usize, RunResult, Result<()>)>) =
-        rayon::join(
-            || {
-                faer::set_global_parallelism(faer::Par::Seq);
-                scenario.contraction()
-            },
-            || {
-                todo.par_iter()
-                    .map(|&i| {
-                        faer::set_global_parallelism(faer::Par::Seq);
-                        let bar = bars[i].clone();
-                        let mut observe = move |k: usize, e: f64| {
-                            if k % 16 == 0 {
-                                bar.set_position(k as u64);
-                                bar.set_message(format!("‖e‖₂ = {e:.3e}"));
-                            }
-                        };
-                        let r = run_guarded(&scenario, &runs[i], &mut observe);
-                        // Written as soon as it is done: a run finished before a kill is kept.
-                        let w = write_run(&work, &scenario, &r, &prints[i]);
-                        (i, r, w)
-                    })
-                    .collect()
-            },
-        );
+    let (contraction, fresh): (
+        Result<ilc_model::Contraction>,
+        Vec<(usize, RunResult, Result<()>)>,
+    ) = rayon::join(
+        || {
+            faer::set_global_parallelism(faer::Par::Seq);
+            scenario.contraction()
+        },
+        || {
+            todo.par_iter()
+                .map(|&i| {
+                    faer::set_global_parallelism(faer::Par::Seq);
+                    let bar = bars[i].clone();
+                    let mut observe = move |k: usize, e: f64| {
+                        if k % 16 == 0 {
+                            bar.set_position(k as u64);
+                            bar.set_message(format!("‖e‖₂ = {e:.3e}"));
+                        }
+                    };
+                    let r = run_guarded(&scenario, &runs[i], &mut observe);
+                    // Written as soon as it is done: a run finished before a kill is kept.
+                    let w = write_run(&work, &scenario, &r, &prints[i]);
+                    (i, r, w)
+                })
+                .collect()
+        },
+    );
     let mut write_errors = Vec::new();
     for (i, r, w) in fresh {
         if let Err(e) = w {
@@ -836,14 +854,14 @@ fn replace_dir(stage: &Path, dir: &Path) -> Result<()> {
     let old = sibling(dir, "old")?;
     let had_old = dir.exists();
     if had_old {
-        std::fs::rename(dir, &old)
-            .with_context(|| format!("moving {} aside", dir.display()))?;
+        std::fs::rename(dir, &old).with_context(|| format!("moving {} aside", dir.display()))?;
     }
     if let Err(e) = std::fs::rename(stage, dir) {
         if had_old {
             std::fs::rename(&old, dir).ok();
         }
-        return Err(e).with_context(|| format!("renaming {} to {}", stage.display(), dir.display()));
+        return Err(e)
+            .with_context(|| format!("renaming {} to {}", stage.display(), dir.display()));
     }
     if had_old {
         std::fs::remove_dir_all(&old).ok();
@@ -952,7 +970,11 @@ impl RunRecord {
             error_norms: enc(&r.error_norms),
             error_inf: enc(&r.error_inf),
             trials_per_iteration: r.trials_per_iteration.clone(),
-            steps: r.steps.iter().map(|s| s.filter(|x| x.is_finite())).collect(),
+            steps: r
+                .steps
+                .iter()
+                .map(|s| s.filter(|x| x.is_finite()))
+                .collect(),
             iteration_seconds: r.iteration_seconds.clone(),
             seconds: r.seconds,
             message: r.message.clone(),

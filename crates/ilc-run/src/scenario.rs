@@ -8,6 +8,10 @@ use ilc_opt::Collocation;
 use serde::Serialize;
 use std::time::Instant;
 
+/// The largest dense lifted G built (rows or columns): beyond it, the laws and certificates
+/// that need G are refused with a message instead of allocating N² memory.
+pub const DENSE_MAX: usize = 40_000;
+
 /// What the initial input is and how well it does before any learning.
 #[derive(Debug, Clone, Serialize)]
 pub struct InitialInput {
@@ -185,11 +189,29 @@ impl Scenario {
         })
     }
 
+    /// Whether the dense lifted G (N·p × N·m) is small enough to build: at most
+    /// [`DENSE_MAX`] rows and columns.
+    ///
+    /// # Errors
+    /// A message naming the size and the matrix-free alternatives.
+    pub fn dense_allowed(&self) -> Result<()> {
+        let rows = self.nominal.n_outputs();
+        let cols = self.nominal.n_inputs();
+        if rows.max(cols) <= DENSE_MAX {
+            return Ok(());
+        }
+        anyhow::bail!(
+            "needs the dense lifted G ({rows}×{cols}, {:.1} GB), more than {DENSE_MAX} rows or columns; at this N use a matrix-free law (gradient, pd, or qp with solver = \"recursion\")",
+            (rows as f64) * (cols as f64) * 8e-9
+        )
+    }
+
     /// The lifted actual plant (dense; for certificates and figures).
     ///
     /// # Errors
-    /// If lifting fails.
+    /// If lifting fails or G is too large ([`Scenario::dense_allowed`]).
     pub fn actual_dense(&self) -> Result<DenseLifted> {
+        self.dense_allowed()?;
         Ok(DenseLifted::new(
             &self.actual_model,
             self.config.steps,
@@ -207,6 +229,7 @@ impl Scenario {
     /// computed then (of its scalar factor when G = G_s ⊗ I_p). Otherwise the general
     /// dense computation runs.
     pub fn contraction(&self) -> Result<Contraction> {
+        self.dense_allowed()?;
         let gn = self.nominal.dense()?;
         let ga = self.actual_dense()?;
         if let Some(g) = proportional(ga.matrix(), gn.matrix()) {

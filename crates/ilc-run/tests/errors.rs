@@ -127,57 +127,269 @@ fn csv(class: &'static str, input: &'static str, text: &str) -> Case {
 }
 
 fn cases() -> Vec<Case> {
-    let sweep = |body: &str| format!("{BASE}\n[[sweep.axis]]\nkey = \"plant.actual.velocity_gain\"\n{body}");
+    let sweep = |body: &str| {
+        format!("{BASE}\n[[sweep.axis]]\nkey = \"plant.actual.velocity_gain\"\n{body}")
+    };
     vec![
-        case("TOML syntax error", "`dt = = 0.05`", "dt = 0.05", "dt = = 0.05"),
-        case("TOML syntax error", "unclosed array", "center = [-1.0, 0.0]", "center = [-1.0, 0.0"),
-        case("unknown key (top level)", "`nmae = \"x\"`", "name = \"demo\"", "name = \"demo\"\nnmae = \"x\""),
-        case("unknown key (`[time]`)", "`step = 50` in `[time]`", "steps = 50", "steps = 50\nstep = 50"),
-        case("unknown key (`[plant.actual]`)", "`gain = 0.8`", "velocity_gain = 0.8", "gain = 0.8"),
-        case("unknown key (inline table)", "`pos` in a waypoint", "{ step = 30, position = [-2.0, 0.0] }", "{ step = 30, pos = [-2.0, 0.0] }"),
-        case("unknown key (`[[run]]`)", "`stpe = 2` in a run", "kind = \"qp\"", "kind = \"qp\"\nstpe = 2"),
-        case("key of another kind", "`horizon` in a `qp` run", "kind = \"qp\"", "kind = \"qp\"\nhorizon = 3"),
-        case("wrong type", "`steps = \"50\"`", "steps = 50", "steps = \"50\""),
-        case("wrong type", "`radius = \"big\"`", "radius = 1.0", "radius = \"big\""),
+        case(
+            "TOML syntax error",
+            "`dt = = 0.05`",
+            "dt = 0.05",
+            "dt = = 0.05",
+        ),
+        case(
+            "TOML syntax error",
+            "unclosed array",
+            "center = [-1.0, 0.0]",
+            "center = [-1.0, 0.0",
+        ),
+        case(
+            "unknown key (top level)",
+            "`nmae = \"x\"`",
+            "name = \"demo\"",
+            "name = \"demo\"\nnmae = \"x\"",
+        ),
+        case(
+            "unknown key (`[time]`)",
+            "`step = 50` in `[time]`",
+            "steps = 50",
+            "steps = 50\nstep = 50",
+        ),
+        case(
+            "unknown key (`[plant.actual]`)",
+            "`gain = 0.8`",
+            "velocity_gain = 0.8",
+            "gain = 0.8",
+        ),
+        case(
+            "unknown key (inline table)",
+            "`pos` in a waypoint",
+            "{ step = 30, position = [-2.0, 0.0] }",
+            "{ step = 30, pos = [-2.0, 0.0] }",
+        ),
+        case(
+            "unknown key (`[[run]]`)",
+            "`stpe = 2` in a run",
+            "kind = \"qp\"",
+            "kind = \"qp\"\nstpe = 2",
+        ),
+        case(
+            "key of another kind",
+            "`horizon` in a `qp` run",
+            "kind = \"qp\"",
+            "kind = \"qp\"\nhorizon = 3",
+        ),
+        case(
+            "wrong type",
+            "`steps = \"50\"`",
+            "steps = 50",
+            "steps = \"50\"",
+        ),
+        case(
+            "wrong type",
+            "`radius = \"big\"`",
+            "radius = 1.0",
+            "radius = \"big\"",
+        ),
         case("wrong type", "`steps = -1`", "steps = 50", "steps = -1"),
-        case("missing required key", "no `[time]` table", "[time]\ndt = 0.05\nsteps = 50\n", ""),
-        case("missing required key", "no `dt` in `[time]`", "dt = 0.05\n", ""),
-        case("missing required key", "no `kind` in a run", "kind = \"qp\"\n", ""),
+        case(
+            "missing required key",
+            "no `[time]` table",
+            "[time]\ndt = 0.05\nsteps = 50\n",
+            "",
+        ),
+        case(
+            "missing required key",
+            "no `dt` in `[time]`",
+            "dt = 0.05\n",
+            "",
+        ),
+        case(
+            "missing required key",
+            "no `kind` in a run",
+            "kind = \"qp\"\n",
+            "",
+        ),
         case("`dt` ≤ 0", "`dt = 0.0`", "dt = 0.05", "dt = 0.0"),
         case("`dt` ≤ 0", "`dt = -0.05`", "dt = 0.05", "dt = -0.05"),
         case("non-finite number", "`dt = nan`", "dt = 0.05", "dt = nan"),
-        case("non-finite number", "`velocity_gain = inf`", "velocity_gain = 0.8", "velocity_gain = inf"),
-        case("non-finite number", "`center = [-1.0, nan]`", "center = [-1.0, 0.0]", "center = [-1.0, nan]"),
-        case("non-finite number", "`position = [-inf, 0.0]`", "position = [-2.0, 0.0]", "position = [-inf, 0.0]"),
-        case("non-finite number", "`tolerance = inf`", "tolerance = 0.01", "tolerance = inf"),
+        case(
+            "non-finite number",
+            "`velocity_gain = inf`",
+            "velocity_gain = 0.8",
+            "velocity_gain = inf",
+        ),
+        case(
+            "non-finite number",
+            "`center = [-1.0, nan]`",
+            "center = [-1.0, 0.0]",
+            "center = [-1.0, nan]",
+        ),
+        case(
+            "non-finite number",
+            "`position = [-inf, 0.0]`",
+            "position = [-2.0, 0.0]",
+            "position = [-inf, 0.0]",
+        ),
+        case(
+            "non-finite number",
+            "`tolerance = inf`",
+            "tolerance = 0.01",
+            "tolerance = inf",
+        ),
         case("`steps` = 0", "`steps = 0`", "steps = 50", "steps = 0"),
-        case("`steps` beyond the limit", "`steps = 20001`", "steps = 50", "steps = 20001"),
-        case("waypoint step outside 1..N", "`step = 0`", "step = 10", "step = 0"),
-        case("waypoint step outside 1..N", "`step = 51` (N = 50)", "step = 30", "step = 51"),
-        case("duplicated waypoint step", "two waypoints at step 10", "step = 30", "step = 10"),
+        case(
+            "`steps` beyond the limit",
+            "`steps = 1000001`",
+            "steps = 50",
+            "steps = 1000001",
+        ),
+        case(
+            "waypoint step outside 1..N",
+            "`step = 0`",
+            "step = 10",
+            "step = 0",
+        ),
+        case(
+            "waypoint step outside 1..N",
+            "`step = 51` (N = 50)",
+            "step = 30",
+            "step = 51",
+        ),
+        case(
+            "duplicated waypoint step",
+            "two waypoints at step 10",
+            "step = 30",
+            "step = 10",
+        ),
         case("zero weight", "`r = 0.0`", "r = 0.1", "r = 0.0"),
-        case("negative weight", "`q = -10.0`", "q = 10.0\nr", "q = -10.0\nr"),
-        case("negative weight", "`q = [10.0, -1.0]` (MPC)", "q = [10.0, 10.0]", "q = [10.0, -1.0]"),
-        case("weight list of the wrong length", "`q = [10.0]` (MPC, 2 outputs)", "q = [10.0, 10.0]", "q = [10.0]"),
-        case("`u_max` ≤ 0", "`u_max = 0.0` (initial input)", "u_max = 2.0\nwaypoints", "u_max = 0.0\nwaypoints"),
-        case("`u_max` ≤ 0", "`u_max = -2.0` (MPC)", "10.0]\nu_max = 2.0", "10.0]\nu_max = -2.0"),
-        case("`divergence_factor` ≤ 1", "`divergence_factor = 0.5`", "tolerance = 0.01", "tolerance = 0.01\ndivergence_factor = 0.5"),
-        case("unknown law `kind`", "`kind = \"lqrr\"`", "kind = \"lqr\"", "kind = \"lqrr\""),
-        case("unknown option", "`solver = \"svd\"`", "kind = \"qp\"", "kind = \"qp\"\nsolver = \"svd\""),
-        case("duplicate run name", "two runs named `ilc-qp`", "name = \"ilc-lqr\"", "name = \"ilc-qp\""),
-        case("invalid name", "`name = \"my demo\"`", "name = \"demo\"", "name = \"my demo\""),
-        state("matrix: A not square", "`a` of 2 rows × 3 columns", "a = [[0.0, 1.0], [0.0, 0.0]]\nb = [[0.0], [1.0]]", "a = [[0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]\nb = [[0.0], [1.0]]"),
-        state("matrix: ragged rows", "`a = [[0.0, 1.0], [0.0]]`", "a = [[0.0, 1.0], [0.0, 0.0]]", "a = [[0.0, 1.0], [0.0]]"),
-        state("matrix: B rows ≠ A rows", "`b` with 3 rows", "b = [[0.0], [1.0]]", "b = [[0.0], [1.0], [0.0]]"),
-        state("matrix: C columns ≠ A rows", "`c = [[1.0, 0.0, 0.0]]`", "c = [[1.0, 0.0]]\n\n[plant.actual]", "c = [[1.0, 0.0, 0.0]]\n\n[plant.actual]"),
-        state("matrix: D of the wrong size", "`d = [[0.0, 0.0]]` (1 input)", "c = [[1.0, 0.0]]\n\n[plant.actual]", "c = [[1.0, 0.0]]\nd = [[0.0, 0.0]]\n\n[plant.actual]"),
-        state("matrix: non-finite entry", "`b = [[0.0], [nan]]`", "b = [[0.0], [1.0]]", "b = [[0.0], [nan]]"),
-        state("nominal and actual sizes disagree", "actual plant with 2 inputs", "b = [[0.0], [1.2]]", "b = [[0.0, 0.0], [1.2, 1.0]]"),
-        csv("reference CSV: non-numeric cell", "`0.2x` in row 3", "y\n0.1\n0.2x\n0.3\n"),
-        csv("reference CSV: missing cell", "empty cell in row 3", "y,z\n0.1,1\n,1\n0.3,1\n"),
-        csv("reference CSV: missing cell", "short row 3 (two columns)", "y,z\n0.1,1\n0.2\n0.3,1\n"),
-        csv("reference CSV: non-finite cell", "`inf` in row 2", "y\ninf\n0.2\n0.3\n"),
-        csv("reference CSV: wrong number of rows", "2 data rows, N = 3", "y\n0.1\n0.2\n"),
+        case(
+            "negative weight",
+            "`q = -10.0`",
+            "q = 10.0\nr",
+            "q = -10.0\nr",
+        ),
+        case(
+            "negative weight",
+            "`q = [10.0, -1.0]` (MPC)",
+            "q = [10.0, 10.0]",
+            "q = [10.0, -1.0]",
+        ),
+        case(
+            "weight list of the wrong length",
+            "`q = [10.0]` (MPC, 2 outputs)",
+            "q = [10.0, 10.0]",
+            "q = [10.0]",
+        ),
+        case(
+            "`u_max` ≤ 0",
+            "`u_max = 0.0` (initial input)",
+            "u_max = 2.0\nwaypoints",
+            "u_max = 0.0\nwaypoints",
+        ),
+        case(
+            "`u_max` ≤ 0",
+            "`u_max = -2.0` (MPC)",
+            "10.0]\nu_max = 2.0",
+            "10.0]\nu_max = -2.0",
+        ),
+        case(
+            "`divergence_factor` ≤ 1",
+            "`divergence_factor = 0.5`",
+            "tolerance = 0.01",
+            "tolerance = 0.01\ndivergence_factor = 0.5",
+        ),
+        case(
+            "unknown law `kind`",
+            "`kind = \"lqrr\"`",
+            "kind = \"lqr\"",
+            "kind = \"lqrr\"",
+        ),
+        case(
+            "unknown option",
+            "`solver = \"svd\"`",
+            "kind = \"qp\"",
+            "kind = \"qp\"\nsolver = \"svd\"",
+        ),
+        case(
+            "duplicate run name",
+            "two runs named `ilc-qp`",
+            "name = \"ilc-lqr\"",
+            "name = \"ilc-qp\"",
+        ),
+        case(
+            "invalid name",
+            "`name = \"my demo\"`",
+            "name = \"demo\"",
+            "name = \"my demo\"",
+        ),
+        state(
+            "matrix: A not square",
+            "`a` of 2 rows × 3 columns",
+            "a = [[0.0, 1.0], [0.0, 0.0]]\nb = [[0.0], [1.0]]",
+            "a = [[0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]\nb = [[0.0], [1.0]]",
+        ),
+        state(
+            "matrix: ragged rows",
+            "`a = [[0.0, 1.0], [0.0]]`",
+            "a = [[0.0, 1.0], [0.0, 0.0]]",
+            "a = [[0.0, 1.0], [0.0]]",
+        ),
+        state(
+            "matrix: B rows ≠ A rows",
+            "`b` with 3 rows",
+            "b = [[0.0], [1.0]]",
+            "b = [[0.0], [1.0], [0.0]]",
+        ),
+        state(
+            "matrix: C columns ≠ A rows",
+            "`c = [[1.0, 0.0, 0.0]]`",
+            "c = [[1.0, 0.0]]\n\n[plant.actual]",
+            "c = [[1.0, 0.0, 0.0]]\n\n[plant.actual]",
+        ),
+        state(
+            "matrix: D of the wrong size",
+            "`d = [[0.0, 0.0]]` (1 input)",
+            "c = [[1.0, 0.0]]\n\n[plant.actual]",
+            "c = [[1.0, 0.0]]\nd = [[0.0, 0.0]]\n\n[plant.actual]",
+        ),
+        state(
+            "matrix: non-finite entry",
+            "`b = [[0.0], [nan]]`",
+            "b = [[0.0], [1.0]]",
+            "b = [[0.0], [nan]]",
+        ),
+        state(
+            "nominal and actual sizes disagree",
+            "actual plant with 2 inputs",
+            "b = [[0.0], [1.2]]",
+            "b = [[0.0, 0.0], [1.2, 1.0]]",
+        ),
+        csv(
+            "reference CSV: non-numeric cell",
+            "`0.2x` in row 3",
+            "y\n0.1\n0.2x\n0.3\n",
+        ),
+        csv(
+            "reference CSV: missing cell",
+            "empty cell in row 3",
+            "y,z\n0.1,1\n,1\n0.3,1\n",
+        ),
+        csv(
+            "reference CSV: missing cell",
+            "short row 3 (two columns)",
+            "y,z\n0.1,1\n0.2\n0.3,1\n",
+        ),
+        csv(
+            "reference CSV: non-finite cell",
+            "`inf` in row 2",
+            "y\ninf\n0.2\n0.3\n",
+        ),
+        csv(
+            "reference CSV: wrong number of rows",
+            "2 data rows, N = 3",
+            "y\n0.1\n0.2\n",
+        ),
         Case {
             csv: None,
             ..state("reference CSV: missing file", "no `ref.csv`", "", "")
@@ -202,7 +414,12 @@ fn cases() -> Vec<Case> {
             setup: Some(|dir| std::fs::write(dir.join("blocker"), "a file").expect("write")),
             args: vec!["--out", "blocker/out"],
             located: false,
-            ..case("output folder cannot be written", "`--out blocker/out`, `blocker` a file", "", "")
+            ..case(
+                "output folder cannot be written",
+                "`--out blocker/out`, `blocker` a file",
+                "",
+                "",
+            )
         },
         Case {
             setup: Some(|dir| {
@@ -210,7 +427,12 @@ fn cases() -> Vec<Case> {
                 std::fs::write(dir.join("out/summary.json"), "{}").expect("write");
             }),
             located: false,
-            ..case("output folder exists", "`out/` from an earlier run, no `--force`/`--resume`", "", "")
+            ..case(
+                "output folder exists",
+                "`out/` from an earlier run, no `--force`/`--resume`",
+                "",
+                "",
+            )
         },
         Case {
             args: vec!["--set", "time.dt=-1"],
@@ -232,7 +454,8 @@ const END: &str = "<!-- END GENERATED -->";
 
 #[test]
 fn every_bad_input_exits_2_with_its_message_and_the_doc_is_current() {
-    let mut table = String::from("| class | input | what the user sees (stderr) |\n|---|---|---|\n");
+    let mut table =
+        String::from("| class | input | what the user sees (stderr) |\n|---|---|---|\n");
     let mut failures = Vec::new();
     for c in cases() {
         let tmp = tempfile::tempdir().expect("tempdir");
@@ -258,7 +481,10 @@ fn every_bad_input_exits_2_with_its_message_and_the_doc_is_current() {
         let stderr = String::from_utf8_lossy(&o.stderr).trim_end().to_string();
         let what = format!("{} ({})", c.class, c.input);
         if o.status.code() != Some(2) {
-            failures.push(format!("{what}: exit {:?}, stderr {stderr}", o.status.code()));
+            failures.push(format!(
+                "{what}: exit {:?}, stderr {stderr}",
+                o.status.code()
+            ));
         }
         if list(dir) != before {
             failures.push(format!("{what}: something was written"));
@@ -278,7 +504,9 @@ fn every_bad_input_exits_2_with_its_message_and_the_doc_is_current() {
             let tail = parts.next().unwrap_or("");
             let key_and_msg = tail.trim_start().split_once(": ");
             if line.is_none() || col.is_none() || key_and_msg.is_none() {
-                failures.push(format!("{what}: not `bad.toml:line:col: key: message`: {stderr}"));
+                failures.push(format!(
+                    "{what}: not `bad.toml:line:col: key: message`: {stderr}"
+                ));
             }
         }
         let _ = writeln_row(&mut table, c.class, c.input, &stderr);

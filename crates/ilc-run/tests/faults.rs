@@ -113,7 +113,12 @@ kind = "pd"
 max_iterations = 30
 "#,
     ));
-    assert_eq!(o.status.code(), Some(0), "not converging is a result: {}", show(&o));
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "not converging is a result: {}",
+        show(&o)
+    );
     for name in ["qp", "qp-clarabel"] {
         let r = entry(&s, name);
         assert_eq!(r["status"], "max_iterations", "{r}");
@@ -128,7 +133,10 @@ max_iterations = 30
     history_is_whole(tmp.path(), stall);
     history_is_whole(tmp.path(), entry(&s, "pd"));
     let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(stdout.contains("max_iterations") && stdout.contains("stalled"), "{stdout}");
+    assert!(
+        stdout.contains("max_iterations") && stdout.contains("stalled"),
+        "{stdout}"
+    );
     assert!(stdout.contains("qp-stall stalled: no progress"), "{stdout}");
 }
 
@@ -139,7 +147,10 @@ fn growth_past_the_factor_is_diverged_with_history() {
     assert_eq!(o.status.code(), Some(0), "{}", show(&o));
     let r = entry(&s, "qp");
     assert_eq!(r["status"], "diverged", "{r}");
-    assert!(r["message"].as_str().is_some_and(|m| m.contains("exceeds")), "{r}");
+    assert!(
+        r["message"].as_str().is_some_and(|m| m.contains("exceeds")),
+        "{r}"
+    );
     history_is_whole(tmp.path(), r);
     assert!(String::from_utf8_lossy(&o.stdout).contains("qp diverged"));
 }
@@ -156,7 +167,9 @@ fn non_finite_errors_are_diverged_with_history() {
         let r = entry(&s, name);
         assert_eq!(r["status"], "diverged", "{r}");
         assert!(
-            r["message"].as_str().is_some_and(|m| m.contains("non-finite")),
+            r["message"]
+                .as_str()
+                .is_some_and(|m| m.contains("non-finite")),
             "{r}"
         );
         history_is_whole(tmp.path(), r);
@@ -248,20 +261,41 @@ fn singular_nominal_model_failed_qp_and_no_stabilizing_riccati_solution() {
         "[[1.0, 0.0], [0.0, 1.0]]",
         ALL_LAWS,
     ));
-    assert_eq!(o.status.code(), Some(1), "failed runs: exit 1: {}", show(&o));
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "failed runs: exit 1: {}",
+        show(&o)
+    );
     let msg = |n: &str| entry(&s, n)["message"].as_str().unwrap_or("").to_string();
     let status = |n: &str| entry(&s, n)["status"].as_str().unwrap_or("").to_string();
     assert_eq!(status("qp-lu"), "failed");
-    assert!(msg("qp-lu").contains("G_nominal is not invertible"), "{}", msg("qp-lu"));
+    assert!(
+        msg("qp-lu").contains("G_nominal is not invertible"),
+        "{}",
+        msg("qp-lu")
+    );
     // The per-iteration QP of solver = "qp" has no solution: failed, with its history.
     assert_eq!(status("qp-clarabel"), "failed");
-    assert!(msg("qp-clarabel").contains("did not solve"), "{}", msg("qp-clarabel"));
+    assert!(
+        msg("qp-clarabel").contains("did not solve"),
+        "{}",
+        msg("qp-clarabel")
+    );
     history_is_whole(tmp.path(), entry(&s, "qp-clarabel"));
     // ILC-LQR: the Riccati equation has no stabilizing solution.
     assert_eq!(status("lqr"), "failed");
-    assert!(msg("lqr").contains("no stabilizing solution"), "{}", msg("lqr"));
+    assert!(
+        msg("lqr").contains("no stabilizing solution"),
+        "{}",
+        msg("lqr")
+    );
     assert_eq!(status("lqr-dare"), "failed");
-    assert!(msg("lqr-dare").contains("stabilizing"), "{}", msg("lqr-dare"));
+    assert!(
+        msg("lqr-dare").contains("stabilizing"),
+        "{}",
+        msg("lqr-dare")
+    );
     // The other runs went on.
     assert_ne!(status("mf"), "failed");
     assert_eq!(status("mpc"), "no_learning");
@@ -272,7 +306,10 @@ fn singular_nominal_model_failed_qp_and_no_stabilizing_riccati_solution() {
         .unwrap_or_default();
     assert_eq!(failed, ["qp-lu", "qp-clarabel", "lqr", "lqr-dare"]);
     let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(stdout.contains("lqr failed: design: no stabilizing solution"), "{stdout}");
+    assert!(
+        stdout.contains("lqr failed: design: no stabilizing solution"),
+        "{stdout}"
+    );
 }
 
 #[test]
@@ -288,7 +325,9 @@ fn model_free_law_on_asymmetric_markov_blocks_fails_alone() {
     let mf = entry(&s, "mf");
     assert_eq!(mf["status"], "failed");
     assert!(
-        mf["message"].as_str().is_some_and(|m| m.contains("symmetric Markov blocks")),
+        mf["message"]
+            .as_str()
+            .is_some_and(|m| m.contains("symmetric Markov blocks")),
         "{mf}"
     );
     let qp = entry(&s, "qp");
@@ -313,7 +352,14 @@ fn no_input_to_output_path_fails_the_config_and_the_next_config_runs() {
     .expect("write");
     let o = ilc(
         tmp.path(),
-        &["run", "zero.toml", "good.toml", "--out", "out", "--no-plots"],
+        &[
+            "run",
+            "zero.toml",
+            "good.toml",
+            "--out",
+            "out",
+            "--no-plots",
+        ],
     );
     assert_eq!(o.status.code(), Some(1), "{}", show(&o));
     let s: Value = serde_json::from_slice(
@@ -321,7 +367,10 @@ fn no_input_to_output_path_fails_the_config_and_the_next_config_runs() {
     )
     .expect("json");
     let why = s["scenario_error"].as_str().unwrap_or("");
-    assert!(why.contains("zero.toml:") && why.contains("plant.nominal"), "{why}");
+    assert!(
+        why.contains("zero.toml:") && why.contains("plant.nominal"),
+        "{why}"
+    );
     assert!(why.contains("the input never reaches the output"), "{why}");
     assert_eq!(s["failed_runs"].as_array().map(Vec::len), Some(6));
     assert!(s["runs"]
@@ -333,7 +382,10 @@ fn no_input_to_output_path_fails_the_config_and_the_next_config_runs() {
     .expect("json");
     assert_eq!(entry(&good, "qp")["status"], "converged");
     let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(stdout.contains("bzero: the scenario could not be built"), "{stdout}");
+    assert!(
+        stdout.contains("bzero: the scenario could not be built"),
+        "{stdout}"
+    );
 }
 
 #[test]
@@ -350,7 +402,35 @@ fn infeasible_collocation_fails_the_whole_batch_clearly() {
     for name in ["qp", "mf"] {
         let r = entry(&s, name);
         assert_eq!(r["status"], "failed");
-        assert!(r["message"].as_str().is_some_and(|m| m.contains("infeasible")));
+        assert!(r["message"]
+            .as_str()
+            .is_some_and(|m| m.contains("infeasible")));
     }
     assert!(String::from_utf8_lossy(&o.stdout).contains("could not be built"));
+}
+
+#[test]
+fn dense_laws_beyond_the_dense_limit_fail_and_matrix_free_ones_run() {
+    let text = DI
+        .replace("MISMATCH", "0.8")
+        .replace("steps = 50", "steps = 30000")
+        .replace("dt = 0.05", "dt = 0.001")
+        .replace("max_iterations = 100", "max_iterations = 2");
+    let (tmp, o, s) = run(&format!(
+        "{text}\n[[run]]\nname = \"qp\"\nkind = \"qp\"\n\n[[run]]\nname = \"pd\"\nkind = \"pd\"\n"
+    ));
+    assert_eq!(o.status.code(), Some(1), "{}", show(&o));
+    let qp = entry(&s, "qp");
+    assert_eq!(qp["status"], "failed");
+    assert!(
+        qp["message"]
+            .as_str()
+            .is_some_and(|m| m.contains("needs the dense lifted G")),
+        "{qp}"
+    );
+    assert_eq!(entry(&s, "pd")["status"], "max_iterations");
+    history_is_whole(tmp.path(), entry(&s, "pd"));
+    assert!(s["contraction_error"]
+        .as_str()
+        .is_some_and(|m| m.contains("dense")));
 }

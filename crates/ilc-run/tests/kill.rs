@@ -101,13 +101,25 @@ fn check_whole(out: &Path) -> Vec<String> {
             .unwrap_or_else(|e| panic!("{name}/run.json is whole JSON: {e}"));
             let iterations = rec["iterations"].as_u64().unwrap_or(u64::MAX) as usize;
             let hist = std::fs::read_to_string(path.join("history.csv")).unwrap_or_default();
-            assert_eq!(hist.lines().count(), iterations + 2, "{name}/history.csv whole");
-            for f in ["trajectory.csv", "u_last.npy", "y_last.npy", "error_norms.npy"] {
+            assert_eq!(
+                hist.lines().count(),
+                iterations + 2,
+                "{name}/history.csv whole"
+            );
+            for f in [
+                "trajectory.csv",
+                "u_last.npy",
+                "y_last.npy",
+                "error_norms.npy",
+            ] {
                 assert!(path.join(f).is_file(), "{name}/{f}");
             }
             for f in std::fs::read_dir(&path).into_iter().flatten().flatten() {
                 let f = f.file_name().to_string_lossy().into_owned();
-                assert!(!f.starts_with('.'), "no temporary file in a run folder: {name}/{f}");
+                assert!(
+                    !f.starts_with('.'),
+                    "no temporary file in a run folder: {name}/{f}"
+                );
             }
             complete.push(name);
         } else {
@@ -121,7 +133,10 @@ fn check_whole(out: &Path) -> Vec<String> {
                 let n = s["runs"].as_array().map_or(0, Vec::len);
                 assert_eq!(n, RUNS.len(), "summary.json lists every run");
                 for r in RUNS {
-                    assert!(out.join(r).join("run.json").is_file(), "summary ⇒ {r} complete");
+                    assert!(
+                        out.join(r).join("run.json").is_file(),
+                        "summary ⇒ {r} complete"
+                    );
                 }
             }
         }
@@ -141,7 +156,15 @@ fn killed_runs_leave_complete_or_absent_folders_and_resume_completes() {
         let args: &[&str] = if i == 0 {
             &["run", "kill.toml", "--out", "out", "--no-plots", "--quiet"]
         } else {
-            &["run", "kill.toml", "--out", "out", "--no-plots", "--quiet", "--force"]
+            &[
+                "run",
+                "kill.toml",
+                "--out",
+                "out",
+                "--no-plots",
+                "--quiet",
+                "--force",
+            ]
         };
         let mut child = Command::new(bin)
             .args(args)
@@ -187,14 +210,21 @@ fn killed_runs_leave_complete_or_absent_folders_and_resume_completes() {
     let kept = std::fs::read(out.join("mf-short/run.json")).expect("run.json");
 
     // Re-running into the folder is refused before anything is written.
-    let o = ilc(tmp.path(), &["run", "kill.toml", "--out", "out", "--no-plots"]);
+    let o = ilc(
+        tmp.path(),
+        &["run", "kill.toml", "--out", "out", "--no-plots"],
+    );
     assert_eq!(o.status.code(), Some(2), "{}", show(&o));
     assert!(
         String::from_utf8_lossy(&o.stderr).contains("pass --force to replace it or --resume"),
         "{}",
         show(&o)
     );
-    assert_eq!(check_whole(&out), before, "nothing changed by the refused run");
+    assert_eq!(
+        check_whole(&out),
+        before,
+        "nothing changed by the refused run"
+    );
 
     // --resume keeps the complete runs and runs the others.
     let o = ilc(
@@ -236,7 +266,15 @@ fn killed_runs_leave_complete_or_absent_folders_and_resume_completes() {
     // --force replaces the folder whole; nothing is left beside it.
     let o = ilc(
         tmp.path(),
-        &["run", "kill.toml", "--out", "out", "--no-plots", "--force", "--quiet"],
+        &[
+            "run",
+            "kill.toml",
+            "--out",
+            "out",
+            "--no-plots",
+            "--force",
+            "--quiet",
+        ],
     );
     assert_eq!(o.status.code(), Some(0), "{}", show(&o));
     assert_eq!(check_whole(&out).len(), 4);
