@@ -632,6 +632,9 @@ fn progress(quiet: bool) -> MultiProgress {
     }
 }
 
+/// A finished run: its index, result, and whether its folder was written.
+type Finished = (usize, RunResult, Result<()>);
+
 /// Runs one config into `dir`; returns whether every run completed.
 fn run_config(path: &Path, loaded: &Loaded, dir: &Path, o: &RunOptions<'_>) -> Result<bool> {
     let started = Instant::now();
@@ -740,10 +743,7 @@ fn run_config(path: &Path, loaded: &Loaded, dir: &Path, o: &RunOptions<'_>) -> R
             bar
         })
         .collect();
-    let (contraction, fresh): (
-        Result<ilc_model::Contraction>,
-        Vec<(usize, RunResult, Result<()>)>,
-    ) = rayon::join(
+    let (contraction, fresh): (Result<ilc_model::Contraction>, Vec<Finished>) = rayon::join(
         || {
             faer::set_global_parallelism(faer::Par::Seq);
             scenario.contraction()
