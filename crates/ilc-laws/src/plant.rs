@@ -102,11 +102,12 @@ impl<P: Plant> NoisyPlant<P> {
     /// # Errors
     /// [`LawError::InvalidParameter`] for a negative or non-finite `sigma`.
     pub fn new(inner: P, sigma: f64, seed: u64) -> Result<Self, LawError> {
-        let noise = rand_distr::Normal::new(0.0, sigma).map_err(|_| LawError::InvalidParameter {
-            what: "noise standard deviation",
-            expected: "finite and ≥ 0",
-            value: sigma,
-        })?;
+        let noise =
+            rand_distr::Normal::new(0.0, sigma).map_err(|_| LawError::InvalidParameter {
+                what: "noise standard deviation",
+                expected: "finite and ≥ 0",
+                value: sigma,
+            })?;
         if !sigma.is_finite() {
             return Err(LawError::InvalidParameter {
                 what: "noise standard deviation",
