@@ -69,7 +69,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let norm2: f64 = factors
                 .iter()
                 .enumerate()
-                .map(|(i, f)| (f.powi(k as i32) * xi[(i, 0)]).powi(2))
+                .map(|(i, f)| (f.powi(k) * xi[(i, 0)]).powi(2))
                 .sum();
             norm2.sqrt() <= tol
         });

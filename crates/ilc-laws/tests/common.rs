@@ -1,5 +1,5 @@
 //! The seed scenario, built independently of the crates under test where it matters.
-#![allow(dead_code)]
+#![allow(dead_code, missing_docs)]
 use faer::prelude::*;
 use faer::Mat;
 use ilc_laws::{Nominal, SimulatedPlant};
