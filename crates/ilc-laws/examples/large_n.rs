@@ -11,7 +11,7 @@
 //! Arguments: the law (`mf`, `pd` or `both`, default `both`), N (default 100000) and the
 //! number of iterations (default 5). Prints ‖e‖₂ per iteration and the time per iteration.
 use ilc_laws::{
-    Design, FilterParams, GradientParams, Nominal, SimulatedPlant, StopRules, TrialLoop,
+    Design, FilterParams, GradientParams, Nominal, SimulatedPlant, StepRule, StopRules, TrialLoop,
 };
 use ilc_model::{Circle, Discretization, Reference, StateSpace};
 use std::process::ExitCode;
@@ -26,7 +26,13 @@ fn run(law_name: &str, n: usize, iterations: usize) -> Result<(), Box<dyn std::e
     let mut plant = SimulatedPlant::new(&zoh(0.8)?, n, &[0.0; 4])?;
     let reference = Reference::circle(&Circle::seed(), DT, nominal.window())?;
     let design: Box<dyn Design> = match law_name {
-        "mf" => Box::new(GradientParams::default()),
+        // The seed's BB fallback α = 0.01 is far above 2/σ_max(G)² once T = N·dt is long
+        // (σ_max grows like T²): take a fallback below it, BB picks the steps after that.
+        "mf" => Box::new(GradientParams {
+            step: StepRule::BarzilaiBorwein {
+                fallback: 1.0 / (n as f64 * DT).powi(4),
+            },
+        }),
         "pd" => Box::new(FilterParams::default()),
         other => return Err(format!("unknown law {other:?} (mf, pd or both)").into()),
     };

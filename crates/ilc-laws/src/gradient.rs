@@ -84,6 +84,7 @@ pub struct GradientLaw {
     y_probe: Vec<f64>,
 }
 
+#[cfg(test)]
 fn reverse_blocks(src: &[f64], block: usize, dst: &mut [f64]) {
     for (d, s) in dst
         .chunks_exact_mut(block)
@@ -183,10 +184,29 @@ impl LearningLaw for GradientLaw {
         plant: &mut dyn Plant,
         next: &mut [f64],
     ) -> Result<UpdateInfo, LawError> {
-        // g = τ G τ e, measured.
-        reverse_blocks(trial.e, self.block, &mut self.probe);
-        self.measure(plant, trial.u, trial.y)?;
-        reverse_blocks(&self.y_probe, self.block, &mut self.g);
+        // g = τ G τ e, measured: probe = u + τe, one trial, g = τ(y(probe) − y). The block
+        // reversals are fused into the additions (one pass each instead of two).
+        for ((p, s), u) in self
+            .probe
+            .chunks_exact_mut(self.block)
+            .zip(trial.e.chunks_exact(self.block).rev())
+            .zip(trial.u.chunks_exact(self.block))
+        {
+            for ((pi, si), ui) in p.iter_mut().zip(s).zip(u) {
+                *pi = si + ui;
+            }
+        }
+        plant.run(&self.probe, &mut self.y_probe)?;
+        for ((g, yp), y) in self
+            .g
+            .chunks_exact_mut(self.block)
+            .zip(self.y_probe.chunks_exact(self.block).rev())
+            .zip(trial.y.chunks_exact(self.block).rev())
+        {
+            for ((gi, ypi), yi) in g.iter_mut().zip(yp).zip(y) {
+                *gi = ypi - yi;
+            }
+        }
         let mut extra_trials = 1;
         let alpha = match self.step {
             StepRule::Fixed { alpha } => alpha,
@@ -212,15 +232,80 @@ impl LearningLaw for GradientLaw {
                 }
             }
         };
-        for ((n, u), g) in next.iter_mut().zip(trial.u).zip(&self.g) {
+        for (((n, up), u), g) in next
+            .iter_mut()
+            .zip(self.u_prev.iter_mut())
+            .zip(trial.u)
+            .zip(&self.g)
+        {
             *n = u + alpha * g;
+            *up = *u;
         }
-        self.u_prev.copy_from_slice(trial.u);
         std::mem::swap(&mut self.g_prev, &mut self.g);
         Ok(UpdateInfo {
             extra_trials,
             step: Some(alpha),
             qp_iterations: None,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::SimulatedPlant;
+    use ilc_model::{Discretization, StateSpace};
+
+    /// The fused update is bit-identical to the unfused reference: probe = τe, probe += u,
+    /// one trial, y_probe −= y, g = τ y_probe, next = u + α g (fixed α, so only g matters).
+    #[test]
+    fn fused_gradient_is_bit_identical_to_the_reference_sequence() {
+        let sys = StateSpace::double_integrator_2d(0.8)
+            .unwrap()
+            .discretize(0.05, Discretization::ZeroOrderHold)
+            .unwrap();
+        let n = 37;
+        let nominal = Nominal::new(sys.clone(), n, vec![0.0; 4]).unwrap();
+        let mut plant = SimulatedPlant::new(&sys, n, &[0.1, 0.0, -0.2, 0.3]).unwrap();
+        let u: Vec<f64> = (0..2 * n).map(|i| (i as f64 * 0.37).sin()).collect();
+        let e: Vec<f64> = (0..2 * n).map(|i| (i as f64 * 0.11).cos()).collect();
+        let mut y = vec![0.0; 2 * n];
+        plant.run(&u, &mut y).unwrap();
+        let alpha = 0.3;
+        // Reference.
+        let mut probe = vec![0.0; 2 * n];
+        reverse_blocks(&e, 2, &mut probe);
+        for (p, ui) in probe.iter_mut().zip(&u) {
+            *p += ui;
+        }
+        let mut y_probe = vec![0.0; 2 * n];
+        plant.run(&probe, &mut y_probe).unwrap();
+        for (a, b) in y_probe.iter_mut().zip(&y) {
+            *a -= b;
+        }
+        let mut g = vec![0.0; 2 * n];
+        reverse_blocks(&y_probe, 2, &mut g);
+        let want: Vec<u64> = u
+            .iter()
+            .zip(&g)
+            .map(|(ui, gi)| (ui + alpha * gi).to_bits())
+            .collect();
+        // The law.
+        let mut law = GradientParams {
+            step: StepRule::Fixed { alpha },
+        }
+        .design(&nominal)
+        .unwrap();
+        let view = TrialView {
+            iteration: 0,
+            u: &u,
+            y: &y,
+            e: &e,
+            error_norm: 1.0,
+        };
+        let mut next = vec![0.0; 2 * n];
+        law.update(&view, &mut plant, &mut next).unwrap();
+        let got: Vec<u64> = next.iter().map(|v| v.to_bits()).collect();
+        assert_eq!(got, want);
     }
 }
