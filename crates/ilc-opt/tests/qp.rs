@@ -392,7 +392,10 @@ proptest! {
         let fresh = mixed_problem(q, vec![b], h, 1.0).solve(&s).unwrap();
         prop_assert_eq!(updated.status, QpStatus::Solved);
         prop_assert_eq!(fresh.status, QpStatus::Solved);
-        prop_assert!(max_diff(&updated.x, &fresh.x) < 1e-6, "{:?} vs {:?}", updated.x, fresh.x);
+        // Both are interior-point solutions to clarabel's default tolerances: on an active
+        // bound x is only accurate to about the square root of the complementarity gap
+        // (seen: 4e-6), while the objective is accurate to the gap itself.
+        prop_assert!(max_diff(&updated.x, &fresh.x) < 1e-4, "{:?} vs {:?}", updated.x, fresh.x);
         prop_assert!((updated.objective - fresh.objective).abs() < 1e-6 * (1.0 + fresh.objective.abs()));
     }
 }
