@@ -19,6 +19,7 @@
 //! # Ok::<(), ilc_laws::LawError>(())
 //! ```
 use crate::inverse::positive;
+use crate::law::require_square;
 use crate::{Design, LawError, LearningLaw, Nominal, Plant, TrialView, UpdateInfo};
 use faer::prelude::*;
 use faer::{c64, Mat};
@@ -251,11 +252,7 @@ impl FilterParams {
             "the frequency criterion needs a discrete plant".into(),
         ))?;
         let (n, m, p) = (plant.n_states(), plant.n_inputs(), plant.n_outputs());
-        if m != p {
-            return Err(LawError::Unsupported(format!(
-                "L(q) acts per channel and needs as many inputs as outputs (got {m}, {p})"
-            )));
-        }
+        require_square("L(q), which acts per channel,", m, p)?;
         let r = plant.relative_degree()? as i64;
         let (taps, start) = self.taps(dt)?;
         let q = self.sections(dt)?;
@@ -319,11 +316,7 @@ impl FilterParams {
     /// [`LawError`] for invalid parameters or m ≠ p.
     pub fn lifted_criterion(&self, g: &DenseLifted, dt: f64) -> Result<(f64, f64), LawError> {
         let (p, m) = g.block();
-        if m != p {
-            return Err(LawError::Unsupported(format!(
-                "L(q) acts per channel and needs as many inputs as outputs (got {m}, {p})"
-            )));
-        }
+        require_square("L(q), which acts per channel,", m, p)?;
         let nu = g.n_inputs();
         let mut filter = FilterLaw::new(self, g.window().n_steps, m, dt)?;
         // Columns of L and of Q by applying them to unit vectors (the law's own code path).
@@ -461,13 +454,11 @@ impl Design for FilterParams {
         let dt = sys.dt().ok_or(LawError::Unsupported(
             "the pd law needs a discrete model".into(),
         ))?;
-        if sys.n_inputs() != sys.n_outputs() {
-            return Err(LawError::Unsupported(format!(
-                "L(q) acts per channel and needs as many inputs as outputs (got {}, {})",
-                sys.n_inputs(),
-                sys.n_outputs()
-            )));
-        }
+        require_square(
+            "L(q), which acts per channel,",
+            sys.n_inputs(),
+            sys.n_outputs(),
+        )?;
         Ok(Box::new(FilterLaw::new(
             self,
             nominal.n_steps(),

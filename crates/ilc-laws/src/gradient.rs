@@ -26,6 +26,7 @@
 //! # Ok::<(), ilc_laws::LawError>(())
 //! ```
 use crate::inverse::positive;
+use crate::law::require_square;
 use crate::{Design, LawError, LearningLaw, Nominal, Plant, TrialView, UpdateInfo};
 use serde::{Deserialize, Serialize};
 
@@ -110,11 +111,7 @@ impl Design for GradientParams {
         }
         let sys = nominal.model();
         let (m, p) = (sys.n_inputs(), sys.n_outputs());
-        if m != p {
-            return Err(LawError::Unsupported(format!(
-                "the time-reversal adjoint needs as many inputs as outputs (got {m} and {p})"
-            )));
-        }
+        require_square("the time-reversal adjoint", m, p)?;
         // Two systems of order ≤ n with the same first 2n Markov parameters are equal, so
         // symmetry of h_0..h_{2n} means the transposed plant is the plant: τGτ = Gᵀ.
         let markov = sys.markov_parameters(2 * sys.n_states() + 1)?;

@@ -26,6 +26,7 @@
 //! }
 //! # Ok::<(), ilc_laws::LawError>(())
 //! ```
+use crate::law::require_square;
 use crate::{Design, LawError, LearningLaw, Nominal, Plant, TrialView, UpdateInfo};
 use faer::linalg::solvers::{Llt, PartialPivLu};
 use faer::prelude::*;
@@ -117,13 +118,7 @@ impl Recursion {
                     .into(),
             ));
         }
-        if sys.n_inputs() != sys.n_outputs() {
-            return Err(LawError::Unsupported(format!(
-                "ILC-QP needs as many inputs as outputs for a square G (got {} inputs, {} outputs)",
-                sys.n_inputs(),
-                sys.n_outputs()
-            )));
-        }
+        require_square("ILC-QP (a square G)", sys.n_inputs(), sys.n_outputs())?;
         let mut b_r = sys.b().to_owned();
         for _ in 1..r {
             b_r = sys.a() * &b_r;

@@ -4,6 +4,18 @@ use ilc_model::{DenseLifted, ModelError, OutputWindow, StateSpace};
 use serde::Serialize;
 use std::sync::OnceLock;
 
+/// Laws that pair each input channel with one output channel (a square G, the time-reversal
+/// adjoint, a per-channel L(q)) need m = p; `why` says what needs it.
+pub(crate) fn require_square(why: &str, inputs: usize, outputs: usize) -> Result<(), LawError> {
+    if inputs == outputs {
+        Ok(())
+    } else {
+        Err(LawError::Unsupported(format!(
+            "{why} needs as many inputs as outputs (got {inputs} inputs, {outputs} outputs)"
+        )))
+    }
+}
+
 /// The last trial, as a law sees it.
 #[derive(Debug, Clone, Copy)]
 pub struct TrialView<'a> {
