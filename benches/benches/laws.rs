@@ -139,11 +139,13 @@ fn iterations(c: &mut Criterion) {
     bench_law(c, "qp_lu", &DENSE_N, &|| {
         Box::new(InverseParams {
             solver: InverseSolver::Lu,
+            gain: 1.0,
         })
     });
     bench_law(c, "qp_recursion", &MATRIX_FREE_N, &|| {
         Box::new(InverseParams {
             solver: InverseSolver::Recursion,
+            gain: 1.0,
         })
     });
     bench_law(c, "lqr", &DENSE_N, &|| {

@@ -2,16 +2,17 @@
 //!
 //! `seed_batch/library/200` loads and validates `configs/seed.toml`, builds the scenario
 //! (lifting, direct collocation of u_0, its checks on both plants) and runs what
-//! `ilc_run::cli::run_scenario` runs before writing: the contraction certificate
+//! `ilc_run::batch` runs before writing: the contraction certificate
 //! ‖I − G_a G_n⁻¹‖₂ alongside every run of the batch (MPC, ILC-QP, ILC-LQR, ILC-MF with 2000
-//! iterations, the D² law) through `ilc_run::execute::run_all`, in parallel on the global
+//! iterations, the D² law) through `ilc_run::engine::run_all`, in parallel on the global
 //! rayon pool as the binary does. Results, figures and the report are not written; the
 //! binary's own wall time including writing is measured with hyperfine (docs/performance.md).
 //!
 //! `cargo bench -p ilc-bench --bench seed_batch`
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use ilc_run::cli::{build_scenario, load_with_overrides};
-use ilc_run::execute::run_all;
+use ilc_run::batch::build_scenario;
+use ilc_run::engine::run_all;
+use ilc_run::schema::load_with_overrides;
 use std::hint::black_box;
 use std::path::Path;
 use std::time::Duration;
@@ -26,7 +27,7 @@ fn seed_batch(c: &mut Criterion) {
                 faer::set_global_parallelism(faer::Par::Seq);
                 scenario.contraction()
             },
-            || run_all(&scenario, |_| Box::new(|_, _| {})),
+            || run_all(&scenario, &loaded.config.runs, |_| Box::new(|_, _| {})),
         );
         assert!(contraction.is_ok(), "contraction certificate");
         assert!(results.iter().all(|r| r.ok()), "every run completes");
@@ -35,7 +36,7 @@ fn seed_batch(c: &mut Criterion) {
     // Fail before timing if the config or a run is broken.
     let steps = {
         let loaded = load_with_overrides(&config, &[]).expect("configs/seed.toml loads");
-        loaded.config.steps
+        loaded.config.scenario.steps
     };
     let _ = batch();
     let mut group = c.benchmark_group("seed_batch");

@@ -17,7 +17,7 @@
 //! let view = TrialView { iteration: 0, u: &u, y: &y, e: &e, error_norm: 1.0 };
 //! let mut next = vec![0.0; 40];
 //! for solver in [InverseSolver::Lu, InverseSolver::Recursion] {
-//!     let mut law = InverseParams { solver }.design(&nominal)?;
+//!     let mut law = InverseParams { solver, gain: 1.0 }.design(&nominal)?;
 //!     law.update(&view, &mut plant, &mut next)?;
 //!     // G Δu reproduces e: with a perfect model one update removes the error.
 //!     let mut g_du = vec![0.0; 40];
@@ -48,20 +48,37 @@ pub enum InverseSolver {
     Qp,
 }
 
-/// Parameters of ILC-QP.
+/// Parameters of ILC-QP: u_{k+1} = u_k + γ G_nominal⁻¹ e_k.
 ///
 /// | key | default | range |
 /// |---|---|---|
 /// | `solver` | `lu` | `lu`, `recursion`, `qp` |
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+/// | `gain` | 1 | γ > 0 |
+///
+/// With G_actual = m·G_nominal the error contracts by |1 − γ m| per iteration: any
+/// 0 < γ < 2/m converges. γ = 1 is the seed's law (one step to the nominal optimum); γ < 1
+/// learns more slowly but averages measurement noise over more trials.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct InverseParams {
     /// The linear-algebra path.
     pub solver: InverseSolver,
+    /// The learning gain γ.
+    pub gain: f64,
+}
+
+impl Default for InverseParams {
+    fn default() -> Self {
+        Self {
+            solver: InverseSolver::default(),
+            gain: 1.0,
+        }
+    }
 }
 
 /// ILC-QP designed for a nominal model.
 pub struct InverseLaw {
     path: InversePath,
+    gain: f64,
     delta: Vec<f64>,
 }
 
@@ -209,8 +226,16 @@ impl Design for InverseParams {
                 nominal.dense()?.matrix(),
             )?)),
         };
+        if !(self.gain.is_finite() && self.gain > 0.0) {
+            return Err(LawError::InvalidParameter {
+                what: "gain",
+                expected: "finite and > 0",
+                value: self.gain,
+            });
+        }
         Ok(Box::new(InverseLaw {
             path,
+            gain: self.gain,
             delta: vec![0.0; nominal.n_inputs()],
         }))
     }
@@ -240,8 +265,15 @@ impl LearningLaw for InverseLaw {
                 info.qp_iterations = Some(qp.solve(trial.e, &mut self.delta)?);
             }
         }
-        for ((n, u), d) in next.iter_mut().zip(trial.u).zip(&self.delta) {
-            *n = u + d;
+        if self.gain == 1.0 {
+            // Kept separate so that the seed's law is bit-identical to u + G⁻¹e.
+            for ((n, u), d) in next.iter_mut().zip(trial.u).zip(&self.delta) {
+                *n = u + d;
+            }
+        } else {
+            for ((n, u), d) in next.iter_mut().zip(trial.u).zip(&self.delta) {
+                *n = u + self.gain * d;
+            }
         }
         Ok(info)
     }
@@ -353,7 +385,7 @@ mod tests {
             e,
             error_norm: 1.0,
         };
-        let mut law = InverseParams { solver }.design(nominal).unwrap();
+        let mut law = InverseParams { solver, gain: 1.0 }.design(nominal).unwrap();
         let mut next = vec![0.0; u.len()];
         law.update(&view, &mut plant, &mut next).unwrap();
         next
@@ -422,6 +454,7 @@ mod tests {
         };
         let mut law = InverseParams {
             solver: InverseSolver::Recursion,
+            gain: 1.0,
         }
         .design(&nominal)
         .unwrap();

@@ -56,6 +56,7 @@ fn ilc_qp_recursion_path_equals_lu_path() {
     let rec = run(
         &InverseParams {
             solver: InverseSolver::Recursion,
+            gain: 1.0,
         },
         rules(100),
         0.8,
@@ -253,6 +254,7 @@ fn ilc_qp_through_clarabel_matches_the_exact_path() {
     let qp = run(
         &InverseParams {
             solver: InverseSolver::Qp,
+            gain: 1.0,
         },
         rules(100),
         0.8,

@@ -1,11 +1,20 @@
 #![doc = include_str!("../README.md")]
 #![forbid(unsafe_code)]
 
+// The layers, each importing only those above it in this list:
+pub mod batch;
+pub mod certify;
+pub mod check;
 pub mod cli;
-pub mod config;
-pub mod execute;
-pub mod output;
-pub mod plot;
+pub mod engine;
+pub mod figures;
+pub mod methods;
+pub mod overrides;
+pub mod plants;
+pub mod record;
+pub mod references;
+pub mod results;
 pub mod scenario;
+pub mod schema;
 pub mod source;
 pub mod sweep;

@@ -1,13 +1,96 @@
-//! From a validated [`Config`] to the objects a run needs: the discrete nominal model and
-//! actual plant, the sampled reference, the initial input u_0 and the contraction certificate.
-use crate::config::{Config, InitialInputSpec, PlantSpec, ReferenceSpec};
-use anyhow::{Context, Result};
+//! From a validated [`ScenarioSpec`] to the objects a run needs: the discrete nominal model
+//! and actual plant, the sampled reference, the initial input u_0 and the contraction
+//! certificate.
+use crate::plants::PlantModel;
+use crate::references::ReferenceModel;
+use crate::source::KeyPath;
+use anyhow::Result;
 use ilc_laws::{Nominal, Plant, SimulatedPlant};
-use ilc_model::{contraction, Contraction, DenseLifted, Reference, StateSpace, TimeDomain};
+use ilc_model::{contraction, Contraction, DenseLifted, Reference, StateSpace, Waypoint};
 use ilc_opt::Collocation;
 use serde::Serialize;
+use std::fmt;
+use std::sync::Arc;
 use std::time::Instant;
 
+/// A validated initial input.
+#[derive(Debug, Clone, PartialEq)]
+pub enum InitialInputSpec {
+    /// u_0 = 0.
+    Zero,
+    /// Direct collocation on the nominal model.
+    Collocation {
+        /// Input bound.
+        u_max: Option<f64>,
+        /// Terminal state.
+        final_state: Option<Vec<f64>>,
+        /// Waypoints.
+        waypoints: Vec<Waypoint>,
+    },
+}
+
+/// Everything of a config that the runs share: sampling, plants, reference, u_0.
+#[derive(Debug, Clone)]
+pub struct ScenarioSpec {
+    /// Sample time.
+    pub dt: f64,
+    /// Trial length N.
+    pub steps: usize,
+    /// Nominal model.
+    pub nominal: Arc<dyn PlantModel>,
+    /// Actual plant.
+    pub actual: Arc<dyn PlantModel>,
+    /// x_0 (None = 0).
+    pub initial_state: Option<Vec<f64>>,
+    /// Reference.
+    pub reference: Arc<dyn ReferenceModel>,
+    /// Initial input.
+    pub initial_input: InitialInputSpec,
+}
+
+/// Why a scenario could not be built: the config key at fault and what happened.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ScenarioError {
+    /// The key, e.g. `initial_input`.
+    pub key: KeyPath,
+    /// What happened, with its causes.
+    pub message: String,
+}
+
+impl fmt::Display for ScenarioError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}: {}", self.key, self.message)
+    }
+}
+
+impl std::error::Error for ScenarioError {}
+
+/// An error and its sources, `a: b: c` (as anyhow's `{:#}`).
+pub fn chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        let text = c.to_string();
+        if !s.ends_with(&text) {
+            s.push_str(": ");
+            s.push_str(&text);
+        }
+        cause = c.source();
+    }
+    s
+}
+
+fn at<E: std::error::Error>(key: &str, what: &'static str) -> impl FnOnce(E) -> ScenarioError {
+    let key = KeyPath::parse(key).unwrap_or_default();
+    move |e| ScenarioError {
+        key,
+        message: if what.is_empty() {
+            chain(&e)
+        } else {
+            format!("{what}: {}", chain(&e))
+        },
+    }
+}
 /// The largest dense lifted G built (rows or columns): beyond it, the laws and certificates
 /// that need G are refused with a message instead of allocating N² memory.
 pub const DENSE_MAX: usize = 40_000;
@@ -44,8 +127,8 @@ pub struct InitialInput {
 /// Everything built from a config that the runs share.
 #[derive(Debug)]
 pub struct Scenario {
-    /// The config it was built from.
-    pub config: Config,
+    /// What it was built from.
+    pub spec: ScenarioSpec,
     /// Discrete nominal model.
     pub nominal_model: StateSpace,
     /// Discrete actual plant.
@@ -58,30 +141,6 @@ pub struct Scenario {
     pub reference: Reference,
     /// u_0 and its errors.
     pub initial: InitialInput,
-}
-
-/// The discrete model of a plant spec.
-///
-/// # Errors
-/// When the matrices are inconsistent or the discretization fails.
-pub fn discrete_model(spec: &PlantSpec, dt: f64) -> Result<StateSpace> {
-    Ok(match spec {
-        PlantSpec::DoubleIntegrator {
-            velocity_gain,
-            discretization,
-        } => StateSpace::double_integrator_2d(*velocity_gain)?.discretize(dt, *discretization)?,
-        PlantSpec::StateSpace {
-            a,
-            b,
-            c,
-            d,
-            discretization,
-        } => match discretization {
-            Some(method) => StateSpace::from_rows(a, b, c, d.as_deref(), TimeDomain::Continuous)?
-                .discretize(dt, *method)?,
-            None => StateSpace::from_rows(a, b, c, d.as_deref(), TimeDomain::Discrete { dt })?,
-        },
-    })
 }
 
 /// ‖r − y‖₂.
@@ -100,29 +159,30 @@ impl Scenario {
     /// # Errors
     /// With context naming the config key at fault (`plant.nominal`, `reference`,
     /// `initial_input`).
-    pub fn build(config: Config) -> Result<Self> {
-        let nominal_model = discrete_model(&config.nominal, config.dt).context("plant.nominal")?;
-        let actual_model = discrete_model(&config.actual, config.dt).context("plant.actual")?;
-        let x0 = config
+    pub fn build(spec: ScenarioSpec) -> Result<Self, ScenarioError> {
+        let nominal_model = spec
+            .nominal
+            .discrete(spec.dt)
+            .map_err(at("plant.nominal", ""))?;
+        let actual_model = spec
+            .actual
+            .discrete(spec.dt)
+            .map_err(at("plant.actual", ""))?;
+        let x0 = spec
             .initial_state
             .clone()
             .unwrap_or_else(|| vec![0.0; nominal_model.n_states()]);
-        let n = config.steps;
+        let n = spec.steps;
         let nominal = Nominal::new(nominal_model.clone(), n, x0.clone())
-            .context("plant.nominal: lifting the nominal model")?;
+            .map_err(at("plant.nominal", "lifting the nominal model"))?;
         let window = nominal.window();
-        let reference = match &config.reference {
-            ReferenceSpec::Circle(c) => Reference::circle(c, config.dt, window)?,
-            ReferenceSpec::Samples { rows, .. } => Reference::from_samples(
-                nominal_model.n_outputs(),
-                window,
-                rows.iter().flatten().copied().collect(),
-            )
-            .context("reference")?,
-        };
+        let reference = spec
+            .reference
+            .build(spec.dt, window, nominal_model.n_outputs())
+            .map_err(at("reference", ""))?;
         let started = Instant::now();
         let m = nominal_model.n_inputs();
-        let mut initial = match &config.initial_input {
+        let mut initial = match &spec.initial_input {
             InitialInputSpec::Zero => InitialInput {
                 kind: "zero",
                 objective: 0.0,
@@ -150,7 +210,9 @@ impl Scenario {
                 if let Some(u) = u_max {
                     dc = dc.input_bound(*u);
                 }
-                let sol = dc.solve().context("initial_input: direct collocation")?;
+                let sol = dc
+                    .solve()
+                    .map_err(at("initial_input", "direct collocation"))?;
                 InitialInput {
                     kind: "collocation",
                     objective: sol.objective,
@@ -169,17 +231,22 @@ impl Scenario {
         initial.seconds = started.elapsed().as_secs_f64();
         let y_ref = reference.lifted();
         let mut y = vec![0.0; y_ref.len()];
-        SimulatedPlant::new(&nominal_model, n, &x0)?.run(&initial.u0, &mut y)?;
+        let simulate = |model: &StateSpace, key: &str, y: &mut [f64]| {
+            SimulatedPlant::new(model, n, &x0)
+                .and_then(|mut p| p.run(&initial.u0, y))
+                .map_err(at(key, "simulating u_0"))
+        };
+        simulate(&nominal_model, "plant.nominal", &mut y)?;
         initial.error_nominal = error_norm(y_ref, &y);
         initial.y_nominal = y.clone();
-        SimulatedPlant::new(&actual_model, n, &x0)?.run(&initial.u0, &mut y)?;
+        simulate(&actual_model, "plant.actual", &mut y)?;
         initial.error_actual = error_norm(y_ref, &y);
         if initial.kind == "zero" {
             initial.objective = 0.0;
             initial.max_abs_input = 0.0;
         }
         Ok(Self {
-            config,
+            spec,
             nominal_model,
             actual_model,
             x0,
@@ -201,7 +268,7 @@ impl Scenario {
             return Ok(());
         }
         anyhow::bail!(
-            "needs the dense lifted G ({rows}×{cols}, {:.1} GB), more than {DENSE_MAX} rows or columns; at this N use a matrix-free law (gradient, pd, or qp with solver = \"recursion\")",
+            "needs the dense lifted G ({rows}×{cols}, {:.1} GB), more than {DENSE_MAX} rows or columns; at this N use a matrix-free law (gradient, filter, or qp with solver = \"recursion\")",
             (rows as f64) * (cols as f64) * 8e-9
         )
     }
@@ -214,9 +281,18 @@ impl Scenario {
         self.dense_allowed()?;
         Ok(DenseLifted::new(
             &self.actual_model,
-            self.config.steps,
+            self.spec.steps,
             &self.x0,
         )?)
+    }
+
+    /// The scalar g with G_actual = g·G_nominal, if the two lifted matrices are proportional
+    /// (as for the seed's velocity-gain mismatch).
+    pub fn proportional_gain(&self) -> Option<f64> {
+        self.dense_allowed().ok()?;
+        let gn = self.nominal.dense().ok()?;
+        let ga = self.actual_dense().ok()?;
+        proportional(ga.matrix(), gn.matrix())
     }
 
     /// ‖I − G_actual G_nominal⁻¹‖₂ and its spectral radius.

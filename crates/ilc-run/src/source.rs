@@ -86,7 +86,7 @@ impl fmt::Display for KeyPath {
 }
 
 /// A config file's text with its `toml_edit` spans.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub struct Source {
     path: PathBuf,
     text: String,
@@ -140,31 +140,55 @@ impl Source {
     /// The span of the deepest existing prefix of `path`: a key's span for a key segment,
     /// the element's span for an index.
     pub fn span_of(&self, path: &KeyPath) -> Option<Range<usize>> {
+        self.span_in(path, false)
+    }
+
+    /// `file:line:col` of the value at `path` when the whole path is in the file (for type
+    /// errors), else as [`Source::locate`].
+    pub fn locate_value(&self, path: &KeyPath) -> String {
+        match self.span_in(path, true) {
+            Some(span) => self.location(span.start),
+            None => self.locate(path),
+        }
+    }
+
+    /// As [`Source::span_of`]; with `value`, the value's span for the last key when the
+    /// whole path exists (None otherwise).
+    fn span_in(&self, path: &KeyPath, value: bool) -> Option<Range<usize>> {
         let doc = self.doc.as_ref()?;
+        let last = path.0.len().saturating_sub(1);
         let mut best: Option<Range<usize>> = None;
         let mut node = Node::Table(doc.as_table());
-        for seg in &path.0 {
+        for (depth, seg) in path.0.iter().enumerate() {
+            let want_value = value && depth == last;
             let (span, next) = match (seg, node) {
                 (Segment::Key(k), Node::Table(t)) => match t.get_key_value(k) {
+                    Some((_, item)) if want_value => (item.span(), Node::from_item(item)),
                     Some((key, item)) => {
                         (key.span().or_else(|| item.span()), Node::from_item(item))
                     }
+                    None if value => return None,
                     None => break,
                 },
                 (Segment::Key(k), Node::Inline(t)) => match t.get_key_value(k) {
+                    Some((_, item)) if want_value => (item.span(), Node::from_item(item)),
                     Some((key, item)) => {
                         (key.span().or_else(|| item.span()), Node::from_item(item))
                     }
+                    None if value => return None,
                     None => break,
                 },
                 (Segment::Index(i), Node::Tables(ts)) => match ts.get(*i) {
                     Some(t) => (t.span(), Node::Table(t)),
+                    None if value => return None,
                     None => break,
                 },
                 (Segment::Index(i), Node::Array(a)) => match a.get(*i) {
                     Some(v) => (v.span(), Node::from_value(v)),
+                    None if value => return None,
                     None => break,
                 },
+                _ if value => return None,
                 _ => break,
             };
             if span.is_some() {

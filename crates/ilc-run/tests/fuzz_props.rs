@@ -128,7 +128,7 @@ fn apply(text: &str, e: &Edit) -> String {
 
 fn check(path: &Path, text: String) {
     // Ok or a located error: never a panic. An error's Display is one line.
-    if let Err(e) = ilc_run::config::load_str(path, text) {
+    if let Err(e) = ilc_run::schema::load_str(path, text) {
         let shown = e.to_string();
         assert!(!shown.is_empty());
         assert!(!e.key.is_empty());

@@ -1,4 +1,4 @@
-//! `cargo fuzz run config`: the config parser and validator (`ilc_run::config::load_str`, the
+//! `cargo fuzz run config`: the config parser and validator (`ilc_run::schema::load_str`, the
 //! entry point of `ilc run` and `ilc check`) must return Ok or a located error for any bytes,
 //! never panic. See docs/fuzzing.md.
 #![no_main]
@@ -13,7 +13,7 @@ fuzz_target!(|data: &[u8]| {
             env!("CARGO_MANIFEST_DIR"),
             "/../../../configs/fuzz.toml"
         ));
-        if let Err(e) = ilc_run::config::load_str(path, text.to_string()) {
+        if let Err(e) = ilc_run::schema::load_str(path, text.to_string()) {
             assert!(!e.to_string().is_empty());
         }
     }

@@ -1,9 +1,10 @@
 //! Figures (SVG and PNG, plotters with an embedded DejaVu font): the reference (seed Fig. 2),
 //! MPC tracking (Fig. 7), convergence of each law on a log axis (Figs. 11, 12, 14), all laws
 //! together, XY trajectories at iterations 0, 1 and last, and the sweep figure.
-use crate::execute::RunResult;
+use crate::methods::RunSpec;
+use crate::record::RunResult;
+use crate::results::SweepRow;
 use crate::scenario::Scenario;
-use crate::sweep::SweepRow;
 use anyhow::{anyhow, Result};
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -280,17 +281,21 @@ fn series(label: &str, xs: &[f64], ys: &[f64], color: RGBColor, look: Look) -> S
     }
 }
 
-fn law_label(r: &RunResult) -> String {
-    let k = match r.kind {
-        "qp" => "ILC-QP",
-        "lqr" => "ILC-LQR",
-        "gradient" => "ILC-MF",
-        "pd" => "ILC-L(q)",
-        "norm_optimal" => "ILC-NO",
-        "mpc" => "MPC",
-        _ => "?",
-    };
+/// The legend of a run: its method's short label and its name.
+fn law_label(specs: &[RunSpec], r: &RunResult) -> String {
+    let k = specs
+        .iter()
+        .find(|s| s.name == r.name)
+        .map_or(r.kind, |s| s.method.legend());
     format!("{k} ({})", r.name)
+}
+
+/// Whether a run's method learns (MPC does not).
+fn learns(specs: &[RunSpec], r: &RunResult) -> bool {
+    specs
+        .iter()
+        .find(|s| s.name == r.name)
+        .is_none_or(|s| s.method.learns())
 }
 
 /// All figures of a `run`.
@@ -300,10 +305,11 @@ fn law_label(r: &RunResult) -> String {
 pub fn scenario_figures(
     dir: &Path,
     scenario: &Scenario,
+    specs: &[RunSpec],
     runs: &[RunResult],
 ) -> Result<Vec<PathBuf>> {
     let mut files = Vec::new();
-    let c = &scenario.config;
+    let c = &scenario.spec;
     let p = scenario.nominal_model.n_outputs();
     let window = scenario.reference.window();
     let t: Vec<f64> = (0..window.n_steps)
@@ -317,7 +323,7 @@ pub fn scenario_figures(
     };
     // Reference (Fig. 2).
     let mut panels = Vec::new();
-    if let crate::config::ReferenceSpec::Circle(circle) = &c.reference {
+    if let Some(circle) = c.reference.as_circle() {
         let period = c.steps as f64 * c.dt;
         let om: Vec<f64> = t.iter().map(|&s| circle.angular_rate(s, period)).collect();
         let th: Vec<f64> = t.iter().map(|&s| circle.angle(s, period)).collect();
@@ -370,10 +376,10 @@ pub fn scenario_figures(
 
     // MPC tracking (Fig. 7) and XY trajectories.
     for r in runs.iter().filter(|r| r.ok()) {
-        let Some(last) = r.snapshots.last() else {
+        let Some(last) = r.trace.snapshots.last() else {
             continue;
         };
-        if r.kind == "mpc" {
+        if !learns(specs, r) {
             let mut panels: Vec<Panel> = (0..p)
                 .map(|j| Panel {
                     title: format!("MPC tracking: {} vs t", names[j]),
@@ -422,8 +428,8 @@ pub fn scenario_figures(
             continue;
         }
         if p == 2 {
-            let mut s = Vec::with_capacity(r.snapshots.len() + 1);
-            for (i, snap) in r.snapshots.iter().enumerate() {
+            let mut s = Vec::with_capacity(r.trace.snapshots.len() + 1);
+            for (i, snap) in r.trace.snapshots.iter().enumerate() {
                 s.push(series(
                     &format!("iteration {}", snap.iteration),
                     &channel(&snap.y, 2, 0),
@@ -441,7 +447,7 @@ pub fn scenario_figures(
                 Look::Dashed,
             ));
             let panel = Panel {
-                title: format!("{}: X-Y trajectories", law_label(r)),
+                title: format!("{}: X-Y trajectories", law_label(specs, r)),
                 x_label: "x".into(),
                 y_label: "y".into(),
                 series: s,
@@ -453,7 +459,7 @@ pub fn scenario_figures(
     }
 
     // Convergence (Figs. 11, 12, 14) and all together.
-    let learning: Vec<&RunResult> = runs.iter().filter(|r| r.ok() && r.kind != "mpc").collect();
+    let learning: Vec<&RunResult> = runs.iter().filter(|r| r.ok() && learns(specs, r)).collect();
     let tol_line = |n: usize, tol: f64| {
         series(
             &format!("tolerance {tol}"),
@@ -464,24 +470,24 @@ pub fn scenario_figures(
         )
     };
     for (i, r) in learning.iter().enumerate() {
-        let k: Vec<f64> = (0..r.error_norms.len()).map(|k| k as f64).collect();
+        let k: Vec<f64> = (0..r.error_norms().len()).map(|k| k as f64).collect();
         let panel = Panel {
-            title: format!("{}: convergence", law_label(r)),
+            title: format!("{}: convergence", law_label(specs, r)),
             x_label: "iteration".into(),
             y_label: "‖e‖₂".into(),
             series: vec![
                 series(
                     "‖e‖₂",
                     &k,
-                    &r.error_norms,
+                    r.error_norms(),
                     PALETTE[i % 8],
-                    if r.error_norms.len() <= 30 {
+                    if r.error_norms().len() <= 30 {
                         Look::LinePoints
                     } else {
                         Look::Line
                     },
                 ),
-                tol_line(r.error_norms.len().saturating_sub(1), r.tolerance),
+                tol_line(r.error_norms().len().saturating_sub(1), r.tolerance),
             ],
             log_y: true,
             ..Panel::default()
@@ -491,28 +497,28 @@ pub fn scenario_figures(
     if !learning.is_empty() {
         let longest = learning
             .iter()
-            .map(|r| r.error_norms.len())
+            .map(|r| r.error_norms().len())
             .max()
             .unwrap_or(1);
         let mut s: Vec<Series> = learning
             .iter()
             .enumerate()
             .map(|(i, r)| {
-                let k: Vec<f64> = (0..r.error_norms.len()).map(|k| k as f64).collect();
+                let k: Vec<f64> = (0..r.error_norms().len()).map(|k| k as f64).collect();
                 series(
-                    &law_label(r),
+                    &law_label(specs, r),
                     &k,
-                    &r.error_norms,
+                    r.error_norms(),
                     PALETTE[i % 8],
                     Look::Line,
                 )
             })
             .collect();
-        if let Some(m) = runs.iter().find(|r| r.kind == "mpc" && r.ok()) {
+        if let Some(m) = runs.iter().find(|r| r.ok() && !learns(specs, r)) {
             s.push(series(
-                &format!("{} (no learning)", law_label(m)),
+                &format!("{} (no learning)", law_label(specs, m)),
                 &[0.0, (longest - 1) as f64],
-                &[m.final_error, m.final_error],
+                &[m.final_error(), m.final_error()],
                 PALETTE[7],
                 Look::Dashed,
             ));

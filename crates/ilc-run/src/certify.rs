@@ -1,0 +1,48 @@
+//! `ilc check`: validates a config, builds its scenario and prints the convergence
+//! certificates of every run (each method says what it can certify), without running.
+use crate::batch::build_scenario;
+use crate::schema::load_with_overrides;
+use anyhow::Result;
+use std::path::Path;
+
+/// `ilc check CONFIG`; returns the exit code.
+///
+/// # Errors
+/// [`crate::schema::InputError`] for an invalid config or scenario.
+pub fn cmd_check(path: &Path) -> Result<i32> {
+    let loaded = load_with_overrides(path, &[])?;
+    let scenario = build_scenario(&loaded)?;
+    let c = &loaded.config;
+    println!(
+        "{}: valid ({} runs, N = {}, dt = {})",
+        path.display(),
+        c.runs.len(),
+        c.scenario.steps,
+        c.scenario.dt
+    );
+    println!(
+        "initial input: {} — ‖e‖₂ {:.4} on the nominal model, {:.4} on the actual plant",
+        scenario.initial.kind, scenario.initial.error_nominal, scenario.initial.error_actual
+    );
+    let contraction = scenario.contraction();
+    match &contraction {
+        Ok(k) => println!(
+            "‖I − G_actual G_nominal⁻¹‖₂ = {:.6}, spectral radius {:.6} ({}); σ(G_nominal) ∈ [{:.3e}, {:.3e}]",
+            k.norm,
+            k.spectral_radius,
+            if k.norm < 1.0 { "monotone convergence certified for qp" } else { "no certificate" },
+            k.sigma_min,
+            k.sigma_max
+        ),
+        Err(e) => println!("contraction: cannot be computed: {e:#}"),
+    }
+    for r in &c.runs {
+        for line in r
+            .method
+            .certificate(&r.name, &scenario, contraction.as_ref().ok())
+        {
+            println!("{line}");
+        }
+    }
+    Ok(0)
+}

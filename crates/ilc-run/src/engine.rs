@@ -1,0 +1,132 @@
+//! Running `[[run]]` entries on a built scenario: one run, one run guarded against panics (a
+//! bug in one run is that run's failure, never the batch's), and all runs in parallel.
+use crate::methods::RunSpec;
+use crate::record::{RunResult, Seconds, Stage};
+use crate::scenario::Scenario;
+use rayon::prelude::*;
+use std::time::Instant;
+
+/// The result of a run that never started (the scenario could not be built, a resume left
+/// it out, …).
+pub fn failed(spec: &RunSpec, stage: Stage, reason: String) -> RunResult {
+    RunResult::failed(
+        &spec.name,
+        spec.method.kind(),
+        stage,
+        reason,
+        0.0,
+        limits(spec),
+    )
+}
+
+/// (tolerance, iteration cap) as reported for a run.
+fn limits(spec: &RunSpec) -> (f64, usize) {
+    let cap = if spec.method.learns() {
+        spec.stop.max_iterations
+    } else {
+        0
+    };
+    (spec.stop.tolerance, cap)
+}
+
+/// Runs one entry. A method that cannot produce a result gives a failed [`RunResult`].
+pub fn run_one(
+    scenario: &Scenario,
+    spec: &RunSpec,
+    observe: &mut dyn FnMut(usize, f64),
+) -> RunResult {
+    let started = Instant::now();
+    let method = &spec.method;
+    let kind = method.kind();
+    if method.needs_dense() {
+        if let Err(e) = scenario.dense_allowed() {
+            return RunResult::failed(
+                &spec.name,
+                kind,
+                Stage::Design,
+                format!("design: {e}"),
+                0.0,
+                limits(spec),
+            );
+        }
+    }
+    match method.run(scenario, &spec.stop, spec.trial_cap, observe) {
+        Ok(done) => {
+            let total = started.elapsed().as_secs_f64();
+            let steps = if method.learns() {
+                done.trace.iterations
+            } else {
+                done.trace.trials
+            };
+            let (tolerance, max_iterations) = limits(spec);
+            RunResult {
+                name: spec.name.clone(),
+                kind,
+                status: done.status,
+                trace: done.trace,
+                seconds: Seconds {
+                    setup: done.setup,
+                    per_iteration: (total - done.setup) / steps.max(1) as f64,
+                    total,
+                },
+                tolerance,
+                max_iterations,
+                extras: done.extras,
+            }
+        }
+        Err(f) => RunResult::failed(&spec.name, kind, f.stage, f.reason, f.setup, limits(spec)),
+    }
+}
+
+/// As [`run_one`], and a panic inside the run (a bug) becomes a failed result too, so the
+/// other runs of the batch (or the other points of a sweep) go on.
+pub fn run_guarded(
+    scenario: &Scenario,
+    spec: &RunSpec,
+    observe: &mut dyn FnMut(usize, f64),
+) -> RunResult {
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        run_one(scenario, spec, observe)
+    })) {
+        Ok(r) => r,
+        Err(p) => failed(
+            spec,
+            Stage::Panic,
+            format!("internal error (panic): {}", panic_text(p.as_ref())),
+        ),
+    }
+}
+
+/// The message of a caught panic.
+pub fn panic_text(p: &(dyn std::any::Any + Send)) -> String {
+    p.downcast_ref::<&str>()
+        .map(|s| (*s).to_string())
+        .or_else(|| p.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "unknown panic".into())
+}
+
+/// The order to start runs in: the longest first, so that two cores finish together.
+pub fn schedule(runs: &[RunSpec], which: impl IntoIterator<Item = usize>) -> Vec<usize> {
+    let mut order: Vec<usize> = which.into_iter().collect();
+    order.sort_by_key(|&i| std::cmp::Reverse(runs[i].method.cost_hint(&runs[i].stop)));
+    order
+}
+
+/// Runs all entries, in parallel (rayon; faer kept sequential inside the workers).
+/// `observer(i)` gives the progress callback of run `i`.
+pub fn run_all<F>(scenario: &Scenario, runs: &[RunSpec], observer: F) -> Vec<RunResult>
+where
+    F: Fn(usize) -> Box<dyn FnMut(usize, f64) + Send> + Sync,
+{
+    let order = schedule(runs, 0..runs.len());
+    let mut results: Vec<(usize, RunResult)> = order
+        .par_iter()
+        .map(|&i| {
+            faer::set_global_parallelism(faer::Par::Seq);
+            let mut obs = observer(i);
+            (i, run_guarded(scenario, &runs[i], &mut *obs))
+        })
+        .collect();
+    results.sort_by_key(|(i, _)| *i);
+    results.into_iter().map(|(_, r)| r).collect()
+}

@@ -1,0 +1,255 @@
+//! `kind = "filter"`: the Q/L-filter law u⁺ = Q(u + L e), with a learning function L(q)
+//! (P, PD, D² or arbitrary taps) and an optional zero-phase Butterworth Q-filter.
+//!
+//! | key | default | range |
+//! |---|---|---|
+//! | `learning` | `d2` | `d2` (γ(q − 2 + q⁻¹)/dt²), `p`, `pd`, `taps` |
+//! | `gamma` | 1 | > 0, `d2` only |
+//! | `kp`, `kd` | — | finite; `p` needs `kp`, `pd` needs both |
+//! | `taps`, `start` | —, 0 | `taps`: non-empty finite list, tap j acts on e(t + r + start + j) |
+//! | `q_filter` | `none` | `none`, `butterworth` |
+//! | `order`, `cutoff_hz` | 2, — | `butterworth`: order 1..=8, cutoff > 0 Hz (required) |
+use super::{learn, Claim, Dims, Failure, Finished, Method, MethodKind, Observe};
+use crate::check::{ConfigError, Ctx};
+use crate::record::{RunResult, RunStatus};
+use crate::scenario::Scenario;
+use crate::source::KeyPath;
+use ilc_laws::{Design, FilterParams, LearningFunction, QFilter, Status, StopRules};
+use ilc_model::Contraction;
+use serde::Deserialize;
+
+/// The Q/L-filter law.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Filter {
+    params: FilterParams,
+}
+
+/// The TOML spelling of a learning function (its parameters are separate keys).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LearningName {
+    /// [`LearningFunction::P`].
+    P,
+    /// [`LearningFunction::Pd`].
+    Pd,
+    /// [`LearningFunction::D2`].
+    D2,
+    /// [`LearningFunction::Taps`].
+    Taps,
+}
+
+impl LearningName {
+    fn as_str(self) -> &'static str {
+        match self {
+            LearningName::P => "p",
+            LearningName::Pd => "pd",
+            LearningName::D2 => "d2",
+            LearningName::Taps => "taps",
+        }
+    }
+}
+
+/// The TOML spelling of a Q-filter.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum QFilterName {
+    /// [`QFilter::Identity`].
+    None,
+    /// [`QFilter::Butterworth`].
+    Butterworth,
+}
+
+/// The keys of `kind = "filter"`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Keys {
+    learning: Option<LearningName>,
+    gamma: Option<f64>,
+    kp: Option<f64>,
+    kd: Option<f64>,
+    taps: Option<Vec<f64>>,
+    start: Option<i64>,
+    q_filter: Option<QFilterName>,
+    order: Option<usize>,
+    cutoff_hz: Option<f64>,
+}
+
+fn learning(k: &Keys, ctx: &Ctx<'_>, path: &KeyPath) -> Result<LearningFunction, ConfigError> {
+    let name = k.learning.unwrap_or(LearningName::D2);
+    let need = |key: &str, v: Option<f64>| -> Result<f64, ConfigError> {
+        let v = v.ok_or_else(|| {
+            ctx.err(
+                &path.key(key),
+                format!("missing: required for `learning = \"{}\"`", name.as_str()),
+            )
+        })?;
+        ctx.finite_scalar(&path.key(key), v)
+    };
+    let unused = format!("not used by `learning = \"{}\"`", name.as_str());
+    let (gamma, kp, kd) = (k.gamma.is_some(), k.kp.is_some(), k.kd.is_some());
+    let (taps, start) = (k.taps.is_some(), k.start.is_some());
+    Ok(match name {
+        LearningName::D2 => {
+            let others = [("kp", kp), ("kd", kd), ("taps", taps), ("start", start)];
+            ctx.reject(path, &others, &unused)?;
+            LearningFunction::D2 {
+                gamma: ctx.positive(&path.key("gamma"), k.gamma.unwrap_or(1.0))?,
+            }
+        }
+        LearningName::P => {
+            let others = [
+                ("gamma", gamma),
+                ("kd", kd),
+                ("taps", taps),
+                ("start", start),
+            ];
+            ctx.reject(path, &others, &unused)?;
+            LearningFunction::P {
+                kp: need("kp", k.kp)?,
+            }
+        }
+        LearningName::Pd => {
+            ctx.reject(
+                path,
+                &[("gamma", gamma), ("taps", taps), ("start", start)],
+                &unused,
+            )?;
+            LearningFunction::Pd {
+                kp: need("kp", k.kp)?,
+                kd: need("kd", k.kd)?,
+            }
+        }
+        LearningName::Taps => {
+            ctx.reject(path, &[("gamma", gamma), ("kp", kp), ("kd", kd)], &unused)?;
+            let key = path.key("taps");
+            let taps = k
+                .taps
+                .clone()
+                .ok_or_else(|| ctx.err(&key, "missing: required for `learning = \"taps\"`"))?;
+            if taps.is_empty() {
+                return Err(ctx.err(&key, "must not be empty"));
+            }
+            ctx.finite(&key, &taps)?;
+            LearningFunction::Taps {
+                taps,
+                start: k.start.unwrap_or(0),
+            }
+        }
+    })
+}
+
+fn q_filter(k: &Keys, ctx: &Ctx<'_>, path: &KeyPath) -> Result<QFilter, ConfigError> {
+    Ok(match k.q_filter.unwrap_or(QFilterName::None) {
+        QFilterName::None => {
+            let keys = [
+                ("order", k.order.is_some()),
+                ("cutoff_hz", k.cutoff_hz.is_some()),
+            ];
+            ctx.reject(path, &keys, "only for `q_filter = \"butterworth\"`")?;
+            QFilter::Identity
+        }
+        QFilterName::Butterworth => {
+            let order = k.order.unwrap_or(2);
+            if !(1..=8).contains(&order) {
+                return Err(ctx.err(&path.key("order"), format!("must be in 1..=8, got {order}")));
+            }
+            let key = path.key("cutoff_hz");
+            let cutoff = k.cutoff_hz.ok_or_else(|| {
+                ctx.err(&key, "missing: required for `q_filter = \"butterworth\"`")
+            })?;
+            QFilter::Butterworth {
+                order,
+                cutoff_hz: ctx.positive(&key, cutoff)?,
+            }
+        }
+    })
+}
+
+impl MethodKind for Filter {
+    const KIND: &'static str = "filter";
+    type Keys = Keys;
+    fn validate(k: Keys, ctx: &Ctx<'_>, path: &KeyPath, _: Dims) -> Result<Self, ConfigError> {
+        Ok(Self {
+            params: FilterParams {
+                learning: learning(&k, ctx, path)?,
+                q_filter: q_filter(&k, ctx, path)?,
+            },
+        })
+    }
+}
+
+impl Method for Filter {
+    fn kind(&self) -> &'static str {
+        Self::KIND
+    }
+    fn label(&self) -> &'static str {
+        "ILC with L(q), Q(q)"
+    }
+    fn legend(&self) -> &'static str {
+        "ILC-L(q)"
+    }
+    fn model_required(&self) -> &'static str {
+        "none (the plant's relative degree)"
+    }
+    fn claim(&self) -> Option<Claim> {
+        None
+    }
+    fn needs_dense(&self) -> bool {
+        false
+    }
+    fn learns(&self) -> bool {
+        true
+    }
+    fn cost_hint(&self, stop: &StopRules) -> usize {
+        stop.max_iterations.min(50)
+    }
+    fn planned(&self, stop: &StopRules, _: Option<usize>) -> usize {
+        stop.max_iterations
+    }
+    fn certificate(&self, name: &str, s: &Scenario, _: Option<&Contraction>) -> Vec<String> {
+        let p = &self.params;
+        let mut lines = vec![match p.frequency_criterion(&s.actual_model, 2001) {
+            Ok(f) => format!(
+                "  {name} (filter): frequency criterion sup_θ |Q(1 − L P)| = {:.6} at θ = {:.4} (at θ = 0: {:.6}){}",
+                f.sup,
+                f.theta_at_sup,
+                f.at_zero,
+                if f.sup < 1.0 { "" } else { " — not < 1: no frequency-domain certificate" }
+            ),
+            Err(e) => format!("  {name} (filter): frequency criterion: {e}"),
+        }];
+        if let Ok(ga) = s.actual_dense() {
+            lines.push(match p.lifted_criterion(&ga, s.spec.dt) {
+                Ok((a, b)) => format!(
+                    "  {name} (filter): lifted criterion ‖Q(I − L G)‖₂ = {a:.6}, ‖I − G L‖₂ = {b:.6}"
+                ),
+                Err(e) => format!("  {name} (filter): lifted criterion: {e}"),
+            });
+        }
+        lines
+    }
+    fn verdict(&self, r: &RunResult, all: &[RunResult]) -> Option<String> {
+        let converged = RunStatus::Law(Status::Converged);
+        if r.status != converged {
+            return None;
+        }
+        let qp = all
+            .iter()
+            .find(|o| o.kind == <super::qp::Qp as MethodKind>::KIND && o.status == converged);
+        Some(format!(
+            "Not in Table 1 (the presentation's future work): {} iterations, {}model-free apart from the plant's relative degree (and, for D², its double-integrator structure), at O(N) per update.",
+            r.iterations(),
+            qp.map(|q| format!("like ILC-QP's {} but ", q.iterations()))
+                .unwrap_or_default()
+        ))
+    }
+    fn run(
+        &self,
+        s: &Scenario,
+        stop: &StopRules,
+        _: Option<usize>,
+        observe: Observe<'_>,
+    ) -> Result<Finished, Failure> {
+        learn(s, stop, |n| self.params.design(n), observe)
+    }
+}

@@ -1,0 +1,161 @@
+//! `kind = "gradient"`: model-free gradient ILC (ILC-MF). The gradient Gᵀe is measured by
+//! an extra trial with the time-reversed error, so no model is needed.
+//!
+//! | key | default | range |
+//! |---|---|---|
+//! | `step` | `barzilai_borwein` | `barzilai_borwein` (the seed's), `safeguarded` (monotone BB), `fixed` |
+//! | `fallback_step` | 0.01 | > 0, BB rules only: the first step and the step after a failed BB quotient |
+//! | `alpha` | — | > 0, required for `fixed` |
+use super::{learn, Claim, Dims, Failure, Finished, Method, MethodKind, Observe};
+use crate::check::{ConfigError, Ctx};
+use crate::record::{RunResult, RunStatus};
+use crate::scenario::Scenario;
+use crate::source::KeyPath;
+use ilc_laws::{Design, GradientParams, Status, StepRule, StopRules};
+use ilc_model::Contraction;
+use serde::Deserialize;
+
+/// ILC-MF.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Gradient {
+    params: GradientParams,
+}
+
+/// The TOML spelling of a step rule (its parameters are separate keys).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StepName {
+    /// [`StepRule::BarzilaiBorwein`].
+    BarzilaiBorwein,
+    /// [`StepRule::Fixed`].
+    Fixed,
+    /// [`StepRule::Safeguarded`].
+    Safeguarded,
+}
+
+/// The keys of `kind = "gradient"`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Keys {
+    step: Option<StepName>,
+    fallback_step: Option<f64>,
+    alpha: Option<f64>,
+}
+
+impl MethodKind for Gradient {
+    const KIND: &'static str = "gradient";
+    type Keys = Keys;
+    fn validate(k: Keys, ctx: &Ctx<'_>, path: &KeyPath, _: Dims) -> Result<Self, ConfigError> {
+        let step = match k.step.unwrap_or(StepName::BarzilaiBorwein) {
+            StepName::Fixed => {
+                if k.fallback_step.is_some() {
+                    return Err(ctx.err(
+                        &path.key("fallback_step"),
+                        "only for `step = \"barzilai_borwein\"` or `\"safeguarded\"`",
+                    ));
+                }
+                let alpha = k.alpha.ok_or_else(|| {
+                    ctx.err(
+                        &path.key("alpha"),
+                        "missing: required for `step = \"fixed\"`",
+                    )
+                })?;
+                StepRule::Fixed {
+                    alpha: ctx.positive(&path.key("alpha"), alpha)?,
+                }
+            }
+            name => {
+                if k.alpha.is_some() {
+                    return Err(ctx.err(&path.key("alpha"), "only for `step = \"fixed\"`"));
+                }
+                let fallback =
+                    ctx.positive(&path.key("fallback_step"), k.fallback_step.unwrap_or(0.01))?;
+                if name == StepName::Safeguarded {
+                    StepRule::Safeguarded { fallback }
+                } else {
+                    StepRule::BarzilaiBorwein { fallback }
+                }
+            }
+        };
+        Ok(Self {
+            params: GradientParams { step },
+        })
+    }
+}
+
+impl Method for Gradient {
+    fn kind(&self) -> &'static str {
+        Self::KIND
+    }
+    fn label(&self) -> &'static str {
+        "ILC-MF"
+    }
+    fn legend(&self) -> &'static str {
+        "ILC-MF"
+    }
+    fn model_required(&self) -> &'static str {
+        "none (one extra trial)"
+    }
+    fn claim(&self) -> Option<Claim> {
+        Some(Claim {
+            model: "×",
+            convergence: "> 200",
+        })
+    }
+    fn needs_dense(&self) -> bool {
+        false
+    }
+    fn learns(&self) -> bool {
+        true
+    }
+    fn cost_hint(&self, stop: &StopRules) -> usize {
+        2 * stop.max_iterations
+    }
+    fn planned(&self, stop: &StopRules, _: Option<usize>) -> usize {
+        stop.max_iterations
+    }
+    fn certificate(&self, name: &str, _: &Scenario, _: Option<&Contraction>) -> Vec<String> {
+        let why = match self.params.step {
+            StepRule::Safeguarded { .. } => "monotone by its safeguard, but no rate",
+            StepRule::Fixed { .. } => "monotone when α < 2/σ_max(G)², which needs a model",
+            StepRule::BarzilaiBorwein { .. } => "BB steps are not monotone",
+        };
+        vec![format!(
+            "  {name} (gradient): model-free; no certificate ({why})"
+        )]
+    }
+    fn verdict(&self, r: &RunResult, _: &[RunResult]) -> Option<String> {
+        let e = r.error_norms();
+        let after200 = e.get(200).copied();
+        let reached = e.iter().any(|&x| x <= r.tolerance);
+        let monotone = e.windows(2).all(|w| w[1] <= w[0]);
+        let fast = r.status == RunStatus::Law(Status::Converged) && r.iterations() <= 200;
+        Some(format!(
+            "{}: {}{}; the error is {}monotone. The BB step uses only measured gradients (one extra trial per iteration), and the slow directions of Gᵀ G (condition number ≈ (σ_max/σ_min)²) dominate.",
+            if fast { "Differs" } else { "Agrees (> 200)" },
+            if reached {
+                format!("reaches {} after {} iterations", r.tolerance, r.iterations())
+            } else {
+                format!(
+                    "never reaches {} within {} iterations (final ‖e‖₂ = {:.4})",
+                    r.tolerance,
+                    r.iterations(),
+                    r.final_error()
+                )
+            },
+            after200
+                .map(|x| format!(", ‖e‖₂ = {x:.4} after 200"))
+                .unwrap_or_default(),
+            if monotone { "" } else { "not " }
+        ))
+    }
+    fn run(
+        &self,
+        s: &Scenario,
+        stop: &StopRules,
+        _: Option<usize>,
+        observe: Observe<'_>,
+    ) -> Result<Finished, Failure> {
+        learn(s, stop, |n| self.params.design(n), observe)
+    }
+}

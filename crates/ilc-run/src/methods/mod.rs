@@ -1,0 +1,283 @@
+//! The run kinds: one module per method, each owning everything about it — its TOML keys (a
+//! `deny_unknown_fields` struct validated into the law's parameters), its `KIND`, labels,
+//! whether it needs the dense lifted G, its cost hint, its certificate, its verdict in the
+//! report, and how it runs. [`REGISTRY`] is the only other place a method is named.
+//!
+//! Adding a law: write `methods/<law>.rs` with a type implementing [`Method`] and
+//! [`MethodKind`], and add one line to [`REGISTRY`]. The compiler checks that every item of
+//! the traits is there; the runner, the report, the figures and `ilc check` ask the method.
+use crate::check::{take_kind, unknown_kind, ConfigError, Ctx};
+use crate::record::{RunResult, RunStatus, Stage, Trace};
+use crate::scenario::Scenario;
+use crate::source::KeyPath;
+use ilc_laws::{LawError, LearningLaw, Nominal, SimulatedPlant, StopRules, TrialLoop};
+use ilc_model::Contraction;
+use serde::de::DeserializeOwned;
+use std::fmt;
+use std::sync::Arc;
+use std::time::Instant;
+
+pub mod filter;
+pub mod gradient;
+pub mod lqr;
+pub mod mpc;
+pub mod norm_optimal;
+pub mod qp;
+
+/// Every run kind, in the order `ilc` lists them.
+pub const REGISTRY: &[Entry] = &[
+    Entry::of::<qp::Qp>(),
+    Entry::of::<norm_optimal::NormOptimal>(),
+    Entry::of::<lqr::Lqr>(),
+    Entry::of::<gradient::Gradient>(),
+    Entry::of::<filter::Filter>(),
+    Entry::of::<mpc::MpcRun>(),
+];
+
+/// The keys every `[[run]]` has besides its kind's own.
+pub const COMMON_KEYS: &[&str] = &[
+    "name",
+    "kind",
+    "max_iterations",
+    "tolerance",
+    "divergence_factor",
+    "stall_window",
+];
+
+/// One validated `[[run]]`.
+#[derive(Debug, Clone)]
+pub struct RunSpec {
+    /// Unique name (folder and legend).
+    pub name: String,
+    /// Stopping rules (after per-run overrides).
+    pub stop: StopRules,
+    /// `--max-iterations` for methods that count trials instead (MPC).
+    pub trial_cap: Option<usize>,
+    /// The method and its parameters.
+    pub method: Arc<dyn Method>,
+}
+
+/// Plant dimensions and sampling, for validating a method's keys.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Dims {
+    /// States n.
+    pub states: usize,
+    /// Inputs m.
+    pub inputs: usize,
+    /// Outputs p.
+    pub outputs: usize,
+}
+
+/// A registry entry: a kind string and its parser.
+#[derive(Clone, Copy)]
+pub struct Entry {
+    /// The TOML `kind`.
+    pub kind: &'static str,
+    parse: fn(&Ctx<'_>, &KeyPath, toml::Table, Dims) -> Result<Arc<dyn Method>, ConfigError>,
+}
+
+impl fmt::Debug for Entry {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.kind)
+    }
+}
+
+impl Entry {
+    /// The entry of method `M`.
+    pub const fn of<M: MethodKind>() -> Self {
+        Self {
+            kind: M::KIND,
+            parse: parse_as::<M>,
+        }
+    }
+}
+
+fn parse_as<M: MethodKind>(
+    ctx: &Ctx<'_>,
+    path: &KeyPath,
+    table: toml::Table,
+    dims: Dims,
+) -> Result<Arc<dyn Method>, ConfigError> {
+    let keys: M::Keys = ctx.kinded(path, table, M::KIND, COMMON_KEYS)?;
+    Ok(Arc::new(M::validate(keys, ctx, path, dims)?))
+}
+
+/// Parses the kind-specific part of a run table (`kind` and the common keys removed but
+/// for `kind`).
+///
+/// # Errors
+/// An unknown kind, a key the kind does not have, or an invalid value, located in the file.
+pub fn parse(
+    ctx: &Ctx<'_>,
+    path: &KeyPath,
+    mut table: toml::Table,
+    dims: Dims,
+) -> Result<Arc<dyn Method>, ConfigError> {
+    let kind = take_kind(ctx, path, &mut table)?;
+    match REGISTRY.iter().find(|e| e.kind == kind) {
+        Some(e) => (e.parse)(ctx, path, table, dims),
+        None => {
+            let kinds: Vec<&str> = REGISTRY.iter().map(|e| e.kind).collect();
+            Err(unknown_kind(ctx, path, &kind, &kinds))
+        }
+    }
+}
+
+/// How a method is read from TOML.
+pub trait MethodKind: Method + Sized + 'static {
+    /// The TOML `kind`.
+    const KIND: &'static str;
+    /// The kind's own keys, as written (`deny_unknown_fields`).
+    type Keys: DeserializeOwned;
+    /// Validates the keys into the method.
+    ///
+    /// # Errors
+    /// An invalid value, at its key under `path`.
+    fn validate(
+        keys: Self::Keys,
+        ctx: &Ctx<'_>,
+        path: &KeyPath,
+        dims: Dims,
+    ) -> Result<Self, ConfigError>;
+}
+
+/// What the Table 1 of the seed presentation said about a method.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Claim {
+    /// Its "model" column.
+    pub model: &'static str,
+    /// Its "convergence" column.
+    pub convergence: &'static str,
+}
+
+/// A method's result before the engine adds the run's name and stopping rules.
+#[derive(Debug)]
+pub struct Finished {
+    /// How it ended.
+    pub status: RunStatus,
+    /// What it recorded.
+    pub trace: Trace,
+    /// Design time, seconds.
+    pub setup: f64,
+    /// The method's own numbers for `summary.json`.
+    pub extras: serde_json::Map<String, serde_json::Value>,
+}
+
+/// Why a method produced no result.
+#[derive(Debug)]
+pub struct Failure {
+    /// Where it stopped.
+    pub stage: Stage,
+    /// Why, in words.
+    pub reason: String,
+    /// Seconds spent before it stopped.
+    pub setup: f64,
+}
+
+/// Progress callback: (iteration or trial, ‖e‖₂).
+pub type Observe<'a> = &'a mut dyn FnMut(usize, f64);
+
+/// A validated run kind with its parameters.
+pub trait Method: fmt::Debug + Send + Sync {
+    /// The TOML `kind` (the [`MethodKind::KIND`]).
+    fn kind(&self) -> &'static str;
+    /// The name in the report's Table 1, e.g. `ILC-QP`.
+    fn label(&self) -> &'static str;
+    /// The short name in figure legends, e.g. `ILC-L(q)`.
+    fn legend(&self) -> &'static str;
+    /// The report's "model required" column.
+    fn model_required(&self) -> &'static str;
+    /// The seed presentation's claim, if the method is in its Table 1.
+    fn claim(&self) -> Option<Claim>;
+    /// Whether it needs the dense lifted G (refused beyond [`crate::scenario::DENSE_MAX`]).
+    fn needs_dense(&self) -> bool;
+    /// Whether it learns across trials (MPC does not).
+    fn learns(&self) -> bool;
+    /// Relative cost, for scheduling the longest runs first.
+    fn cost_hint(&self, stop: &StopRules) -> usize;
+    /// Trials or iterations a progress bar counts to (`trial_cap`: `--max-iterations`).
+    fn planned(&self, stop: &StopRules, trial_cap: Option<usize>) -> usize;
+    /// The `ilc check` lines for run `name` (certificates, or why there is none).
+    fn certificate(
+        &self,
+        name: &str,
+        scenario: &Scenario,
+        contraction: Option<&Contraction>,
+    ) -> Vec<String>;
+    /// The report's sentence for a completed run (None: the report's generic one).
+    fn verdict(&self, run: &RunResult, all: &[RunResult]) -> Option<String>;
+    /// Runs it on the scenario's actual plant. `trial_cap` (from `--max-iterations`) caps
+    /// the trials of methods that do not count iterations.
+    ///
+    /// # Errors
+    /// A [`Failure`] when no result could be produced.
+    fn run(
+        &self,
+        scenario: &Scenario,
+        stop: &StopRules,
+        trial_cap: Option<usize>,
+        observe: Observe<'_>,
+    ) -> Result<Finished, Failure>;
+}
+
+/// The learning laws' common run: design on the nominal model (timed), then the trial loop on
+/// the actual plant from the scenario's u_0.
+///
+/// # Errors
+/// A design failure ([`Stage::Design`]) or a plant that cannot run ([`Stage::Trial`]).
+pub fn learn(
+    scenario: &Scenario,
+    stop: &StopRules,
+    design: impl FnOnce(&Nominal) -> Result<Box<dyn LearningLaw>, LawError>,
+    observe: Observe<'_>,
+) -> Result<Finished, Failure> {
+    let started = Instant::now();
+    let mut law = design(&scenario.nominal).map_err(|e| Failure {
+        stage: Stage::Design,
+        reason: format!("design: {e}"),
+        setup: started.elapsed().as_secs_f64(),
+    })?;
+    let setup = started.elapsed().as_secs_f64();
+    let trial = |e: String| Failure {
+        stage: Stage::Trial,
+        reason: e,
+        setup,
+    };
+    let mut plant = SimulatedPlant::new(&scenario.actual_model, scenario.spec.steps, &scenario.x0)
+        .map_err(|e| trial(e.to_string()))?;
+    let outcome = TrialLoop::new(*stop)
+        .run_observed(
+            law.as_mut(),
+            &mut plant,
+            scenario.reference.lifted(),
+            &scenario.initial.u0,
+            observe,
+        )
+        .map_err(|e| trial(e.to_string()))?;
+    let (status, trace) = Trace::from_outcome(outcome);
+    Ok(Finished {
+        status: RunStatus::Law(status),
+        trace,
+        setup,
+        extras: serde_json::Map::new(),
+    })
+}
+
+/// A weight that must be a multiple of I (a number > 0), or `default` when absent.
+///
+/// # Errors
+/// A list, or a number that is not > 0.
+pub fn scalar_weight(
+    ctx: &Ctx<'_>,
+    path: &KeyPath,
+    w: Option<&ilc_mpc::Weight>,
+    default: f64,
+) -> Result<f64, ConfigError> {
+    match w {
+        None => Ok(default),
+        Some(ilc_mpc::Weight::Scalar(v)) => ctx.positive(path, *v),
+        Some(ilc_mpc::Weight::Diagonal(_)) => {
+            Err(ctx.err(path, "must be a number (a multiple of I)"))
+        }
+    }
+}

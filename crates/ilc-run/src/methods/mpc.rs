@@ -1,0 +1,229 @@
+//! `kind = "mpc"`: the MPC baseline — no learning; each trial re-plans at every step on the
+//! nominal model and applies the first input to the actual plant.
+//!
+//! | key | default | range |
+//! |---|---|---|
+//! | `horizon` | 20 | ≥ 1 |
+//! | `q`, `r` | 10, 0.1 | > 0, a number or one entry per output (q) / input (r) |
+//! | `u_max` | none | > 0: the box |u|∞ ≤ u_max |
+//! | `trials` | 2 | ≥ 1 (they are all the same: MPC has no memory of past trials) |
+//! | `fast_path` | true | the unconstrained closed form where no bound can be active |
+use super::{Claim, Dims, Failure, Finished, Method, MethodKind, Observe};
+use crate::check::{ConfigError, Ctx};
+use crate::record::{NoLearning, RunResult, RunStatus, Stage, Trace};
+use crate::scenario::{error_norm, Scenario};
+use crate::source::KeyPath;
+use ilc_laws::{Snapshot, StopRules};
+use ilc_model::Contraction;
+use ilc_mpc::{Mpc, MpcSettings, MpcStatus, Weight};
+use serde::Deserialize;
+use std::time::Instant;
+
+/// MPC, run for a number of identical trials.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MpcRun {
+    settings: MpcSettings,
+    trials: usize,
+}
+
+/// The keys of `kind = "mpc"`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Keys {
+    horizon: Option<usize>,
+    q: Option<Weight>,
+    r: Option<Weight>,
+    u_max: Option<f64>,
+    trials: Option<usize>,
+    fast_path: Option<bool>,
+}
+
+fn weight(
+    ctx: &Ctx<'_>,
+    path: &KeyPath,
+    w: &Weight,
+    len: usize,
+    what: &str,
+) -> Result<(), ConfigError> {
+    match w {
+        Weight::Scalar(v) => ctx.positive(path, *v).map(|_| ()),
+        Weight::Diagonal(d) => {
+            if d.is_empty() {
+                return Err(ctx.err(path, "must not be an empty list"));
+            }
+            for (i, v) in d.iter().enumerate() {
+                ctx.positive(&path.index(i), *v)?;
+            }
+            ctx.len(path, d, len, what)
+        }
+    }
+}
+
+impl MethodKind for MpcRun {
+    const KIND: &'static str = "mpc";
+    type Keys = Keys;
+    fn validate(k: Keys, ctx: &Ctx<'_>, path: &KeyPath, dims: Dims) -> Result<Self, ConfigError> {
+        let d = MpcSettings::default();
+        let q = k.q.unwrap_or(d.q.clone());
+        let r = k.r.unwrap_or(d.r.clone());
+        weight(ctx, &path.key("q"), &q, dims.outputs, "one per output")?;
+        weight(ctx, &path.key("r"), &r, dims.inputs, "one per input")?;
+        let horizon = k.horizon.unwrap_or(d.horizon);
+        if horizon == 0 {
+            return Err(ctx.err(&path.key("horizon"), "must be ≥ 1, got 0"));
+        }
+        let u_max = k
+            .u_max
+            .map(|u| ctx.positive(&path.key("u_max"), u))
+            .transpose()?;
+        let trials = k.trials.unwrap_or(2);
+        if trials == 0 {
+            return Err(ctx.err(&path.key("trials"), "must be ≥ 1, got 0"));
+        }
+        Ok(Self {
+            settings: MpcSettings {
+                horizon,
+                q,
+                r,
+                u_max,
+                fast_path: k.fast_path.unwrap_or(d.fast_path),
+                ..d
+            },
+            trials,
+        })
+    }
+}
+
+impl MpcRun {
+    fn trials(&self, cap: Option<usize>) -> usize {
+        cap.map_or(self.trials, |c| self.trials.min(c.max(1)))
+    }
+}
+
+impl Method for MpcRun {
+    fn kind(&self) -> &'static str {
+        Self::KIND
+    }
+    fn label(&self) -> &'static str {
+        "MPC"
+    }
+    fn legend(&self) -> &'static str {
+        "MPC"
+    }
+    fn model_required(&self) -> &'static str {
+        "nominal model, every step"
+    }
+    fn claim(&self) -> Option<Claim> {
+        Some(Claim {
+            model: "Most accurate",
+            convergence: "×",
+        })
+    }
+    fn needs_dense(&self) -> bool {
+        false
+    }
+    fn learns(&self) -> bool {
+        false
+    }
+    fn cost_hint(&self, _: &StopRules) -> usize {
+        300
+    }
+    fn planned(&self, _: &StopRules, cap: Option<usize>) -> usize {
+        self.trials(cap)
+    }
+    fn certificate(&self, name: &str, _: &Scenario, _: Option<&Contraction>) -> Vec<String> {
+        vec![format!("  {name} (mpc): no learning; no certificate")]
+    }
+    fn verdict(&self, r: &RunResult, _: &[RunResult]) -> Option<String> {
+        let e = r.error_norms();
+        let same = e
+            .windows(2)
+            .all(|w| (w[0] - w[1]).abs() <= 1e-9 * w[0].abs().max(1.0));
+        Some(format!(
+            "Agrees: no error convergence — ‖e‖₂ = {:.4} in each of {} trials{}, max |e| = {:.4}; it has no memory of past trials.",
+            r.final_error(),
+            r.trials(),
+            if same { " (identical)" } else { "" },
+            r.max_abs_error()
+        ))
+    }
+    fn run(
+        &self,
+        s: &Scenario,
+        _: &StopRules,
+        cap: Option<usize>,
+        observe: Observe<'_>,
+    ) -> Result<Finished, Failure> {
+        let started = Instant::now();
+        let mut mpc = Mpc::new(&s.nominal_model, self.settings.clone()).map_err(|e| Failure {
+            stage: Stage::Design,
+            reason: e.to_string(),
+            setup: started.elapsed().as_secs_f64(),
+        })?;
+        let setup = started.elapsed().as_secs_f64();
+        let y_ref = s.reference.lifted();
+        let mut trace = Trace::default();
+        let mut status = NoLearning::Completed;
+        let mut bound = 0;
+        let trials = self.trials(cap);
+        for k in 0..trials {
+            let t0 = Instant::now();
+            let trial = mpc
+                .run_trial(&s.actual_model, &s.x0, &s.reference)
+                .map_err(|e| Failure {
+                    stage: Stage::Trial,
+                    reason: e.to_string(),
+                    setup,
+                })?;
+            let h = &mut trace.history;
+            h.seconds.push(t0.elapsed().as_secs_f64());
+            match trial.status {
+                MpcStatus::Completed => {}
+                MpcStatus::QpFailed {
+                    first_step,
+                    count,
+                    status: qs,
+                } => {
+                    trace.message = Some(format!(
+                        "{count} steps had no QP solution (first at step {first_step}: {qs:?}); the clipped unconstrained input was applied"
+                    ));
+                }
+                MpcStatus::NonFiniteState { step } => {
+                    trace.message =
+                        Some(format!("the actual state became non-finite at step {step}"));
+                    status = NoLearning::Diverged;
+                }
+            }
+            let e2 = if trial.outputs.len() == y_ref.len() {
+                error_norm(y_ref, &trial.outputs)
+            } else {
+                trial.error_norm_2
+            };
+            h.error_2.push(e2);
+            h.error_inf.push(trial.error_norm_inf);
+            h.trials.push(k + 1);
+            h.step.push(None);
+            bound = trial.bound_active_steps;
+            observe(k, e2);
+            if k == 0 || k + 1 == trials {
+                trace.snapshots.push(Snapshot {
+                    iteration: k,
+                    u: trial.inputs,
+                    y: trial.outputs,
+                });
+            }
+            trace.trials = k + 1;
+            if status == NoLearning::Diverged {
+                break;
+            }
+        }
+        let mut extras = serde_json::Map::new();
+        extras.insert("bound_active_steps".into(), bound.into());
+        Ok(Finished {
+            status: RunStatus::NoLearning(status),
+            trace,
+            setup,
+            extras,
+        })
+    }
+}

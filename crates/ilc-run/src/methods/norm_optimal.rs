@@ -1,0 +1,95 @@
+//! `kind = "norm_optimal"`: Δu = (q GᵀG + r I)⁻¹ q Gᵀ e_k.
+//!
+//! | key | default | range |
+//! |---|---|---|
+//! | `q` | 1 | > 0 (a number: Q = q·I) |
+//! | `r` | 1e-6 | > 0 (R = r·I) |
+use super::{learn, scalar_weight, Claim, Dims, Failure, Finished, Method, MethodKind, Observe};
+use crate::check::{ConfigError, Ctx};
+use crate::record::RunResult;
+use crate::scenario::Scenario;
+use crate::source::KeyPath;
+use ilc_laws::{Design, NormOptimalParams, StopRules};
+use ilc_model::Contraction;
+use ilc_mpc::Weight;
+use serde::Deserialize;
+
+/// Norm-optimal ILC.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NormOptimal {
+    params: NormOptimalParams,
+}
+
+/// The keys of `kind = "norm_optimal"`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Keys {
+    q: Option<Weight>,
+    r: Option<Weight>,
+}
+
+impl MethodKind for NormOptimal {
+    const KIND: &'static str = "norm_optimal";
+    type Keys = Keys;
+    fn validate(k: Keys, ctx: &Ctx<'_>, path: &KeyPath, _: Dims) -> Result<Self, ConfigError> {
+        let d = NormOptimalParams::default();
+        Ok(Self {
+            params: NormOptimalParams {
+                q: scalar_weight(ctx, &path.key("q"), k.q.as_ref(), d.q)?,
+                r: scalar_weight(ctx, &path.key("r"), k.r.as_ref(), d.r)?,
+            },
+        })
+    }
+}
+
+impl Method for NormOptimal {
+    fn kind(&self) -> &'static str {
+        Self::KIND
+    }
+    fn label(&self) -> &'static str {
+        "ILC norm-optimal"
+    }
+    fn legend(&self) -> &'static str {
+        "ILC-NO"
+    }
+    fn model_required(&self) -> &'static str {
+        "nominal lifted G"
+    }
+    fn claim(&self) -> Option<Claim> {
+        None
+    }
+    fn needs_dense(&self) -> bool {
+        true
+    }
+    fn learns(&self) -> bool {
+        true
+    }
+    fn cost_hint(&self, stop: &StopRules) -> usize {
+        stop.max_iterations + 200
+    }
+    fn planned(&self, stop: &StopRules, _: Option<usize>) -> usize {
+        stop.max_iterations
+    }
+    fn certificate(&self, name: &str, _: &Scenario, c: Option<&Contraction>) -> Vec<String> {
+        c.map(|k| {
+            format!(
+                "  {name} (norm_optimal): contraction norm {:.6}, spectral radius {:.6} (of ILC-QP, its r → 0 limit)",
+                k.norm, k.spectral_radius
+            )
+        })
+        .into_iter()
+        .collect()
+    }
+    fn verdict(&self, _: &RunResult, _: &[RunResult]) -> Option<String> {
+        None
+    }
+    fn run(
+        &self,
+        s: &Scenario,
+        stop: &StopRules,
+        _: Option<usize>,
+        observe: Observe<'_>,
+    ) -> Result<Finished, Failure> {
+        learn(s, stop, |n| self.params.design(n), observe)
+    }
+}

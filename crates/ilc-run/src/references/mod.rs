@@ -1,0 +1,117 @@
+//! Reference kinds (`[reference]`): one module per kind; [`REGISTRY`] is the only other
+//! place a kind is named.
+use crate::check::{take_kind, unknown_kind, ConfigError, Ctx};
+use crate::source::KeyPath;
+use ilc_model::{ModelError, OutputWindow, Reference};
+use serde::de::DeserializeOwned;
+use std::fmt;
+use std::sync::Arc;
+
+pub mod circle;
+pub mod csv;
+
+/// Every reference kind.
+pub const REGISTRY: &[Entry] = &[
+    Entry::of::<circle::CircleKind>(),
+    Entry::of::<csv::CsvKind>(),
+];
+
+/// What the reference must fit: the trial length and the plant's outputs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shape {
+    /// Trial length N.
+    pub steps: usize,
+    /// Outputs p.
+    pub outputs: usize,
+}
+
+/// A validated reference description.
+pub trait ReferenceModel: fmt::Debug + Send + Sync {
+    /// The TOML `kind`.
+    fn kind(&self) -> &'static str;
+    /// The sampled reference over the lifted output window.
+    ///
+    /// # Errors
+    /// A reference that does not fit the window.
+    fn build(&self, dt: f64, window: OutputWindow, outputs: usize)
+        -> Result<Reference, ModelError>;
+    /// The circle, for the figure of its angle and rate (None for other kinds).
+    fn as_circle(&self) -> Option<&ilc_model::Circle> {
+        None
+    }
+}
+
+/// How a reference kind is read from TOML.
+pub trait ReferenceKind: ReferenceModel + Sized + 'static {
+    /// The TOML `kind`.
+    const KIND: &'static str;
+    /// The kind's keys (`deny_unknown_fields`).
+    type Keys: DeserializeOwned;
+    /// Validates the keys (and reads any data file).
+    ///
+    /// # Errors
+    /// An invalid value, at its key under `path`.
+    fn validate(
+        keys: Self::Keys,
+        ctx: &Ctx<'_>,
+        path: &KeyPath,
+        shape: Shape,
+    ) -> Result<Self, ConfigError>;
+}
+
+type Parser =
+    fn(&Ctx<'_>, &KeyPath, toml::Table, Shape) -> Result<Arc<dyn ReferenceModel>, ConfigError>;
+
+/// A registry entry.
+#[derive(Clone, Copy)]
+pub struct Entry {
+    /// The TOML `kind`.
+    pub kind: &'static str,
+    parse: Parser,
+}
+
+impl fmt::Debug for Entry {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.kind)
+    }
+}
+
+impl Entry {
+    /// The entry of kind `K`.
+    pub const fn of<K: ReferenceKind>() -> Self {
+        Self {
+            kind: K::KIND,
+            parse: parse_as::<K>,
+        }
+    }
+}
+
+fn parse_as<K: ReferenceKind>(
+    ctx: &Ctx<'_>,
+    path: &KeyPath,
+    table: toml::Table,
+    shape: Shape,
+) -> Result<Arc<dyn ReferenceModel>, ConfigError> {
+    let keys: K::Keys = ctx.kinded(path, table, K::KIND, &["kind"])?;
+    Ok(Arc::new(K::validate(keys, ctx, path, shape)?))
+}
+
+/// Parses the `[reference]` table.
+///
+/// # Errors
+/// An unknown kind or an invalid key, located in the file.
+pub fn parse(
+    ctx: &Ctx<'_>,
+    path: &KeyPath,
+    mut table: toml::Table,
+    shape: Shape,
+) -> Result<Arc<dyn ReferenceModel>, ConfigError> {
+    let kind = take_kind(ctx, path, &mut table)?;
+    match REGISTRY.iter().find(|e| e.kind == kind) {
+        Some(e) => (e.parse)(ctx, path, table, shape),
+        None => {
+            let kinds: Vec<&str> = REGISTRY.iter().map(|e| e.kind).collect();
+            Err(unknown_kind(ctx, path, &kind, &kinds))
+        }
+    }
+}

@@ -1,0 +1,166 @@
+//! `report.md` (the presentation's Table 1 recomputed, and a sentence per run) and the table
+//! printed on stdout. Every label and verdict comes from the run's method.
+use super::ContractionSummary;
+use crate::methods::RunSpec;
+use crate::record::{RunResult, RunStatus};
+use crate::scenario::Scenario;
+use std::fmt::Write as _;
+
+fn iterations_text(r: &RunResult) -> String {
+    match &r.status {
+        RunStatus::Law(ilc_laws::Status::Converged) => r.iterations().to_string(),
+        RunStatus::NoLearning(crate::record::NoLearning::Completed) => "× (no learning)".into(),
+        RunStatus::Failed { .. } => "failed".into(),
+        other => format!(
+            "not within {} ({})",
+            r.iterations(),
+            other.as_str().replace('_', " ")
+        ),
+    }
+}
+
+/// One sentence per row on whether it matches the presentation, and why not.
+fn verdict(spec: &RunSpec, r: &RunResult, all: &[RunResult]) -> String {
+    if let RunStatus::Failed { reason, .. } = &r.status {
+        return format!("Failed: {reason}.");
+    }
+    spec.method.verdict(r, all).unwrap_or_else(|| {
+        format!(
+            "{}: {} after {} iterations.",
+            r.status.as_str().replace('_', " "),
+            r.final_error(),
+            r.iterations()
+        )
+    })
+}
+
+/// `report.md`.
+pub fn report_md(
+    name: &str,
+    scenario: &Scenario,
+    contraction: Option<&ContractionSummary>,
+    specs: &[RunSpec],
+    runs: &[RunResult],
+) -> String {
+    let c = &scenario.spec;
+    let mut s = String::new();
+    let _ = writeln!(s, "# {name}: results\n");
+    let _ = writeln!(
+        s,
+        "N = {} steps, dt = {} s. Initial input: {} (Σuᵀu = {:.3}, max |u| = {:.3}); ‖e‖₂ of u₀ on the nominal model {:.4}, on the actual plant {:.4}.",
+        c.steps,
+        c.dt,
+        scenario.initial.kind,
+        scenario.initial.objective,
+        scenario.initial.max_abs_input,
+        scenario.initial.error_nominal,
+        scenario.initial.error_actual
+    );
+    if let Some(k) = contraction {
+        let _ = writeln!(
+            s,
+            "Contraction certificate ‖I − G_actual G_nominal⁻¹‖₂ = {:.6} (spectral radius {:.6}; σ(G_nominal) ∈ [{:.3e}, {:.3e}]).",
+            k.norm, k.spectral_radius, k.sigma_min, k.sigma_max
+        );
+    }
+    let _ = writeln!(s, "\n## Table 1, recomputed\n");
+    let _ = writeln!(
+        s,
+        "| controller | run | model required | iterations to ‖e‖₂ ≤ tol | final ‖e‖₂ | trials | time [s] | presentation: model | presentation: convergence |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
+    for (spec, r) in specs.iter().zip(runs) {
+        let m = &spec.method;
+        let (cm, cc) = m.claim().map_or(("—", "— (not in Table 1)"), |c| {
+            (c.model, c.convergence)
+        });
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {:.4e} | {} | {:.4} | {} | {} |",
+            m.label(),
+            r.name,
+            m.model_required(),
+            iterations_text(r),
+            r.final_error(),
+            r.trials(),
+            r.seconds.total,
+            cm,
+            cc
+        );
+    }
+    let _ = writeln!(s, "\n## Row by row\n");
+    for (spec, r) in specs.iter().zip(runs) {
+        let _ = writeln!(
+            s,
+            "- **{}** (`{}`): {}",
+            spec.method.label(),
+            r.name,
+            verdict(spec, r, runs)
+        );
+    }
+    let failed: Vec<&str> = runs
+        .iter()
+        .filter(|r| !r.ok())
+        .map(|r| r.name.as_str())
+        .collect();
+    if !failed.is_empty() {
+        let _ = writeln!(
+            s,
+            "\nFailed runs: {} — the other runs' results are complete.",
+            failed.join(", ")
+        );
+    }
+    s
+}
+
+/// The table printed on stdout.
+pub fn table(specs: &[RunSpec], runs: &[RunResult]) -> String {
+    let mut rows = vec![[
+        "method".to_string(),
+        "model required".into(),
+        "status".into(),
+        "iterations".into(),
+        "trials".into(),
+        "final ‖e‖₂".into(),
+        "time [s]".into(),
+    ]];
+    for (spec, r) in specs.iter().zip(runs) {
+        rows.push([
+            format!("{} ({})", r.name, r.kind),
+            spec.method.model_required().into(),
+            r.status.as_str().into(),
+            r.iterations().to_string(),
+            r.trials().to_string(),
+            format!("{:.4e}", r.final_error()),
+            format!("{:.4}", r.seconds.total),
+        ]);
+    }
+    render(&rows)
+}
+
+/// Renders rows as an aligned text table (first row = header).
+pub fn render<const K: usize>(rows: &[[String; K]]) -> String {
+    let mut width = [0usize; K];
+    for row in rows {
+        for (w, cell) in width.iter_mut().zip(row) {
+            *w = (*w).max(cell.chars().count());
+        }
+    }
+    let mut s = String::new();
+    for (i, row) in rows.iter().enumerate() {
+        for (j, cell) in row.iter().enumerate() {
+            let pad = width[j] - cell.chars().count();
+            s.push_str(cell);
+            if j + 1 < K {
+                s.push_str(&" ".repeat(pad + 2));
+            }
+        }
+        s.push('\n');
+        if i == 0 {
+            let total: usize = width.iter().sum::<usize>() + 2 * (K - 1);
+            s.push_str(&"─".repeat(total));
+            s.push('\n');
+        }
+    }
+    s
+}
