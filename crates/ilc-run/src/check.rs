@@ -219,7 +219,16 @@ fn deserialize_at<T: DeserializeOwned>(
                 _ => {}
             }
         }
-        (at, e.into_inner().message().to_string())
+        let message = e.into_inner().message().to_string();
+        // An unknown or missing key is named by the message; the path ends at its table.
+        for prefix in ["unknown field `", "missing field `"] {
+            if let Some(field) = backticked(&message, prefix) {
+                if at.0.last() == Some(&Segment::Key(field)) {
+                    at.0.pop();
+                }
+            }
+        }
+        (at, message)
     })
 }
 
