@@ -1,29 +1,13 @@
 //! End-to-end tests of the `ilc` binary: the seed reproduced from `configs/seed.toml`, every
 //! config run, sweeps, and invalid input rejected with exit code 2 before anything is written.
+mod common;
+
+use common::{
+    arg, assert_contains, assert_exit, config_files, folder_with, in_workspace, read_json,
+    run_named, show, stderr, workspace,
+};
 use serde_json::Value;
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn ilc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ilc"))
-        .args(args)
-        .current_dir(workspace())
-        .output()
-        .expect("the ilc binary runs")
-}
-
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "status {:?}\nstdout:\n{}\nstderr:\n{}",
-        o.status.code(),
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
+use std::path::PathBuf;
 
 fn num(v: &Value) -> f64 {
     v.as_f64().unwrap_or(f64::NAN)
@@ -40,13 +24,6 @@ fn rel(got: f64, want: f64, tol: f64, what: &str) {
     close(got, want, tol * want.abs(), what);
 }
 
-fn run_named<'a>(summary: &'a Value, name: &str) -> &'a Value {
-    summary["runs"]
-        .as_array()
-        .and_then(|runs| runs.iter().find(|r| r["name"] == name))
-        .unwrap_or_else(|| panic!("run {name} in summary"))
-}
-
 fn history(run: &Value) -> Vec<f64> {
     run["error_norms"]
         .as_array()
@@ -54,20 +31,33 @@ fn history(run: &Value) -> Vec<f64> {
         .unwrap_or_default()
 }
 
+/// Runs `ilc args --out <a new temporary folder>/out` in the workspace and checks it exits 0.
+fn succeeds_into(args: &[&str]) -> (tempfile::TempDir, PathBuf) {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let out = tmp.path().join("out");
+    let mut args = args.to_vec();
+    args.extend(["--out", arg(&out)]);
+    assert_exit(&in_workspace(&args), 0);
+    (tmp, out)
+}
+
+/// Checks the run's status and the start of its error history against `want` (to 0.1 %);
+/// returns the whole history.
+#[track_caller]
+fn history_starts(run: &Value, status: &str, want: &[f64]) -> Vec<f64> {
+    let name = run["name"].as_str().unwrap_or("");
+    assert_eq!(run["status"], status, "{name}");
+    let h = history(run);
+    for (got, want) in h.iter().zip(want) {
+        rel(*got, *want, 1e-3, &format!("{name} history"));
+    }
+    h
+}
+
 #[test]
 fn seed_reproduces_the_spec_figures_with_plots() {
-    let tmp = tempfile::tempdir().expect("tempdir");
-    let out = tmp.path().join("seed");
-    let o = ilc(&[
-        "run",
-        "configs/seed.toml",
-        "--out",
-        out.to_str().unwrap_or(""),
-    ]);
-    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
-    let summary: Value =
-        serde_json::from_slice(&std::fs::read(out.join("summary.json")).expect("summary.json"))
-            .expect("valid JSON");
+    let (_tmp, out) = succeeds_into(&["run", "configs/seed.toml"]);
+    let summary = read_json(&out.join("summary.json"));
 
     let dc = &summary["initial_input"];
     close(num(&dc["objective"]), 50.479, 1e-3, "DC objective");
@@ -102,22 +92,16 @@ fn seed_reproduces_the_spec_figures_with_plots() {
     );
 
     let qp = run_named(&summary, "ilc-qp");
-    assert_eq!(qp["status"], "converged");
+    let h = history_starts(
+        qp,
+        "converged",
+        &[4.6250, 0.92499, 0.18500, 0.037000, 0.0074],
+    );
     assert_eq!(qp["iterations"], 4);
-    for (got, want) in history(qp)
-        .iter()
-        .zip([4.6250, 0.92499, 0.18500, 0.037000, 0.0074])
-    {
-        rel(*got, want, 1e-3, "QP history");
-    }
-    assert_eq!(history(qp).len(), 5);
+    assert_eq!(h.len(), 5);
 
     let lqr = run_named(&summary, "ilc-lqr");
-    assert_eq!(lqr["status"], "converged");
-    let h = history(lqr);
-    for (got, want) in h.iter().zip([4.6250, 0.99176, 0.26768, 0.13404]) {
-        rel(*got, want, 1e-3, "LQR history");
-    }
+    history_starts(lqr, "converged", &[4.6250, 0.99176, 0.26768, 0.13404]);
     let it = lqr["iterations"].as_u64().unwrap_or(0);
     assert!((99..=101).contains(&it), "LQR iterations {it}");
     assert!(
@@ -134,14 +118,12 @@ fn seed_reproduces_the_spec_figures_with_plots() {
     assert!(h.windows(2).any(|w| w[1] > w[0]), "MF is not monotone");
 
     let pd = run_named(&summary, "ilc-pd");
-    assert_eq!(pd["status"], "converged");
+    history_starts(
+        pd,
+        "converged",
+        &[4.6250, 0.92787, 0.18639, 0.037870, 0.00901],
+    );
     assert_eq!(pd["iterations"], 4);
-    for (got, want) in history(pd)
-        .iter()
-        .zip([4.6250, 0.92787, 0.18639, 0.037870, 0.00901])
-    {
-        rel(*got, want, 1e-3, "PD history");
-    }
 
     // Results and figures.
     for f in [
@@ -186,15 +168,7 @@ fn seed_reproduces_the_spec_figures_with_plots() {
 
 #[test]
 fn every_config_checks_and_runs() {
-    let dir = workspace().join("configs");
-    let mut configs: Vec<PathBuf> = std::fs::read_dir(&dir)
-        .expect("configs/")
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
-        .collect();
-    configs.sort();
-    assert!(configs.len() >= 4, "{configs:?}");
+    let configs = config_files();
     let tmp = tempfile::tempdir().expect("tempdir");
     for c in &configs {
         let rel = c
@@ -202,23 +176,21 @@ fn every_config_checks_and_runs() {
             .unwrap_or(c)
             .to_string_lossy()
             .into_owned();
-        let o = ilc(&["check", &rel]);
-        assert_eq!(o.status.code(), Some(0), "check {rel}: {}", text(&o));
+        let o = in_workspace(&["check", &rel]);
+        assert_eq!(o.status.code(), Some(0), "check {rel}: {}", show(&o));
         let out = tmp.path().join(c.file_stem().unwrap_or_default());
-        let o = ilc(&[
+        let o = in_workspace(&[
             "run",
             &rel,
             "--out",
-            out.to_str().unwrap_or(""),
+            arg(&out),
             "--no-plots",
             "--quiet",
             "--max-iterations",
             "3",
         ]);
-        assert_eq!(o.status.code(), Some(0), "run {rel}: {}", text(&o));
-        let summary: Value =
-            serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap_or_default())
-                .unwrap_or(Value::Null);
+        assert_eq!(o.status.code(), Some(0), "run {rel}: {}", show(&o));
+        let summary = read_json(&out.join("summary.json"));
         assert!(
             summary["runs"].as_array().is_some_and(|r| !r.is_empty()),
             "{rel}"
@@ -232,19 +204,8 @@ fn every_config_checks_and_runs() {
 
 #[test]
 fn lqr_fast_converges_in_under_ten_iterations() {
-    let tmp = tempfile::tempdir().expect("tempdir");
-    let out = tmp.path().join("lqr");
-    let o = ilc(&[
-        "run",
-        "configs/lqr-fast.toml",
-        "--out",
-        out.to_str().unwrap_or(""),
-        "--no-plots",
-    ]);
-    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
-    let s: Value =
-        serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap_or_default())
-            .unwrap_or(Value::Null);
+    let (_tmp, out) = succeeds_into(&["run", "configs/lqr-fast.toml", "--no-plots"]);
+    let s = read_json(&out.join("summary.json"));
     let fast = run_named(&s, "ilc-lqr-fast");
     assert_eq!(fast["status"], "converged");
     assert!(fast["iterations"].as_u64().unwrap_or(99) < 10, "{fast}");
@@ -252,17 +213,12 @@ fn lqr_fast_converges_in_under_ten_iterations() {
 
 #[test]
 fn mismatch_sweep_matches_the_spec_and_shards_merge() {
-    let tmp = tempfile::tempdir().expect("tempdir");
-    let out = tmp.path().join("sweep");
-    let o = ilc(&[
+    let (tmp, out) = succeeds_into(&[
         "sweep",
         "configs/mismatch-sweep.toml",
         "--set",
         "plant.actual.velocity_gain=0.8,1.0,1.2,1.9,2.0",
-        "--out",
-        out.to_str().unwrap_or(""),
     ]);
-    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
     let csv = std::fs::read_to_string(out.join("sweep.csv")).unwrap_or_default();
     let mut lines = csv.lines();
     assert_eq!(
@@ -292,21 +248,21 @@ fn mismatch_sweep_matches_the_spec_and_shards_merge() {
     // The same grid in two shards, merged, gives the same rows.
     let sharded = tmp.path().join("sharded");
     for shard in ["0/2", "1/2"] {
-        let o = ilc(&[
+        let o = in_workspace(&[
             "sweep",
             "configs/mismatch-sweep.toml",
             "--set",
             "plant.actual.velocity_gain=0.8,1.0,1.2,1.9,2.0",
             "--out",
-            sharded.to_str().unwrap_or(""),
+            arg(&sharded),
             "--shard",
             shard,
             "--quiet",
         ]);
-        assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+        assert_exit(&o, 0);
     }
-    let o = ilc(&["merge", sharded.to_str().unwrap_or(""), "--no-plots"]);
-    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    let o = in_workspace(&["merge", arg(&sharded), "--no-plots"]);
+    assert_exit(&o, 0);
     let merged = std::fs::read_to_string(sharded.join("sweep.csv")).unwrap_or_default();
     assert_eq!(merged, csv);
 }
@@ -316,18 +272,12 @@ const SEED: &str = include_str!("../../../configs/seed.toml");
 /// Writes `text` as bad.toml, runs it, and checks exit 2, `bad.toml:LINE:` with the line of
 /// `needle`, the key in the message, and that nothing was written.
 fn rejects(text: &str, needle: &str, key: &str) {
-    let tmp = tempfile::tempdir().expect("tempdir");
+    let tmp = folder_with(&[("bad.toml", text)]);
     let cfg = tmp.path().join("bad.toml");
-    std::fs::write(&cfg, text).expect("write config");
     let out = tmp.path().join("out");
-    let o = ilc(&[
-        "run",
-        cfg.to_str().unwrap_or(""),
-        "--out",
-        out.to_str().unwrap_or(""),
-    ]);
-    let err = String::from_utf8_lossy(&o.stderr).into_owned();
-    assert_eq!(o.status.code(), Some(2), "{}", text_of(&o));
+    let o = in_workspace(&["run", arg(&cfg), "--out", arg(&out)]);
+    let err = stderr(&o);
+    assert_exit(&o, 2);
     let line = text
         .find(needle)
         .map(|i| text[..i].matches('\n').count() + 1)
@@ -341,111 +291,95 @@ fn rejects(text: &str, needle: &str, key: &str) {
     assert!(!err.contains("panicked"), "{err}");
 }
 
-fn text_of(o: &Output) -> String {
-    text(o)
-}
+/// Edits of the seed config: (what, replaced by, the text of the line to report, the key).
+const SEED_EDITS: &[(&str, &str, &str, &str)] = &[
+    // syntax error
+    ("dt = 0.05", "dt = = 0.05", "dt = =", "time.dt"),
+    // unknown key, top level
+    (
+        "name = \"seed\"",
+        "name = \"seed\"\nnmae = \"x\"",
+        "nmae",
+        "nmae",
+    ),
+    // unknown key inside a run
+    (
+        "fallback_step = 0.01",
+        "fallback_step = 0.01\nstpe = 2",
+        "stpe",
+        "run[3].stpe",
+    ),
+    // wrong type
+    (
+        "steps = 200",
+        "steps = \"200\"",
+        "steps = \"200\"",
+        "time.steps",
+    ),
+    // missing key
+    ("dt = 0.05\n", "", "[time]", "time.dt"),
+    // dt ≤ 0
+    ("dt = 0.05", "dt = -0.05", "dt = -0.05", "time.dt"),
+    ("dt = 0.05", "dt = 0.0", "dt = 0.0", "time.dt"),
+    // steps = 0
+    ("steps = 200", "steps = 0", "steps = 0", "time.steps"),
+    // waypoint step out of range
+    (
+        "step = 150",
+        "step = 250",
+        "step = 250",
+        "initial_input.waypoints[2].step",
+    ),
+    // negative weight (the LQR run's q)
+    (
+        "kind = \"lqr\"\nq = 10.0",
+        "kind = \"lqr\"\nq = -1.0",
+        "q = -1.0",
+        "run[2].q",
+    ),
+    // unknown kind
+    (
+        "kind = \"lqr\"",
+        "kind = \"lqrr\"",
+        "\"lqrr\"",
+        "run[2].kind",
+    ),
+    // a key of another kind
+    (
+        "name = \"ilc-qp\"\nkind = \"qp\"",
+        "name = \"ilc-qp\"\nkind = \"qp\"\nhorizon = 3",
+        "horizon = 3",
+        "run[1].horizon",
+    ),
+];
 
 #[test]
 fn invalid_input_exits_2_with_location_and_key() {
-    // syntax error
-    rejects(
-        &SEED.replace("dt = 0.05", "dt = = 0.05"),
-        "dt = =",
-        "time.dt",
-    );
-    // unknown key, top level
-    rejects(
-        &SEED.replace("name = \"seed\"", "name = \"seed\"\nnmae = \"x\""),
-        "nmae",
-        "nmae",
-    );
-    // unknown key inside a run
-    rejects(
-        &SEED.replace("fallback_step = 0.01", "fallback_step = 0.01\nstpe = 2"),
-        "stpe",
-        "run[3].stpe",
-    );
-    // wrong type
-    rejects(
-        &SEED.replace("steps = 200", "steps = \"200\""),
-        "steps = \"200\"",
-        "time.steps",
-    );
-    // missing key
-    rejects(&SEED.replace("dt = 0.05\n", ""), "[time]", "time.dt");
-    // dt ≤ 0
-    rejects(
-        &SEED.replace("dt = 0.05", "dt = -0.05"),
-        "dt = -0.05",
-        "time.dt",
-    );
-    rejects(
-        &SEED.replace("dt = 0.05", "dt = 0.0"),
-        "dt = 0.0",
-        "time.dt",
-    );
-    // steps = 0
-    rejects(
-        &SEED.replace("steps = 200", "steps = 0"),
-        "steps = 0",
-        "time.steps",
-    );
-    // waypoint step out of range
-    rejects(
-        &SEED.replace("step = 150", "step = 250"),
-        "step = 250",
-        "initial_input.waypoints[2].step",
-    );
-    // negative weight (the LQR run's q)
-    rejects(
-        &SEED.replace("kind = \"lqr\"\nq = 10.0", "kind = \"lqr\"\nq = -1.0"),
-        "q = -1.0",
-        "run[2].q",
-    );
-    // unknown kind
-    rejects(
-        &SEED.replace("kind = \"lqr\"", "kind = \"lqrr\""),
-        "\"lqrr\"",
-        "run[2].kind",
-    );
-    // a key of another kind
-    rejects(
-        &SEED.replace(
-            "name = \"ilc-qp\"\nkind = \"qp\"",
-            "name = \"ilc-qp\"\nkind = \"qp\"\nhorizon = 3",
-        ),
-        "horizon = 3",
-        "run[1].horizon",
-    );
+    for (from, to, needle, key) in SEED_EDITS {
+        rejects(&SEED.replace(from, to), needle, key);
+    }
 }
 
 #[test]
 fn csv_reference_errors_name_file_row_and_column() {
-    let tmp = tempfile::tempdir().expect("tempdir");
     let general =
         std::fs::read_to_string(workspace().join("configs/general-plant.toml")).unwrap_or_default();
+    let tmp = folder_with(&[("csv.toml", &general.replace("data/figure8.csv", "ref.csv"))]);
     let cfg = tmp.path().join("csv.toml");
-    std::fs::write(&cfg, general.replace("data/figure8.csv", "ref.csv")).expect("write");
     let mut rows = String::from("x,y\n");
     for k in 0..200 {
         rows.push_str(&format!("{k}.0,{}\n", if k == 7 { "abc" } else { "1.0" }));
     }
-    std::fs::write(tmp.path().join("ref.csv"), &rows).expect("write");
-    let o = ilc(&["check", cfg.to_str().unwrap_or("")]);
-    let err = String::from_utf8_lossy(&o.stderr).into_owned();
-    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
-    assert!(
-        err.contains("ref.csv: row 9, column 2 (`y`): not a number"),
-        "{err}"
-    );
-    assert!(err.contains("reference.path"), "{err}");
-
-    std::fs::write(tmp.path().join("ref.csv"), rows.replace("abc", "")).expect("write");
-    let o = ilc(&["check", cfg.to_str().unwrap_or("")]);
-    let err = String::from_utf8_lossy(&o.stderr).into_owned();
-    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
-    assert!(
-        err.contains("row 9, column 2 (`y`): missing value"),
-        "{err}"
-    );
+    // `ilc check` with `csv` as ref.csv: exit 2 and the message on stderr.
+    let check = |csv: &str| {
+        std::fs::write(tmp.path().join("ref.csv"), csv).expect("write");
+        let o = in_workspace(&["check", arg(&cfg)]);
+        assert_exit(&o, 2);
+        stderr(&o)
+    };
+    let err = check(&rows);
+    assert_contains(&err, "ref.csv: row 9, column 2 (`y`): not a number");
+    assert_contains(&err, "reference.path");
+    let err = check(&rows.replace("abc", ""));
+    assert_contains(&err, "row 9, column 2 (`y`): missing value");
 }

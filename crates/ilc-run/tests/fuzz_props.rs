@@ -2,24 +2,20 @@
 //! `ilc check` use) never panic: on arbitrary text, and on randomly mutated copies of every
 //! config in `configs/`. The same entry point is the cargo-fuzz target in
 //! `crates/ilc-run/fuzz` (see docs/fuzzing.md).
+mod common;
+
 use proptest::prelude::*;
 use std::path::{Path, PathBuf};
 
+/// Every config of `configs/` with its text.
 fn configs() -> Vec<(PathBuf, String)> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
-    let mut v: Vec<(PathBuf, String)> = std::fs::read_dir(&dir)
-        .expect("configs/")
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+    common::config_files()
+        .into_iter()
         .map(|p| {
             let text = std::fs::read_to_string(&p).unwrap_or_default();
             (p, text)
         })
-        .collect();
-    v.sort();
-    assert!(v.len() >= 4);
-    v
+        .collect()
 }
 
 /// Replacements that hit the validator's corners: TOML's special floats, signs, zero,

@@ -1,10 +1,13 @@
 //! Killing `ilc run` (SIGKILL or SIGINT) at any moment leaves every run folder either complete
 //! or absent; re-running refuses, `--force` replaces, `--resume` completes and keeps what was
 //! complete.
+mod common;
+
+use common::{assert_exit, folder_with, ilc, read, read_json, show, spawn, stderr, strings};
 use serde_json::Value;
 use std::path::Path;
-use std::process::{Command, Output, Stdio};
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::process::{Child, Command};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 const CONFIG: &str = r#"name = "kill"
 
@@ -48,22 +51,13 @@ max_iterations = 40000
 
 const RUNS: [&str; 4] = ["pd", "mf-short", "mf-mid", "mf-long"];
 
-fn ilc(dir: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ilc"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("the ilc binary runs")
-}
+/// How long the debug binary may take to reach a point of the batch on a loaded machine.
+const PATIENCE: Duration = Duration::from_secs(600);
 
-fn show(o: &Output) -> String {
-    format!(
-        "status {:?}\nstdout:\n{}\nstderr:\n{}",
-        o.status.code(),
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
+/// How many times a kill that should land mid-batch is tried: it misses only if the whole
+/// batch finished between two looks at the folder (milliseconds apart; the batch takes
+/// seconds), which a starved test thread could in principle allow.
+const ATTEMPTS: usize = 3;
 
 /// A small pseudo-random delay in [lo, hi) ms (no RNG crate needed).
 fn delay(i: u64, lo: u64, hi: u64) -> Duration {
@@ -145,111 +139,150 @@ fn check_whole(out: &Path) -> Vec<String> {
     complete
 }
 
+/// Sends SIGKILL (`"KILL"`) or SIGINT (`"INT"`) to `child` and reaps it.
+fn stop(child: &mut Child, signal: &str) {
+    if signal == "KILL" {
+        child.kill().ok();
+    } else {
+        Command::new("kill")
+            .args(["-INT", &child.id().to_string()])
+            .status()
+            .expect("kill -INT");
+    }
+    child.wait().expect("wait");
+}
+
+/// Runs `ilc args` in `dir` (writing into `dir/out`, no `--force`), waits until one of the
+/// runs `wanted` is complete (its `run.json`, written last, exists), and stops the process
+/// with `signal`. Returns whether the kill landed mid-batch: `summary.json` (written last of
+/// all) absent and not every run complete.
+fn kill_once_complete(dir: &Path, args: &[&str], wanted: &[&str], signal: &str) -> bool {
+    let out = dir.join("out");
+    let done = || wanted.iter().any(|r| out.join(r).join("run.json").exists());
+    let mut child = spawn(dir, args);
+    let started = Instant::now();
+    while !done() {
+        if let Some(status) = child.try_wait().expect("try_wait") {
+            assert!(
+                done(),
+                "ilc exited ({status}) before any of {wanted:?} was complete"
+            );
+            break;
+        }
+        if started.elapsed() > PATIENCE {
+            stop(&mut child, "KILL");
+            panic!("none of {wanted:?} complete after {PATIENCE:?}");
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    stop(&mut child, signal);
+    !out.join("summary.json").exists() && check_whole(&out).len() < RUNS.len()
+}
+
+/// The bytes of every complete run's record, by run.
+fn records(out: &Path, runs: &[String]) -> Vec<(String, Vec<u8>)> {
+    runs.iter()
+        .map(|r| (r.clone(), read(&out.join(r).join("run.json"))))
+        .collect()
+}
+
 #[test]
 fn killed_runs_leave_complete_or_absent_folders_and_resume_completes() {
-    let tmp = tempfile::tempdir().expect("tempdir");
-    std::fs::write(tmp.path().join("kill.toml"), CONFIG).expect("write");
-    let out = tmp.path().join("out");
-    let bin = env!("CARGO_BIN_EXE_ilc");
-    let mut seen_partial = false;
-    for (i, signal) in ["KILL", "INT", "KILL", "INT", "KILL"].iter().enumerate() {
-        let args: &[&str] = if i == 0 {
-            &["run", "kill.toml", "--out", "out", "--no-plots", "--quiet"]
-        } else {
-            &[
-                "run",
-                "kill.toml",
-                "--out",
-                "out",
-                "--no-plots",
-                "--quiet",
-                "--force",
-            ]
-        };
-        let mut child = Command::new(bin)
-            .args(args)
-            .current_dir(tmp.path())
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("spawn ilc");
-        std::thread::sleep(delay(i as u64, 30, 2500));
-        if *signal == "KILL" {
-            child.kill().ok();
-        } else {
-            Command::new("kill")
-                .args(["-INT", &child.id().to_string()])
-                .status()
-                .expect("kill -INT");
-        }
-        child.wait().expect("wait");
-        let complete = check_whole(&out);
-        seen_partial |= !complete.is_empty() && complete.len() < RUNS.len();
-    }
-    let _ = seen_partial; // depends on timing; the invariant above is what matters
+    let tmp = folder_with(&[("kill.toml", CONFIG)]);
+    let dir = tmp.path();
+    let out = dir.join("out");
+    let run = ["run", "kill.toml", "--out", "out", "--no-plots", "--quiet"];
 
-    // A kill after the first run finished: some runs complete, no summary.
-    std::fs::remove_dir_all(&out).ok();
-    let mut child = Command::new(bin)
-        .args(["run", "kill.toml", "--out", "out", "--no-plots", "--quiet"])
-        .current_dir(tmp.path())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("spawn ilc");
-    let started = std::time::Instant::now();
-    while !out.join("mf-short").join("run.json").exists()
-        && started.elapsed() < Duration::from_secs(120)
-    {
-        std::thread::sleep(Duration::from_millis(5));
+    // Kills at random moments, the first into a fresh folder, the others under --force (the
+    // new folder is staged in a hidden sibling `.out.partial-<pid>`): the folder and any
+    // staging folder left by the kill hold only complete runs.
+    for (i, signal) in ["KILL", "INT", "KILL", "INT", "KILL"].iter().enumerate() {
+        let mut args = run.to_vec();
+        if i > 0 {
+            args.push("--force");
+        }
+        let mut child = spawn(dir, &args);
+        std::thread::sleep(delay(i as u64, 30, 2500));
+        stop(&mut child, signal);
+        check_whole(&out);
+        for e in std::fs::read_dir(dir).expect("tmp").flatten() {
+            if e.file_name().to_string_lossy().starts_with(".out.partial-") {
+                check_whole(&e.path());
+            }
+        }
     }
-    child.kill().ok();
-    child.wait().expect("wait");
-    let before = check_whole(&out);
-    assert!(before.contains(&"mf-short".to_string()), "{before:?}");
-    let kept = std::fs::read(out.join("mf-short/run.json")).expect("run.json");
+
+    // Kills forced mid-batch: a fresh run stopped by SIGINT once its first run is complete,
+    // then a --resume of it stopped by SIGKILL once a further run is complete. Each time
+    // some but not all runs are complete and there is no summary.json.
+    let (first, second) = (1..=ATTEMPTS)
+        .find_map(|_| {
+            std::fs::remove_dir_all(&out).ok();
+            if !kill_once_complete(dir, &run, &RUNS, "INT") {
+                return None;
+            }
+            let first = check_whole(&out);
+            let kept = records(&out, &first);
+            let rest: Vec<&str> = RUNS
+                .into_iter()
+                .filter(|r| !first.iter().any(|f| f == r))
+                .collect();
+            let mut resume = run.to_vec();
+            resume.push("--resume");
+            if !kill_once_complete(dir, &resume, &rest, "KILL") {
+                return None;
+            }
+            assert_eq!(
+                records(&out, &first),
+                kept,
+                "a killed --resume leaves the complete runs alone"
+            );
+            Some((first, check_whole(&out)))
+        })
+        .unwrap_or_else(|| {
+            panic!("in {ATTEMPTS} attempts no kill landed before the batch was complete")
+        });
+    assert!(!first.is_empty() && first.len() < RUNS.len(), "{first:?}");
+    assert!(
+        second.len() > first.len() && second.len() < RUNS.len(),
+        "{first:?} then {second:?}"
+    );
+    assert!(first.iter().all(|r| second.contains(r)), "{second:?}");
+    assert!(!out.join("summary.json").exists());
+    let kept = records(&out, &second);
 
     // Re-running into the folder is refused before anything is written.
-    let o = ilc(
-        tmp.path(),
-        &["run", "kill.toml", "--out", "out", "--no-plots"],
-    );
-    assert_eq!(o.status.code(), Some(2), "{}", show(&o));
+    let o = ilc(dir, &["run", "kill.toml", "--out", "out", "--no-plots"]);
+    assert_exit(&o, 2);
     assert!(
-        String::from_utf8_lossy(&o.stderr).contains("pass --force to replace it or --resume"),
+        stderr(&o).contains("pass --force to replace it or --resume"),
         "{}",
         show(&o)
     );
     assert_eq!(
         check_whole(&out),
-        before,
+        second,
         "nothing changed by the refused run"
     );
 
     // --resume keeps the complete runs and runs the others.
     let o = ilc(
-        tmp.path(),
+        dir,
         &["run", "kill.toml", "--out", "out", "--no-plots", "--resume"],
     );
-    assert_eq!(o.status.code(), Some(0), "{}", show(&o));
-    assert_eq!(check_whole(&out), {
-        let mut v: Vec<String> = RUNS.iter().map(|s| s.to_string()).collect();
-        v.sort();
-        v
-    });
+    assert_exit(&o, 0);
+    let mut all: Vec<String> = RUNS.iter().map(|s| s.to_string()).collect();
+    all.sort();
+    assert_eq!(check_whole(&out), all);
     assert_eq!(
-        std::fs::read(out.join("mf-short/run.json")).expect("run.json"),
+        records(&out, &second),
         kept,
         "a complete run is not recomputed"
     );
-    let s: Value =
-        serde_json::from_slice(&std::fs::read(out.join("summary.json")).expect("summary"))
-            .expect("json");
-    let resumed: Vec<&str> = s["resumed_runs"]
-        .as_array()
-        .map(|a| a.iter().filter_map(Value::as_str).collect())
-        .unwrap_or_default();
-    assert!(resumed.contains(&"mf-short"), "{s}");
+    let s = read_json(&out.join("summary.json"));
+    let mut resumed = strings(&s["resumed_runs"]);
+    resumed.sort_unstable();
+    assert_eq!(resumed, second, "{s}");
     assert!(
         std::fs::read_dir(&out)
             .expect("out")
@@ -264,27 +297,16 @@ fn killed_runs_leave_complete_or_absent_folders_and_resume_completes() {
     assert_eq!(history.len(), 4);
 
     // --force replaces the folder whole; nothing is left beside it.
-    let o = ilc(
-        tmp.path(),
-        &[
-            "run",
-            "kill.toml",
-            "--out",
-            "out",
-            "--no-plots",
-            "--force",
-            "--quiet",
-        ],
-    );
-    assert_eq!(o.status.code(), Some(0), "{}", show(&o));
+    let mut force = run.to_vec();
+    force.push("--force");
+    let o = ilc(dir, &force);
+    assert_exit(&o, 0);
     assert_eq!(check_whole(&out).len(), 4);
-    let s2: Value =
-        serde_json::from_slice(&std::fs::read(out.join("summary.json")).expect("summary"))
-            .expect("json");
+    let s2 = read_json(&out.join("summary.json"));
     assert!(s2.get("resumed_runs").is_none(), "a fresh folder");
     // The staging folders of the killed --force runs are removed once their process is gone
     // (checked through /proc on Linux), and the replaced folder is not kept.
-    let siblings: Vec<String> = std::fs::read_dir(tmp.path())
+    let siblings: Vec<String> = std::fs::read_dir(dir)
         .expect("tmp")
         .flatten()
         .map(|e| e.file_name().to_string_lossy().into_owned())

@@ -1,8 +1,11 @@
 //! Sharded sweeps (`ilc sweep --shard I/N`, `--shard env/N`) merged with `ilc merge` give byte
 //! for byte the unsharded `sweep.csv` and `sweep.json`, whatever N; merge names missing,
 //! truncated, damaged and foreign shards and exits non-zero without writing anything.
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
+
+use common::{arg, assert_exit, ilc_env, in_workspace, read, show, stderr, workspace};
+use std::path::Path;
+use std::process::Output;
 
 const CONFIG: &str = "configs/mismatch-sweep.toml";
 /// The seed mismatch sweep of the issue: 21 points.
@@ -13,36 +16,6 @@ const COARSE: &str = "plant.actual.velocity_gain=0.2:2.2:0.5";
 const HEADER: &str =
     "point,plant.actual.velocity_gain,run,status,iterations,final_error,contraction_norm";
 
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-/// Runs `ilc` in the workspace with the shard variables cleared, then `env` set.
-fn ilc(args: &[&str], env: &[(&str, &str)]) -> Output {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_ilc"));
-    c.args(args).current_dir(workspace());
-    for v in ["SLURM_ARRAY_TASK_ID", "JOB_COMPLETION_INDEX"] {
-        c.env_remove(v);
-    }
-    for (k, v) in env {
-        c.env(k, v);
-    }
-    c.output().expect("the ilc binary runs")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "status {:?}\nstdout:\n{}\nstderr:\n{}",
-        o.status.code(),
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
-
-fn p(path: &Path) -> &str {
-    path.to_str().unwrap_or("")
-}
-
 /// `ilc sweep` of the seed mismatch grid into `out`, with `extra` arguments.
 fn sweep(out: &Path, grid: &str, extra: &[&str], env: &[(&str, &str)]) -> Output {
     let mut args = vec![
@@ -51,50 +24,47 @@ fn sweep(out: &Path, grid: &str, extra: &[&str], env: &[(&str, &str)]) -> Output
         "--set",
         grid,
         "--out",
-        p(out),
+        arg(out),
         "--quiet",
         "--no-plots",
     ];
     args.extend_from_slice(extra);
-    ilc(&args, env)
+    ilc_env(&workspace(), &args, env)
 }
 
-fn ok(o: &Output) {
-    assert_eq!(o.status.code(), Some(0), "{}", text(o));
-}
-
-fn read(path: &Path) -> Vec<u8> {
-    std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+/// The merged `sweep.csv` and `sweep.json` in `merged` are byte for byte those of the
+/// unsharded sweep in `full`.
+#[track_caller]
+fn same_results(merged: &Path, full: &Path, what: &str) {
+    for f in ["sweep.csv", "sweep.json"] {
+        assert!(
+            read(&merged.join(f)) == read(&full.join(f)),
+            "{what}: merged {f} differs from the unsharded one"
+        );
+    }
 }
 
 /// Runs all N shards of `grid` with `--shard I/N` into `dir` and merges them.
 fn sharded(dir: &Path, grid: &str, n: usize) {
     for i in 0..n {
-        ok(&sweep(dir, grid, &["--shard", &format!("{i}/{n}")], &[]));
+        assert_exit(&sweep(dir, grid, &["--shard", &format!("{i}/{n}")], &[]), 0);
         assert!(dir.join(format!("shard-{i}-of-{n}.csv")).exists());
     }
     assert!(
         !dir.join("sweep.csv").exists(),
         "shards do not write sweep.csv"
     );
-    ok(&ilc(&["merge", p(dir), "--no-plots"], &[]));
+    assert_exit(&in_workspace(&["merge", arg(dir), "--no-plots"]), 0);
 }
 
 #[test]
 fn three_shards_merged_equal_the_unsharded_sweep_and_qp_converges_exactly_for_0_lt_m_lt_2() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let full = tmp.path().join("full");
-    ok(&sweep(&full, GRID, &[], &[]));
+    assert_exit(&sweep(&full, GRID, &[], &[]), 0);
     let three = tmp.path().join("three");
     sharded(&three, GRID, 3);
-    assert!(
-        read(&three.join("sweep.csv")) == read(&full.join("sweep.csv")),
-        "merged sweep.csv differs from the unsharded one"
-    );
-    assert!(
-        read(&three.join("sweep.json")) == read(&full.join("sweep.json")),
-        "merged sweep.json differs from the unsharded one"
-    );
+    same_results(&three, &full, "3 shards");
     check_mismatch_grid(&String::from_utf8(read(&three.join("sweep.csv"))).unwrap_or_default());
 }
 
@@ -157,19 +127,15 @@ fn shard_index_from_slurm_or_kubernetes_gives_the_same_shards() {
         (1, "SLURM_ARRAY_TASK_ID"),
         (2, "JOB_COMPLETION_INDEX"),
     ] {
-        ok(&sweep(
-            &explicit,
-            COARSE,
-            &["--shard", &format!("{i}/3")],
-            &[],
-        ));
+        assert_exit(
+            &sweep(&explicit, COARSE, &["--shard", &format!("{i}/3")], &[]),
+            0,
+        );
         let index = i.to_string();
-        ok(&sweep(
-            &env,
-            COARSE,
-            &["--shard", "env/3"],
-            &[(var, &index)],
-        ));
+        assert_exit(
+            &sweep(&env, COARSE, &["--shard", "env/3"], &[(var, &index)]),
+            0,
+        );
         let name = format!("shard-{i}-of-3.csv");
         assert!(
             read(&env.join(&name)) == read(&explicit.join(&name)),
@@ -178,12 +144,15 @@ fn shard_index_from_slurm_or_kubernetes_gives_the_same_shards() {
     }
     // Slurm's variable wins when both are set.
     let both = tmp.path().join("both");
-    ok(&sweep(
-        &both,
-        COARSE,
-        &["--shard", "env/3"],
-        &[("SLURM_ARRAY_TASK_ID", "2"), ("JOB_COMPLETION_INDEX", "0")],
-    ));
+    assert_exit(
+        &sweep(
+            &both,
+            COARSE,
+            &["--shard", "env/3"],
+            &[("SLURM_ARRAY_TASK_ID", "2"), ("JOB_COMPLETION_INDEX", "0")],
+        ),
+        0,
+    );
     assert!(both.join("shard-2-of-3.csv").exists());
     // No temp files left behind by the atomic writes.
     let leftovers: Vec<String> = std::fs::read_dir(&env)
@@ -202,18 +171,11 @@ fn results_do_not_depend_on_the_number_of_shards() {
     // 7 shards of a 5-point grid: two of them are empty, and still merge to the same bytes.
     let tmp = tempfile::tempdir().expect("tempdir");
     let full = tmp.path().join("full");
-    ok(&sweep(&full, COARSE, &[], &[]));
+    assert_exit(&sweep(&full, COARSE, &[], &[]), 0);
     for n in [1, 2, 7] {
         let dir = tmp.path().join(format!("n{n}"));
         sharded(&dir, COARSE, n);
-        assert!(
-            read(&dir.join("sweep.csv")) == read(&full.join("sweep.csv")),
-            "{n} shards: merged sweep.csv differs"
-        );
-        assert!(
-            read(&dir.join("sweep.json")) == read(&full.join("sweep.json")),
-            "{n} shards: merged sweep.json differs"
-        );
+        same_results(&dir, &full, &format!("{n} shards"));
     }
     let empty =
         String::from_utf8(read(&tmp.path().join("n7/shard-6-of-7.csv"))).unwrap_or_default();
@@ -224,8 +186,8 @@ fn results_do_not_depend_on_the_number_of_shards() {
 }
 
 fn merge_fails(dir: &Path) -> String {
-    let o = ilc(&["merge", p(dir), "--no-plots"], &[]);
-    assert_ne!(o.status.code(), Some(0), "{}", text(&o));
+    let o = in_workspace(&["merge", arg(dir), "--no-plots"]);
+    assert_ne!(o.status.code(), Some(0), "{}", show(&o));
     assert!(
         !dir.join("sweep.csv").exists(),
         "nothing written on failure"
@@ -234,7 +196,7 @@ fn merge_fails(dir: &Path) -> String {
         !dir.join("sweep.json").exists(),
         "nothing written on failure"
     );
-    String::from_utf8_lossy(&o.stderr).into_owned()
+    stderr(&o)
 }
 
 #[test]
@@ -242,7 +204,10 @@ fn merge_names_missing_and_truncated_shards() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let dir = tmp.path().join("broken");
     for i in [0, 2] {
-        ok(&sweep(&dir, COARSE, &["--shard", &format!("{i}/3")], &[]));
+        assert_exit(
+            &sweep(&dir, COARSE, &["--shard", &format!("{i}/3")], &[]),
+            0,
+        );
     }
     let two = dir.join("shard-2-of-3.csv");
     let bytes = read(&two);
@@ -280,35 +245,41 @@ fn merge_names_missing_and_truncated_shards() {
 
     // Re-running the missing and the damaged shard repairs the folder.
     for i in [1, 2] {
-        ok(&sweep(&dir, COARSE, &["--shard", &format!("{i}/3")], &[]));
+        assert_exit(
+            &sweep(&dir, COARSE, &["--shard", &format!("{i}/3")], &[]),
+            0,
+        );
     }
-    ok(&ilc(&["merge", p(&dir), "--no-plots"], &[]));
+    assert_exit(&in_workspace(&["merge", arg(&dir), "--no-plots"]), 0);
 }
 
 #[test]
 fn merge_rejects_shards_of_another_sweep_or_another_n() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let dir = tmp.path().join("mixed");
-    ok(&sweep(&dir, COARSE, &["--shard", "0/2"], &[]));
+    assert_exit(&sweep(&dir, COARSE, &["--shard", "0/2"], &[]), 0);
     // Shard 1 of a different grid.
-    ok(&sweep(
-        &dir,
-        "plant.actual.velocity_gain=0.2:2.2:0.4",
-        &["--shard", "1/2"],
-        &[],
-    ));
+    assert_exit(
+        &sweep(
+            &dir,
+            "plant.actual.velocity_gain=0.2:2.2:0.4",
+            &["--shard", "1/2"],
+            &[],
+        ),
+        0,
+    );
     let err = merge_fails(&dir);
     assert!(
         err.contains("shard-1-of-2.csv: from another sweep"),
         "{err}"
     );
-    ok(&sweep(&dir, COARSE, &["--shard", "1/2"], &[]));
+    assert_exit(&sweep(&dir, COARSE, &["--shard", "1/2"], &[]), 0);
     // A stale shard of a 3-way run in the same folder.
-    ok(&sweep(&dir, COARSE, &["--shard", "0/3"], &[]));
+    assert_exit(&sweep(&dir, COARSE, &["--shard", "0/3"], &[]), 0);
     let err = merge_fails(&dir);
     assert!(err.contains("N = 2 (2 files), N = 3 (1 files)"), "{err}");
     std::fs::remove_file(dir.join("shard-0-of-3.csv")).expect("rm");
-    ok(&ilc(&["merge", p(&dir), "--no-plots"], &[]));
+    assert_exit(&in_workspace(&["merge", arg(&dir), "--no-plots"]), 0);
 }
 
 #[test]
@@ -316,8 +287,8 @@ fn shard_from_the_environment_needs_a_valid_index() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let dir = tmp.path().join("env");
     let o = sweep(&dir, COARSE, &["--shard", "env/3"], &[]);
-    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
-    let err = String::from_utf8_lossy(&o.stderr);
+    assert_exit(&o, 2);
+    let err = stderr(&o);
     assert!(
         err.contains("SLURM_ARRAY_TASK_ID") && err.contains("JOB_COMPLETION_INDEX"),
         "{err}"
@@ -329,11 +300,11 @@ fn shard_from_the_environment_needs_a_valid_index() {
         &["--shard", "env/3"],
         &[("SLURM_ARRAY_TASK_ID", "3")],
     );
-    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("--array=0-2"));
+    assert_exit(&o, 2);
+    assert!(stderr(&o).contains("--array=0-2"));
     for bad in ["3/3", "1/0", "a/3", "1"] {
         let o = sweep(&dir, COARSE, &["--shard", bad], &[]);
-        assert_eq!(o.status.code(), Some(2), "--shard {bad}: {}", text(&o));
+        assert_eq!(o.status.code(), Some(2), "--shard {bad}: {}", show(&o));
     }
     assert!(!dir.exists(), "nothing written for invalid input");
 }
@@ -351,16 +322,11 @@ fn a_failed_point_is_recorded_and_merges_like_the_unsharded_sweep() {
         sweep(&dir, grid, &["--shard", "0/2"], &[]).status.code(),
         Some(1)
     );
-    ok(&sweep(&dir, grid, &["--shard", "1/2"], &[]));
+    assert_exit(&sweep(&dir, grid, &["--shard", "1/2"], &[]), 0);
     let marker = String::from_utf8(read(&dir.join("shard-0-of-2.csv"))).unwrap_or_default();
     assert!(marker.contains("points=1 rows=2 grid=3") && marker.contains("failed=0"));
-    let o = ilc(&["merge", p(&dir), "--no-plots"], &[]);
-    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
-    assert!(
-        String::from_utf8_lossy(&o.stderr).contains("[0]"),
-        "{}",
-        text(&o)
-    );
-    assert!(read(&dir.join("sweep.csv")) == read(&full.join("sweep.csv")));
-    assert!(read(&dir.join("sweep.json")) == read(&full.join("sweep.json")));
+    let o = in_workspace(&["merge", arg(&dir), "--no-plots"]);
+    assert_eq!(o.status.code(), Some(1), "{}", show(&o));
+    assert!(stderr(&o).contains("[0]"), "{}", show(&o));
+    same_results(&dir, &full, "2 shards, a failed point");
 }
