@@ -17,24 +17,16 @@
 //!
 //! `cargo bench -p ilc-bench --bench laws`
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use faer::Par;
+use ilc_bench::{seed_actual, seed_nominal, seed_reference, sequential_faer};
 use ilc_laws::{
     Design, FilterParams, GradientParams, InverseParams, InverseSolver, LearningLaw, LqrMethod,
     LqrParams, Nominal, Plant, SimulatedPlant, TrialView,
 };
-use ilc_model::{Circle, Discretization, Reference, StateSpace};
 use std::hint::black_box;
 use std::time::Duration;
 
-const DT: f64 = 0.05;
 const DENSE_N: [usize; 5] = [100, 200, 500, 1000, 2000];
 const MATRIX_FREE_N: [usize; 7] = [100, 200, 500, 1000, 2000, 10_000, 100_000];
-
-fn seed_plant(velocity_gain: f64) -> StateSpace {
-    StateSpace::double_integrator_2d(velocity_gain)
-        .and_then(|s| s.discretize(DT, Discretization::ZeroOrderHold))
-        .expect("the seed plant is valid")
-}
 
 /// Everything one iteration needs, built outside the timed loop.
 struct Setup {
@@ -49,12 +41,9 @@ struct Setup {
 
 impl Setup {
     fn new(n: usize) -> Self {
-        let nominal = Nominal::new(seed_plant(1.0), n, vec![0.0; 4]).expect("nominal");
-        let plant = SimulatedPlant::new(&seed_plant(0.8), n, &[0.0; 4]).expect("plant");
-        let reference = Reference::circle(&Circle::seed(), DT, nominal.window())
-            .expect("reference")
-            .lifted()
-            .to_vec();
+        let nominal = seed_nominal(n);
+        let plant = seed_actual(n);
+        let reference = seed_reference(nominal.window()).lifted().to_vec();
         // A smooth input of the right size (u_0 = 0 would make some products trivial).
         let u: Vec<f64> = (0..nominal.n_inputs())
             .map(|i| 0.1 * (i as f64 * 0.01).sin())
@@ -96,7 +85,7 @@ fn setup_lu(c: &mut Criterion) {
     let mut group = c.benchmark_group("setup/lu");
     group.sample_size(10);
     for n in DENSE_N {
-        let nominal = Nominal::new(seed_plant(1.0), n, vec![0.0; 4]).expect("nominal");
+        let nominal = seed_nominal(n);
         let g = nominal.dense().expect("lifting").matrix();
         group.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
             b.iter(|| black_box(g).partial_piv_lu())
@@ -162,7 +151,7 @@ fn iterations(c: &mut Criterion) {
 }
 
 fn sequential() -> Criterion {
-    faer::set_global_parallelism(Par::Seq);
+    sequential_faer();
     Criterion::default()
         .warm_up_time(Duration::from_secs(1))
         .measurement_time(Duration::from_secs(3))

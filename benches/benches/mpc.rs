@@ -10,30 +10,21 @@
 //!
 //! State and preview come from a seed trial and are prepared outside the timed loop.
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use ilc_model::{Circle, Discretization, OutputWindow, Reference, StateSpace};
+use ilc_bench::{
+    seed_plant, seed_reference, seed_window, sequential_faer, ACTUAL_GAIN, NOMINAL_GAIN,
+    SEED_STEPS as N, X0,
+};
 use ilc_mpc::{Mpc, MpcSettings, StepPath};
 use std::hint::black_box;
-
-const DT: f64 = 0.05;
-const N: usize = 200;
-
-fn plant(m: f64) -> StateSpace {
-    StateSpace::double_integrator_2d(m)
-        .and_then(|s| s.discretize(DT, Discretization::ZeroOrderHold))
-        .expect("seed plant")
-}
 
 /// The MPC, and the state and preview of step `k` of a seed trial with horizon `np`; with
 /// `k = None`, of the first step whose bound is active (if any).
 fn prepared(np: usize, k: Option<usize>) -> Option<(Mpc, Vec<f64>, Vec<f64>)> {
-    let window = OutputWindow {
-        n_steps: N,
-        relative_degree: 1,
-    };
-    let reference = Reference::circle(&Circle::seed(), DT, window).expect("reference");
-    let mut mpc = Mpc::new(&plant(1.0), MpcSettings::default().with_horizon(np)).expect("design");
+    let reference = seed_reference(seed_window(N));
+    let settings = MpcSettings::default().with_horizon(np);
+    let mut mpc = Mpc::new(&seed_plant(NOMINAL_GAIN), settings).expect("design");
     let trial = mpc
-        .run_trial(&plant(0.8), &[0.0; 4], &reference)
+        .run_trial(&seed_plant(ACTUAL_GAIN), &X0, &reference)
         .expect("seed trial");
     let mut preview = vec![0.0; 2 * np];
     let mut u = [0.0; 2];
@@ -60,7 +51,7 @@ fn prepared(np: usize, k: Option<usize>) -> Option<(Mpc, Vec<f64>, Vec<f64>)> {
 }
 
 fn mpc_step(c: &mut Criterion) {
-    faer::set_global_parallelism(faer::Par::Seq);
+    sequential_faer();
     let mut group = c.benchmark_group("mpc/step");
     for np in [10, 20, 50] {
         let (mut mpc, x, preview) = prepared(np, Some(100)).expect("k = 100 is a fast-path step");

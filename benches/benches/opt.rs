@@ -10,34 +10,12 @@
 //!
 //! `cargo bench -p ilc-bench --bench opt`
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use ilc_model::{Discretization, StateSpace, Waypoint};
-use ilc_opt::{Collocation, CollocationMethod, QpSettings};
+use ilc_bench::{seed_collocation, sequential_faer};
+use ilc_opt::{CollocationMethod, QpSettings};
 use std::hint::black_box;
 
-fn seed_collocation(n_steps: usize, settings: QpSettings) -> Collocation {
-    let model = StateSpace::double_integrator_2d(1.0)
-        .and_then(|s| s.discretize(10.0 / n_steps as f64, Discretization::ZeroOrderHold))
-        .expect("the seed model discretizes");
-    let waypoints = [
-        (n_steps / 4, [-1.0, 1.0]),
-        (n_steps / 2, [-2.0, 0.0]),
-        (3 * n_steps / 4, [-1.0, -1.0]),
-    ]
-    .into_iter()
-    .map(|(step, p)| Waypoint {
-        step,
-        position: p.to_vec(),
-    })
-    .collect();
-    Collocation::new(&model, n_steps)
-        .waypoints(waypoints)
-        .terminal_state(vec![0.0; 4])
-        .input_bound(2.0)
-        .settings(settings)
-}
-
 fn collocation(c: &mut Criterion) {
-    faer::set_global_parallelism(faer::Par::Seq);
+    sequential_faer();
     let tuned = QpSettings::builder()
         .iterative_refinement_enable(false)
         .equilibrate_enable(false)

@@ -5,24 +5,12 @@
 //!
 //! `cargo bench -p ilc-bench --bench riccati -- --sample-size 10`
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use faer::Mat;
+use ilc_bench::seed_g;
 use ilc_laws::riccati::{ilc_lqr_gain, ilc_lqr_gain_dare, DareSettings};
-use ilc_model::{DenseLifted, Discretization, StateSpace};
 use std::hint::black_box;
 
-const DT: f64 = 0.05;
 const Q: f64 = 10.0;
 const R: f64 = 0.1;
-
-fn seed_g(n: usize) -> Mat<f64> {
-    let plant = StateSpace::double_integrator_2d(1.0)
-        .and_then(|s| s.discretize(DT, Discretization::ZeroOrderHold))
-        .expect("the seed plant is valid");
-    DenseLifted::new(&plant, n, &[0.0; 4])
-        .expect("lifting")
-        .matrix()
-        .to_owned()
-}
 
 fn lqr_dare(c: &mut Criterion) {
     let mut group = c.benchmark_group("lqr/dare");

@@ -10,20 +10,20 @@
 //!
 //! `cargo bench -p ilc-bench --bench seed_batch`
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use ilc_bench::{seed_config, sequential_faer};
 use ilc_run::cli::{build_scenario, load_with_overrides};
 use ilc_run::execute::run_all;
 use std::hint::black_box;
-use std::path::Path;
 use std::time::Duration;
 
 fn seed_batch(c: &mut Criterion) {
-    let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/seed.toml");
+    let config = seed_config();
     let batch = || {
         let loaded = load_with_overrides(&config, &[]).expect("configs/seed.toml loads");
         let scenario = build_scenario(&loaded).expect("the seed scenario builds");
         let (contraction, results) = rayon::join(
             || {
-                faer::set_global_parallelism(faer::Par::Seq);
+                sequential_faer();
                 scenario.contraction()
             },
             || run_all(&scenario, |_| Box::new(|_, _| {})),
