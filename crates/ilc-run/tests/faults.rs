@@ -134,7 +134,7 @@ fn growth_past_the_factor_is_diverged_with_history() {
 #[test]
 fn non_finite_errors_are_diverged_with_history() {
     // ×1e6 per iteration and a factor too large to fire: the error overflows to inf.
-    let (tmp, o, s) = run(&di(
+    let (tmp, _, s) = run(&di(
         "1e6",
         "[[run]]\nname = \"qp\"\nkind = \"qp\"\ndivergence_factor = 1e300\nmax_iterations = 500\n\n[[run]]\nname = \"lqr\"\nkind = \"lqr\"\ndivergence_factor = 1e300\nmax_iterations = 500\n",
     ), 0);
@@ -149,7 +149,7 @@ fn non_finite_errors_are_diverged_with_history() {
 
 #[test]
 fn iteration_cap_is_a_status() {
-    let (tmp, o, s) = run(
+    let (tmp, _, s) = run(
         &di(
             "0.8",
             "[[run]]\nname = \"lqr\"\nkind = \"lqr\"\nmax_iterations = 3\n",
@@ -260,7 +260,7 @@ fn singular_nominal_model_failed_qp_and_no_stabilizing_riccati_solution() {
 #[test]
 fn model_free_law_on_asymmetric_markov_blocks_fails_alone() {
     let b = "[[1.0, 1.0], [0.0, 1.0]]";
-    let (tmp, o, s) = run(&static_plant(
+    let (tmp, _, s) = run(&static_plant(
         "asymmetric",
         b,
         b,
@@ -335,7 +335,7 @@ fn dense_laws_beyond_the_dense_limit_fail_and_matrix_free_ones_run() {
         .replace("steps = 50", "steps = 30000")
         .replace("dt = 0.05", "dt = 0.001")
         .replace("max_iterations = 100", "max_iterations = 2");
-    let (tmp, o, s) = run(
+    let (tmp, _, s) = run(
         &format!(
         "{text}\n[[run]]\nname = \"qp\"\nkind = \"qp\"\n\n[[run]]\nname = \"pd\"\nkind = \"pd\"\n"
     ),

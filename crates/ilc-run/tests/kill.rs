@@ -54,10 +54,11 @@ const RUNS: [&str; 4] = ["pd", "mf-short", "mf-mid", "mf-long"];
 /// How long the debug binary may take to reach a point of the batch on a loaded machine.
 const PATIENCE: Duration = Duration::from_secs(600);
 
-/// How many times a kill that should land mid-batch is tried: it misses only if the whole
-/// batch finished between two looks at the folder (milliseconds apart; the batch takes
-/// seconds), which a starved test thread could in principle allow.
-const ATTEMPTS: usize = 3;
+/// How many times a kill that should land mid-batch is tried. The runs of [`CONFIG`] finish
+/// a few hundred milliseconds apart (on an idle machine; further apart under load), and the
+/// folder is looked at every 2 ms: a kill misses only if the test thread is held up for that
+/// long, and then the attempt is repeated from scratch rather than failed.
+const ATTEMPTS: usize = 5;
 
 /// A small pseudo-random delay in [lo, hi) ms (no RNG crate needed).
 fn delay(i: u64, lo: u64, hi: u64) -> Duration {

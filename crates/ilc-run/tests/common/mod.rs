@@ -46,6 +46,11 @@ pub fn ilc(dir: &Path, args: &[&str]) -> Output {
     ilc_env(dir, args, &[])
 }
 
+/// Runs `ilc args` in the workspace to the end.
+pub fn in_workspace(args: &[&str]) -> Output {
+    ilc(&workspace(), args)
+}
+
 /// Runs `ilc args` in `dir` to the end with the variables `env` set.
 pub fn ilc_env(dir: &Path, args: &[&str], env: &[(&str, &str)]) -> Output {
     let mut c = command(dir, args);
