@@ -179,9 +179,10 @@ impl RunResult {
             extras: serde_json::Map::new(),
         }
     }
-    /// Whether the run produced a result (not failed).
+    /// Whether the run completed: not failed, neither before its trials nor inside them (a
+    /// law whose update failed keeps its history, but is a failed run).
     pub fn ok(&self) -> bool {
-        !matches!(self.status, RunStatus::Failed { .. })
+        self.status.as_str() != "failed"
     }
     /// ‖e‖₂ per iteration (MPC: per trial).
     pub fn error_norms(&self) -> &[f64] {

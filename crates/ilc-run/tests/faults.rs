@@ -337,7 +337,7 @@ fn dense_laws_beyond_the_dense_limit_fail_and_matrix_free_ones_run() {
         .replace("max_iterations = 100", "max_iterations = 2");
     let (tmp, _, s) = run(
         &format!(
-        "{text}\n[[run]]\nname = \"qp\"\nkind = \"qp\"\n\n[[run]]\nname = \"pd\"\nkind = \"pd\"\n"
+        "{text}\n[[run]]\nname = \"qp\"\nkind = \"qp\"\n\n[[run]]\nname = \"pd\"\nkind = \"filter\"\n"
     ),
         1,
     );

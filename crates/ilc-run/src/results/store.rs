@@ -154,6 +154,7 @@ struct RunRecord {
     fingerprint: String,
     name: String,
     status: RunStatus,
+    #[serde(flatten)]
     trace: Trace,
     seconds: Seconds,
     extras: serde_json::Map<String, serde_json::Value>,
