@@ -389,3 +389,60 @@ fn q_filter_makes_the_d2_law_robust_to_an_unmodeled_actuator_lag() {
     assert_eq!(o_q.status, Status::MaxIterations);
     assert!(o_q.final_error() < 0.02, "floor {}", o_q.final_error());
 }
+
+/// ILC-QP with a learning gain γ: G_actual = m·G_nominal on the seed, so the error obeys
+/// e_{k+1} = (1 − γ m) e_k exactly. It converges iff 0 < γ < 2/m = 2.5, at rate |1 − γ m|,
+/// and the iterations to the tolerance follow in closed form from ‖e_0‖.
+#[test]
+fn ilc_qp_with_gain_contracts_by_one_minus_gamma_m() {
+    let m: f64 = 0.8;
+    for (gamma, converges) in [
+        (0.25, true),
+        (0.5, true),
+        (1.0, true),
+        (2.4, true),
+        (2.6, false),
+    ] {
+        let rate: f64 = (1.0 - gamma * m).abs();
+        let o = run(
+            &InverseParams {
+                solver: InverseSolver::Recursion,
+                gain: gamma,
+            },
+            StopRules {
+                max_iterations: 400,
+                divergence_factor: 1e3,
+                ..StopRules::default()
+            },
+            m,
+        );
+        let e = &o.history.error_2;
+        for w in e.windows(2).take(20) {
+            assert_rel(w[1] / w[0], rate, 1e-6, &format!("γ = {gamma}: ratio"));
+        }
+        if converges {
+            // ‖e_k‖ = ρ^k ‖e_0‖ ≤ 0.01 first at k = ⌈ln(0.01/‖e_0‖) / ln ρ⌉ (none of these
+            // γ puts ρ^k ‖e_0‖ within round-off of the tolerance).
+            let k = ((0.01 / e[0]).ln() / rate.ln()).ceil() as usize;
+            assert_eq!(o.status, Status::Converged, "γ = {gamma}");
+            assert_eq!(o.iterations, k, "γ = {gamma}: iterations");
+        } else {
+            assert_eq!(o.status, Status::Diverged, "γ = {gamma}");
+        }
+    }
+}
+
+#[test]
+fn ilc_qp_rejects_a_gain_that_is_not_positive() {
+    let s = seed();
+    for gain in [0.0, -1.0, f64::NAN] {
+        let p = InverseParams {
+            solver: InverseSolver::Lu,
+            gain,
+        };
+        assert!(matches!(
+            p.design(&s.nominal),
+            Err(LawError::InvalidParameter { what: "gain", .. })
+        ));
+    }
+}

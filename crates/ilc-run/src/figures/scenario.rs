@@ -1,0 +1,264 @@
+//! The figures of `ilc run`: reference, MPC tracking, XY trajectories, convergence.
+use super::{channel, save, series, Look, Panel, Series, GREY, PALETTE};
+use crate::methods::RunSpec;
+use crate::record::RunResult;
+use crate::scenario::Scenario;
+use anyhow::Result;
+use plotters::style::RGBColor;
+use std::path::{Path, PathBuf};
+
+/// The legend of a run: its method's short label and its name.
+fn law_label(specs: &[RunSpec], r: &RunResult) -> String {
+    let k = specs
+        .iter()
+        .find(|s| s.name == r.name)
+        .map_or(r.kind, |s| s.method.legend());
+    format!("{k} ({})", r.name)
+}
+
+/// Whether a run's method learns (MPC does not).
+fn learns(specs: &[RunSpec], r: &RunResult) -> bool {
+    specs
+        .iter()
+        .find(|s| s.name == r.name)
+        .is_none_or(|s| s.method.learns())
+}
+
+/// All figures of a `run`.
+///
+/// # Errors
+/// Drawing or I/O errors.
+pub fn scenario_figures(
+    dir: &Path,
+    scenario: &Scenario,
+    specs: &[RunSpec],
+    runs: &[RunResult],
+) -> Result<Vec<PathBuf>> {
+    let mut files = Vec::new();
+    let c = &scenario.spec;
+    let p = scenario.nominal_model.n_outputs();
+    let window = scenario.reference.window();
+    let t: Vec<f64> = (0..window.n_steps)
+        .map(|i| window.step(i) as f64 * c.dt)
+        .collect();
+    let y_ref = scenario.reference.lifted();
+    let names: Vec<String> = if p == 2 {
+        vec!["x".into(), "y".into()]
+    } else {
+        (0..p).map(|j| format!("y{j}")).collect()
+    };
+    // Reference (Fig. 2).
+    let mut panels = Vec::new();
+    if let Some(circle) = c.reference.as_circle() {
+        let period = c.steps as f64 * c.dt;
+        let om: Vec<f64> = t.iter().map(|&s| circle.angular_rate(s, period)).collect();
+        let th: Vec<f64> = t.iter().map(|&s| circle.angle(s, period)).collect();
+        panels.push(Panel {
+            title: "Reference: ω and θ".into(),
+            x_label: "t [s]".into(),
+            y_label: "ω [rad/s], θ [rad]".into(),
+            series: vec![
+                series("ω", &t, &om, PALETTE[0], Look::Line),
+                series("θ", &t, &th, PALETTE[1], Look::Line),
+            ],
+            ..Panel::default()
+        });
+    }
+    panels.push(Panel {
+        title: "Reference: outputs vs t".into(),
+        x_label: "t [s]".into(),
+        y_label: "position".into(),
+        series: (0..p)
+            .map(|j| {
+                series(
+                    &names[j],
+                    &t,
+                    &channel(y_ref, p, j),
+                    PALETTE[j % 8],
+                    Look::Line,
+                )
+            })
+            .collect(),
+        ..Panel::default()
+    });
+    if p == 2 {
+        panels.push(Panel {
+            title: "Reference: X-Y plane".into(),
+            x_label: "x".into(),
+            y_label: "y".into(),
+            series: vec![series(
+                "reference",
+                &channel(y_ref, 2, 0),
+                &channel(y_ref, 2, 1),
+                PALETTE[0],
+                Look::Line,
+            )],
+            equal: true,
+            ..Panel::default()
+        });
+    }
+    let cols = panels.len();
+    files.extend(save(dir, "reference", cols, &panels)?);
+
+    // MPC tracking (Fig. 7) and XY trajectories.
+    for r in runs.iter().filter(|r| r.ok()) {
+        let Some(last) = r.trace.snapshots.last() else {
+            continue;
+        };
+        if !learns(specs, r) {
+            let mut panels: Vec<Panel> = (0..p)
+                .map(|j| Panel {
+                    title: format!("MPC tracking: {} vs t", names[j]),
+                    x_label: "t [s]".into(),
+                    y_label: names[j].clone(),
+                    series: vec![
+                        series("reference", &t, &channel(y_ref, p, j), GREY, Look::Dashed),
+                        series(
+                            "MPC on the actual plant",
+                            &t,
+                            &channel(&last.y, p, j),
+                            PALETTE[1],
+                            Look::Line,
+                        ),
+                    ],
+                    ..Panel::default()
+                })
+                .collect();
+            if p == 2 {
+                panels.push(Panel {
+                    title: "MPC tracking: X-Y plane".into(),
+                    x_label: "x".into(),
+                    y_label: "y".into(),
+                    series: vec![
+                        series(
+                            "reference",
+                            &channel(y_ref, 2, 0),
+                            &channel(y_ref, 2, 1),
+                            GREY,
+                            Look::Dashed,
+                        ),
+                        series(
+                            "MPC",
+                            &channel(&last.y, 2, 0),
+                            &channel(&last.y, 2, 1),
+                            PALETTE[1],
+                            Look::Line,
+                        ),
+                    ],
+                    equal: true,
+                    ..Panel::default()
+                });
+            }
+            let cols = panels.len();
+            files.extend(save(dir, &format!("mpc_{}", r.name), cols, &panels)?);
+            continue;
+        }
+        if p == 2 {
+            let mut s = Vec::with_capacity(r.trace.snapshots.len() + 1);
+            for (i, snap) in r.trace.snapshots.iter().enumerate() {
+                s.push(series(
+                    &format!("iteration {}", snap.iteration),
+                    &channel(&snap.y, 2, 0),
+                    &channel(&snap.y, 2, 1),
+                    PALETTE[(i + 1) % 8],
+                    Look::Line,
+                ));
+            }
+            // Drawn last, so that it stays visible on top of a converged trajectory.
+            s.push(series(
+                "reference",
+                &channel(y_ref, 2, 0),
+                &channel(y_ref, 2, 1),
+                RGBColor(0, 0, 0),
+                Look::Dashed,
+            ));
+            let panel = Panel {
+                title: format!("{}: X-Y trajectories", law_label(specs, r)),
+                x_label: "x".into(),
+                y_label: "y".into(),
+                series: s,
+                equal: true,
+                ..Panel::default()
+            };
+            files.extend(save(dir, &format!("xy_{}", r.name), 1, &[panel])?);
+        }
+    }
+
+    // Convergence (Figs. 11, 12, 14) and all together.
+    let learning: Vec<&RunResult> = runs.iter().filter(|r| r.ok() && learns(specs, r)).collect();
+    let tol_line = |n: usize, tol: f64| {
+        series(
+            &format!("tolerance {tol}"),
+            &[0.0, n.max(1) as f64],
+            &[tol, tol],
+            GREY,
+            Look::Dashed,
+        )
+    };
+    for (i, r) in learning.iter().enumerate() {
+        let k: Vec<f64> = (0..r.error_norms().len()).map(|k| k as f64).collect();
+        let panel = Panel {
+            title: format!("{}: convergence", law_label(specs, r)),
+            x_label: "iteration".into(),
+            y_label: "‖e‖₂".into(),
+            series: vec![
+                series(
+                    "‖e‖₂",
+                    &k,
+                    r.error_norms(),
+                    PALETTE[i % 8],
+                    if r.error_norms().len() <= 30 {
+                        Look::LinePoints
+                    } else {
+                        Look::Line
+                    },
+                ),
+                tol_line(r.error_norms().len().saturating_sub(1), r.tolerance),
+            ],
+            log_y: true,
+            ..Panel::default()
+        };
+        files.extend(save(dir, &format!("convergence_{}", r.name), 1, &[panel])?);
+    }
+    if !learning.is_empty() {
+        let longest = learning
+            .iter()
+            .map(|r| r.error_norms().len())
+            .max()
+            .unwrap_or(1);
+        let mut s: Vec<Series> = learning
+            .iter()
+            .enumerate()
+            .map(|(i, r)| {
+                let k: Vec<f64> = (0..r.error_norms().len()).map(|k| k as f64).collect();
+                series(
+                    &law_label(specs, r),
+                    &k,
+                    r.error_norms(),
+                    PALETTE[i % 8],
+                    Look::Line,
+                )
+            })
+            .collect();
+        if let Some(m) = runs.iter().find(|r| r.ok() && !learns(specs, r)) {
+            s.push(series(
+                &format!("{} (no learning)", law_label(specs, m)),
+                &[0.0, (longest - 1) as f64],
+                &[m.final_error(), m.final_error()],
+                PALETTE[7],
+                Look::Dashed,
+            ));
+        }
+        s.push(tol_line(longest - 1, learning[0].tolerance));
+        let panel = Panel {
+            title: "All laws: ‖e‖₂ per iteration".into(),
+            x_label: "iteration".into(),
+            y_label: "‖e‖₂".into(),
+            series: s,
+            log_y: true,
+            ..Panel::default()
+        };
+        files.extend(save(dir, "convergence_all", 1, &[panel])?);
+    }
+    Ok(files)
+}
