@@ -32,16 +32,7 @@ pub(crate) fn finite_slice(what: &'static str, v: &[f64]) -> Result<(), ModelErr
 }
 
 pub(crate) fn len(what: &'static str, v: &[f64], expected: usize) -> Result<(), ModelError> {
-    if v.len() == expected {
-        Ok(())
-    } else {
-        Err(ModelError::Dimension {
-            what,
-            rows: v.len(),
-            cols: 1,
-            expected: format!("a vector of length {expected}"),
-        })
-    }
+    Ok(crate::check_len(what, v, expected)?)
 }
 
 pub(crate) fn shape(

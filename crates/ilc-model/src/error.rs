@@ -1,5 +1,47 @@
 use thiserror::Error;
 
+/// A vector (or one dimension of a matrix) of the wrong length: the one dimension-error shape
+/// shared by the workspace's crates (`ilc-opt` and `ilc-mpc` wrap it with `#[from]`).
+///
+/// Build it with [`check_len`], or directly for a matrix dimension (`what` then names the
+/// dimension, e.g. `"P rows"`).
+///
+/// ```
+/// use ilc_model::{check_len, DimensionError};
+/// let err = check_len("x0", &[0.0; 3], 4).unwrap_err();
+/// assert_eq!(err, DimensionError { what: "x0", expected: 4, found: 3 });
+/// assert_eq!(err.to_string(), "`x0` has length 3, expected 4");
+/// ```
+#[derive(Debug, Error, Clone, Copy, PartialEq, Eq, Hash)]
+#[error("`{what}` has length {found}, expected {expected}")]
+pub struct DimensionError {
+    /// Which vector (or matrix dimension).
+    pub what: &'static str,
+    /// The length required.
+    pub expected: usize,
+    /// The length found.
+    pub found: usize,
+}
+
+/// Checks that `v` has length `expected`.
+///
+/// The single length check of the workspace: the other crates call this one and convert the
+/// [`DimensionError`] into their own error type with `?`.
+///
+/// # Errors
+/// A [`DimensionError`] naming `what` when `v.len() != expected`.
+pub fn check_len<T>(what: &'static str, v: &[T], expected: usize) -> Result<(), DimensionError> {
+    if v.len() == expected {
+        Ok(())
+    } else {
+        Err(DimensionError {
+            what,
+            expected,
+            found: v.len(),
+        })
+    }
+}
+
 /// Everything that can make a model, a lifting or a contraction check meaningless.
 ///
 /// Each variant names what was expected, so the message can be shown to a user as is.
@@ -66,4 +108,17 @@ pub enum ModelError {
     /// A dense factorization failed to converge.
     #[error("{0} did not converge")]
     NoConvergence(&'static str),
+}
+
+/// A wrong vector length becomes [`ModelError::Dimension`] with `cols = 1` and the expected
+/// length spelled out, so model errors keep one shape for vectors and matrices.
+impl From<DimensionError> for ModelError {
+    fn from(e: DimensionError) -> Self {
+        ModelError::Dimension {
+            what: e.what,
+            rows: e.found,
+            cols: 1,
+            expected: format!("a vector of length {}", e.expected),
+        }
+    }
 }

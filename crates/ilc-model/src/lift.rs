@@ -129,6 +129,43 @@ fn prepare(sys: &StateSpace, n_steps: usize, x0: &[f64]) -> Result<OutputWindow,
     })
 }
 
+/// The block lower-triangular Toeplitz matrix of Markov parameters over `n_steps` steps:
+/// block (i, j) is h_{i−j+shift} for i ≥ j (h_0 = D, h_k = C A^{k−1} B) and zero above the
+/// diagonal, so the matrix is (n_steps·p) × (n_steps·m).
+///
+/// With `shift` = the relative degree this is the lifted G of [`DenseLifted::new`]; with
+/// `shift = 1` it is the prediction matrix Γ of a condensed MPC (blocks C A^{i−j} B).
+///
+/// ```
+/// use ilc_model::{markov_toeplitz, Discretization, StateSpace};
+/// let plant = StateSpace::double_integrator_2d(1.0)?.discretize(0.05, Discretization::ZeroOrderHold)?;
+/// let gamma = markov_toeplitz(&plant, 3, 1)?;
+/// assert_eq!(gamma.shape(), (6, 6));
+/// assert_eq!(gamma[(0, 2)], 0.0); // causal: zero above the block diagonal
+/// # Ok::<(), ilc_model::ModelError>(())
+/// ```
+///
+/// # Errors
+/// [`ModelError::WrongTimeDomain`] for a continuous model.
+pub fn markov_toeplitz(
+    sys: &StateSpace,
+    n_steps: usize,
+    shift: usize,
+) -> Result<Mat<f64>, ModelError> {
+    let (p, m) = (sys.n_outputs(), sys.n_inputs());
+    let markov = sys.markov_parameters(n_steps + shift)?;
+    let mut g = Mat::zeros(n_steps * p, n_steps * m);
+    for j in 0..n_steps {
+        for i in j..n_steps {
+            let h = &markov[i - j + shift];
+            g.as_mut()
+                .submatrix_mut(i * p, j * m, p, m)
+                .copy_from(h.as_ref());
+        }
+    }
+    Ok(g)
+}
+
 /// The dense lifted matrix G (block lower-triangular Toeplitz) with the free response d.
 #[derive(Debug, Clone)]
 pub struct DenseLifted {
@@ -147,17 +184,7 @@ impl DenseLifted {
     pub fn new(sys: &StateSpace, n_steps: usize, x0: &[f64]) -> Result<Self, ModelError> {
         let window = prepare(sys, n_steps, x0)?;
         let (p, m) = (sys.n_outputs(), sys.n_inputs());
-        let r = window.relative_degree;
-        let markov = sys.markov_parameters(n_steps + r)?;
-        let mut g = Mat::zeros(n_steps * p, n_steps * m);
-        for j in 0..n_steps {
-            for i in j..n_steps {
-                let h = &markov[i - j + r];
-                g.as_mut()
-                    .submatrix_mut(i * p, j * m, p, m)
-                    .copy_from(h.as_ref());
-            }
-        }
+        let g = markov_toeplitz(sys, n_steps, window.relative_degree)?;
         Ok(Self {
             d: free_response(sys, window, x0)?,
             g,

@@ -33,7 +33,8 @@ use crate::psd::SYMMETRY_TOL;
 use crate::{Infeasibility, OptError, QpMatrix, QpProblem, QpSettings, QpSolver, QpStatus};
 use faer::linalg::solvers::Solve;
 use faer::{Mat, Side};
-use ilc_model::{ModelError, Simulation, StateSpace, Waypoint};
+use crate::error::check_finite;
+use ilc_model::{check_len, DimensionError, ModelError, Simulation, StateSpace, Waypoint};
 use std::time::Instant;
 
 /// Builder of a direct-collocation problem on a discrete model (see the module docs).
@@ -94,31 +95,6 @@ pub struct CollocationSolution {
     pub solve_time: f64,
     /// The path taken: the closed form or clarabel.
     pub method: CollocationMethod,
-}
-
-fn finite_vec(what: &'static str, v: &[f64]) -> Result<(), OptError> {
-    match v.iter().position(|x| !x.is_finite()) {
-        Some(row) => Err(OptError::NonFinite {
-            what,
-            row,
-            col: 0,
-            value: v[row],
-        }),
-        None => Ok(()),
-    }
-}
-
-fn len_vec(what: &'static str, v: &[f64], n: usize, of: &str) -> Result<(), OptError> {
-    if v.len() == n {
-        Ok(())
-    } else {
-        Err(OptError::Dimension {
-            what,
-            rows: v.len(),
-            cols: 1,
-            expected: format!("length {n} ({of})"),
-        })
-    }
 }
 
 impl Collocation {
@@ -215,12 +191,12 @@ impl Collocation {
             });
         }
         if let Some(x0) = &self.initial_state {
-            len_vec("initial state", x0, n, "one entry per state")?;
-            finite_vec("initial state", x0)?;
+            check_len("initial state", x0, n)?;
+            check_finite("initial state", x0)?;
         }
         if let Some(xf) = &self.terminal_state {
-            len_vec("terminal state", xf, n, "one entry per state")?;
-            finite_vec("terminal state", xf)?;
+            check_len("terminal state", xf, n)?;
+            check_finite("terminal state", xf)?;
         }
         let mut seen = vec![false; big_n + 1];
         for w in &self.waypoints {
@@ -256,13 +232,18 @@ impl Collocation {
         }
         if let Some(w) = &self.input_weight {
             let spd = |reason: String| OptError::WeightNotPositiveDefinite { reason };
-            if w.nrows() != m || w.ncols() != m {
-                return Err(OptError::Dimension {
-                    what: "input weight W",
-                    rows: w.nrows(),
-                    cols: w.ncols(),
-                    expected: format!("{m}×{m} (one row per input)"),
-                });
+            for (what, found) in [
+                ("rows of the input weight W (= inputs)", w.nrows()),
+                ("columns of the input weight W (= inputs)", w.ncols()),
+            ] {
+                if found != m {
+                    return Err(DimensionError {
+                        what,
+                        expected: m,
+                        found,
+                    }
+                    .into());
+                }
             }
             let mut scale = 0.0_f64;
             for j in 0..m {

@@ -14,7 +14,7 @@
 //! # Ok::<(), OptError>(())
 //! ```
 use crate::QpStatus;
-use ilc_model::ModelError;
+use ilc_model::{DimensionError, ModelError};
 use thiserror::Error;
 
 /// Everything that makes a QP or a collocation problem meaningless, or (collocation only)
@@ -27,17 +27,18 @@ pub enum OptError {
     /// An error of the underlying model (wrong time domain, bad dimensions of x_0, …).
     #[error(transparent)]
     Model(#[from] ModelError),
-    /// A matrix or vector has the wrong shape for its role.
-    #[error("dimension mismatch: {what} is {rows}×{cols}, expected {expected}")]
-    Dimension {
-        /// Which matrix or vector.
-        what: &'static str,
-        /// Its number of rows (or length).
-        rows: usize,
-        /// Its number of columns (1 for a vector).
-        cols: usize,
-        /// A description of the expected shape.
-        expected: String,
+    /// A vector, or one dimension of a matrix, has the wrong length for its role (the
+    /// workspace's one dimension-error shape; `what` names e.g. `"q"` or `"rows of P"`).
+    #[error(transparent)]
+    Dimension(#[from] DimensionError),
+    /// [`crate::QpSolver::update_bounds`] was given a bound that is infinite where the
+    /// solver's bound was finite (or the reverse): an infinite bound has no constraint row.
+    #[error(
+        "the bound on variable {variable} changed between finite and infinite; the pattern of infinite bounds must stay as when the solver was built"
+    )]
+    BoundPattern {
+        /// The first variable whose bound changed pattern.
+        variable: usize,
     },
     /// A NaN (or an infinity where only finite numbers make sense).
     #[error("{what} has a non-finite entry at ({row}, {col}): {value}")]
@@ -162,4 +163,31 @@ impl std::fmt::Display for Infeasibility {
             ),
         }
     }
+}
+
+/// The first entry of `v` that fails `ok`, as [`OptError::NonFinite`] (row = index, col = 0).
+pub(crate) fn check_entries(
+    what: &'static str,
+    v: &[f64],
+    ok: impl Fn(f64) -> bool,
+) -> Result<(), OptError> {
+    match v.iter().position(|&x| !ok(x)) {
+        Some(row) => Err(OptError::NonFinite {
+            what,
+            row,
+            col: 0,
+            value: v[row],
+        }),
+        None => Ok(()),
+    }
+}
+
+/// Every entry of `v` finite.
+pub(crate) fn check_finite(what: &'static str, v: &[f64]) -> Result<(), OptError> {
+    check_entries(what, v, f64::is_finite)
+}
+
+/// No entry of `v` NaN (±∞ allowed, as for bounds).
+pub(crate) fn check_no_nan(what: &'static str, v: &[f64]) -> Result<(), OptError> {
+    check_entries(what, v, |x| !x.is_nan())
 }

@@ -11,5 +11,5 @@ mod settings;
 pub use collocation::{Collocation, CollocationMethod, CollocationSolution};
 pub use error::{Infeasibility, OptError};
 pub use matrix::QpMatrix;
-pub use qp::{QpProblem, QpSolution, QpSolver, QpStatus};
+pub use qp::{ActiveBound, QpProblem, QpSolution, QpSolveInfo, QpSolver, QpStatus};
 pub use settings::{QpSettings, QpSettingsBuilder};

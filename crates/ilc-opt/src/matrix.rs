@@ -10,6 +10,7 @@
 //! # Ok::<(), ilc_opt::OptError>(())
 //! ```
 use crate::OptError;
+use ilc_model::DimensionError;
 use clarabel::algebra::CscMatrix;
 use faer::{Mat, MatRef};
 
@@ -26,19 +27,30 @@ impl QpMatrix {
     /// From `(row, col, value)` triplets in any order; repeated positions are summed.
     ///
     /// # Errors
-    /// [`OptError::Dimension`] for an index outside `nrows × ncols`.
+    /// [`OptError::Dimension`] for an index outside `nrows × ncols` (the rows or columns the
+    /// triplets span exceed the matrix's).
     pub fn from_triplets(
         nrows: usize,
         ncols: usize,
         entries: &[(usize, usize, f64)],
     ) -> Result<Self, OptError> {
-        if let Some(&(i, j, _)) = entries.iter().find(|(i, j, _)| *i >= nrows || *j >= ncols) {
-            return Err(OptError::Dimension {
-                what: "triplet index",
-                rows: i,
-                cols: j,
-                expected: format!("an index inside {nrows}×{ncols}"),
-            });
+        let rows_needed = entries.iter().map(|e| e.0 + 1).max().unwrap_or(0);
+        if rows_needed > nrows {
+            return Err(DimensionError {
+                what: "rows spanned by the triplets",
+                expected: nrows,
+                found: rows_needed,
+            }
+            .into());
+        }
+        let cols_needed = entries.iter().map(|e| e.1 + 1).max().unwrap_or(0);
+        if cols_needed > ncols {
+            return Err(DimensionError {
+                what: "columns spanned by the triplets",
+                expected: ncols,
+                found: cols_needed,
+            }
+            .into());
         }
         let rows = entries.iter().map(|e| e.0).collect();
         let cols = entries.iter().map(|e| e.1).collect();

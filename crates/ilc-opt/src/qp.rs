@@ -14,8 +14,10 @@
 //! assert!((solver.solve().x[0] - 2.0).abs() < 1e-7);
 //! # Ok::<(), ilc_opt::OptError>(())
 //! ```
+use crate::error::{check_finite, check_no_nan};
 use crate::psd::{check_psd, symmetric_upper};
 use crate::{OptError, QpMatrix, QpSettings};
+use ilc_model::{check_len, DimensionError};
 use clarabel::solver::{
     DefaultSolver, IPSolver, SolverStatus,
     SupportedConeT::{NonnegativeConeT, ZeroConeT},
@@ -79,8 +81,11 @@ impl QpProblem {
     }
 }
 
-/// How a solve ended: clarabel's `SolverStatus`, passed through faithfully.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+/// How a solve ended: clarabel's `SolverStatus`, passed through faithfully, plus two outcomes
+/// of this layer ([`QpStatus::NonFiniteSolution`], [`QpStatus::UpdateRejected`]).
+///
+/// The one QP status of the workspace (`ilc-mpc` re-exports it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 #[non_exhaustive]
 pub enum QpStatus {
@@ -108,6 +113,13 @@ pub enum QpStatus {
     InsufficientProgress,
     /// Stopped by a user callback.
     CallbackTerminated,
+    /// clarabel reported `Solved`/`AlmostSolved`, but the point has a non-finite entry
+    /// (reported by [`QpSolver::solve`] instead of the solved status).
+    NonFiniteSolution,
+    /// A data update before the solve was refused (e.g. [`QpSolver::update_q`] returned an
+    /// error), so the solve was not run. Never produced by [`QpSolver::solve`] itself: a
+    /// caller that goes on without the update reports it.
+    UpdateRejected,
 }
 
 impl QpStatus {
@@ -145,6 +157,32 @@ impl QpStatus {
     }
 }
 
+/// Which bound of a variable is active at a solution (see [`QpSolver::active_bound`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ActiveBound {
+    /// Neither bound is active (or the variable has no finite bound).
+    Free,
+    /// x_i = lower_i is active.
+    Lower,
+    /// x_i = upper_i is active.
+    Upper,
+}
+
+/// Status and counters of one solve, without the solution vectors (see
+/// [`QpSolver::solve_in_place`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct QpSolveInfo {
+    /// How the solve ended.
+    pub status: QpStatus,
+    /// ½xᵀPx + qᵀx at the primal point (NaN when infeasible).
+    pub objective: f64,
+    /// Interior-point iterations taken.
+    pub iterations: u32,
+    /// clarabel's solve time in seconds.
+    pub solve_time: f64,
+}
+
 /// The result of one solve.
 #[derive(Debug, Clone, PartialEq)]
 pub struct QpSolution {
@@ -159,6 +197,14 @@ pub struct QpSolution {
     pub iterations: u32,
     /// clarabel's solve time in seconds.
     pub solve_time: f64,
+    /// The constraint duals z ≥ 0 (Lagrange multipliers), one per constraint row in the
+    /// order: the equalities A_eq x = b, the inequalities A_ineq x ≤ h, the finite upper
+    /// bounds (by variable index), the finite lower bounds (by variable index). See
+    /// [`QpSolver::duals`].
+    pub duals: Vec<f64>,
+    /// Per variable, the active bound by the rule of [`QpSolver::active_bound`] (all
+    /// [`ActiveBound::Free`] without bounds).
+    pub active_bounds: Vec<ActiveBound>,
 }
 
 /// A clarabel solver built once for a [`QpProblem`], reusable with new q, b, h or bounds.
@@ -175,15 +221,20 @@ pub struct QpSolution {
 ///   P_ij² ≤ P_ii P_jj, which miss some indefinite matrices. Set `psd_check_max_block` higher
 ///   for an exact check at O(k³) cost.
 ///
-/// Presolve is always off so that the update methods work.
+/// Presolve is always off so that the update methods work. After a solve, the primal point,
+/// the duals and the active bounds can be read without copying ([`QpSolver::x`],
+/// [`QpSolver::duals`], [`QpSolver::active_bound`]).
 pub struct QpSolver {
     inner: DefaultSolver<f64>,
     n: usize,
     m_eq: usize,
     m_ineq: usize,
-    upper_idx: Vec<usize>,
-    lower_idx: Vec<usize>,
+    /// Row of the upper (lower) bound constraint of each variable, if it has a finite one.
+    upper_row: Vec<Option<usize>>,
+    lower_row: Vec<Option<usize>>,
     b: Vec<f64>,
+    /// Buffer for q, so that `update_q` does not allocate.
+    q: Vec<f64>,
 }
 
 impl std::fmt::Debug for QpSolver {
@@ -192,66 +243,77 @@ impl std::fmt::Debug for QpSolver {
             .field("n", &self.n)
             .field("m_eq", &self.m_eq)
             .field("m_ineq", &self.m_ineq)
-            .field("n_upper_bounds", &self.upper_idx.len())
-            .field("n_lower_bounds", &self.lower_idx.len())
+            .field("n_upper_bounds", &self.upper_row.iter().flatten().count())
+            .field("n_lower_bounds", &self.lower_row.iter().flatten().count())
             .finish_non_exhaustive()
     }
 }
 
-fn check_len(what: &'static str, v: &[f64], n: usize, expected: &str) -> Result<(), OptError> {
-    if v.len() == n {
-        Ok(())
-    } else {
-        Err(OptError::Dimension {
-            what,
-            rows: v.len(),
-            cols: 1,
-            expected: format!("length {n} ({expected})"),
-        })
-    }
+/// A right-hand side of length `n` with finite entries.
+fn check_rhs(what: &'static str, v: &[f64], n: usize) -> Result<(), OptError> {
+    check_len(what, v, n)?;
+    check_finite(what, v)
 }
 
-fn check_finite(what: &'static str, v: &[f64]) -> Result<(), OptError> {
-    match v.iter().position(|x| !x.is_finite()) {
-        Some(row) => Err(OptError::NonFinite {
-            what,
-            row,
-            col: 0,
-            value: v[row],
-        }),
-        None => Ok(()),
-    }
+/// Bounds of length `n` without NaN.
+fn check_bounds(lower: &[f64], upper: &[f64], n: usize) -> Result<(), OptError> {
+    check_len("lower", lower, n)?;
+    check_len("upper", upper, n)?;
+    check_no_nan("lower", lower)?;
+    check_no_nan("upper", upper)
 }
 
-fn check_no_nan(what: &'static str, v: &[f64]) -> Result<(), OptError> {
-    match v.iter().position(|x| x.is_nan()) {
-        Some(row) => Err(OptError::NonFinite {
-            what,
-            row,
-            col: 0,
-            value: v[row],
-        }),
-        None => Ok(()),
-    }
+/// The constraint row of every finite bound: upper bounds first (from row `row0`), then lower.
+fn bound_rows(
+    lower: &[f64],
+    upper: &[f64],
+    row0: usize,
+) -> (Vec<Option<usize>>, Vec<Option<usize>>) {
+    let mut row = row0;
+    let mut rows_of = |finite: &dyn Fn(usize) -> bool| -> Vec<Option<usize>> {
+        (0..upper.len())
+            .map(|i| {
+                finite(i).then(|| {
+                    row += 1;
+                    row - 1
+                })
+            })
+            .collect()
+    };
+    let upper_row = rows_of(&|i| upper[i] < f64::INFINITY);
+    let lower_row = rows_of(&|i| lower[i] > f64::NEG_INFINITY);
+    (upper_row, lower_row)
 }
 
 fn check_matrix(
-    what: &'static str,
+    what: [&'static str; 2],
     a: &QpMatrix,
     rhs_what: &'static str,
     rhs: &[f64],
     n: usize,
 ) -> Result<(), OptError> {
-    if a.ncols() != n || a.nrows() != rhs.len() {
-        return Err(OptError::Dimension {
-            what,
-            rows: a.nrows(),
-            cols: a.ncols(),
-            expected: format!("{}×{n} (rows = length of {rhs_what})", rhs.len()),
-        });
-    }
-    a.check_finite(what)?;
+    check_dims(what, a, rhs.len(), n)?;
+    a.check_finite(what[0])?;
     check_finite(rhs_what, rhs)
+}
+
+/// `a` is `rows`×`cols`; `what` names its rows and its columns.
+fn check_dims(
+    what: [&'static str; 2],
+    a: &QpMatrix,
+    rows: usize,
+    cols: usize,
+) -> Result<(), DimensionError> {
+    for (what, expected, found) in [(what[0], rows, a.nrows()), (what[1], cols, a.ncols())] {
+        if found != expected {
+            return Err(DimensionError {
+                what,
+                expected,
+                found,
+            });
+        }
+    }
+    Ok(())
 }
 
 impl QpSolver {
@@ -264,14 +326,7 @@ impl QpSolver {
     pub fn new(problem: &QpProblem, settings: &QpSettings) -> Result<Self, OptError> {
         let clarabel_settings = settings.to_clarabel()?;
         let n = problem.q.len();
-        if problem.p.nrows() != n || problem.p.ncols() != n {
-            return Err(OptError::Dimension {
-                what: "P",
-                rows: problem.p.nrows(),
-                cols: problem.p.ncols(),
-                expected: format!("{n}×{n} (n = length of q)"),
-            });
-        }
+        check_dims(["rows of P (= length of q)", "columns of P (= length of q)"], &problem.p, n, n)?;
         problem.p.check_finite("P")?;
         check_finite("q", &problem.q)?;
         let p_upper = symmetric_upper(&problem.p, "P")?;
@@ -287,33 +342,27 @@ impl QpSolver {
         };
         let mut m_eq = 0;
         if let Some((a, rhs)) = &problem.a_eq {
-            check_matrix("A_eq", a, "b", rhs, n)?;
+            check_matrix(["rows of A_eq (= length of b)", "columns of A_eq (= number of variables)"], a, "b", rhs, n)?;
             add_rows(a, rhs, &mut triplets, &mut b);
             m_eq = rhs.len();
         }
         let mut m_ineq = 0;
         if let Some((a, rhs)) = &problem.a_ineq {
-            check_matrix("A_ineq", a, "h", rhs, n)?;
+            check_matrix(["rows of A_ineq (= length of h)", "columns of A_ineq (= number of variables)"], a, "h", rhs, n)?;
             add_rows(a, rhs, &mut triplets, &mut b);
             m_ineq = rhs.len();
         }
-        let (mut upper_idx, mut lower_idx) = (Vec::new(), Vec::new());
+        let (mut upper_row, mut lower_row) = (vec![None; n], vec![None; n]);
         if let Some((lower, upper)) = &problem.bounds {
-            check_len("lower", lower, n, "one bound per variable")?;
-            check_len("upper", upper, n, "one bound per variable")?;
-            check_no_nan("lower", lower)?;
-            check_no_nan("upper", upper)?;
-            upper_idx = (0..n).filter(|&i| upper[i] < f64::INFINITY).collect();
-            lower_idx = (0..n).filter(|&i| lower[i] > f64::NEG_INFINITY).collect();
-            for &i in &upper_idx {
-                triplets.push((row0, i, 1.0));
-                b.push(upper[i]);
-                row0 += 1;
+            check_bounds(lower, upper, n)?;
+            (upper_row, lower_row) = bound_rows(lower, upper, b.len());
+            for (i, &u) in upper.iter().enumerate().filter(|(_, u)| **u < f64::INFINITY) {
+                triplets.push((b.len(), i, 1.0));
+                b.push(u);
             }
-            for &i in &lower_idx {
-                triplets.push((row0, i, -1.0));
-                b.push(-lower[i]);
-                row0 += 1;
+            for (i, &l) in lower.iter().enumerate().filter(|(_, l)| **l > f64::NEG_INFINITY) {
+                triplets.push((b.len(), i, -1.0));
+                b.push(-l);
             }
         }
         let m = b.len();
@@ -339,23 +388,72 @@ impl QpSolver {
             n,
             m_eq,
             m_ineq,
-            upper_idx,
-            lower_idx,
+            upper_row,
+            lower_row,
             b,
+            q: problem.q.clone(),
         })
     }
 
     /// Runs the interior-point method on the current data. Never panics on a failed solve:
-    /// the outcome is in [`QpSolution::status`].
+    /// the outcome is in [`QpSolution::status`]. A `Solved`/`AlmostSolved` point with a
+    /// non-finite entry is reported as [`QpStatus::NonFiniteSolution`].
     pub fn solve(&mut self) -> QpSolution {
+        let info = self.solve_in_place();
+        QpSolution {
+            status: info.status,
+            x: self.x().to_vec(),
+            objective: info.objective,
+            iterations: info.iterations,
+            solve_time: info.solve_time,
+            duals: self.duals().to_vec(),
+            active_bounds: (0..self.n).map(|i| self.active_bound(i)).collect(),
+        }
+    }
+
+    /// As [`QpSolver::solve`], but without copying the solution out (no allocation): read it
+    /// with [`QpSolver::x`], [`QpSolver::duals`] and [`QpSolver::active_bound`].
+    pub fn solve_in_place(&mut self) -> QpSolveInfo {
         self.inner.solve();
         let s = &self.inner.solution;
-        QpSolution {
-            status: QpStatus::from_clarabel(s.status),
-            x: s.x.clone(),
+        let mut status = QpStatus::from_clarabel(s.status);
+        if status.has_solution() && s.x.iter().any(|v| !v.is_finite()) {
+            status = QpStatus::NonFiniteSolution;
+        }
+        QpSolveInfo {
+            status,
             objective: s.obj_val,
             iterations: s.iterations,
             solve_time: s.solve_time,
+        }
+    }
+
+    /// The primal point of the last solve (length n; zeros before the first solve).
+    pub fn x(&self) -> &[f64] {
+        &self.inner.solution.x
+    }
+
+    /// The constraint duals z of the last solve, in the row order of [`QpSolution::duals`].
+    pub fn duals(&self) -> &[f64] {
+        &self.inner.solution.z
+    }
+
+    /// Which bound of variable `i` is active at the last solve: a bound counts as active when
+    /// its dual exceeds its slack (z > s, the test of OSQP's polish), the upper bound being
+    /// tested first. [`ActiveBound::Free`] for a variable without finite bounds or `i ≥ n`.
+    pub fn active_bound(&self, i: usize) -> ActiveBound {
+        let sol = &self.inner.solution;
+        let active = |row: Option<&Option<usize>>| {
+            row.copied()
+                .flatten()
+                .is_some_and(|r| matches!((sol.z.get(r), sol.s.get(r)), (Some(z), Some(s)) if z > s))
+        };
+        if active(self.upper_row.get(i)) {
+            ActiveBound::Upper
+        } else if active(self.lower_row.get(i)) {
+            ActiveBound::Lower
+        } else {
+            ActiveBound::Free
         }
     }
 
@@ -364,10 +462,10 @@ impl QpSolver {
     /// # Errors
     /// [`OptError::Dimension`] or [`OptError::NonFinite`]; the data are then unchanged.
     pub fn update_q(&mut self, q: &[f64]) -> Result<(), OptError> {
-        check_len("q", q, self.n, "one entry per variable")?;
-        check_finite("q", q)?;
+        check_rhs("q", q, self.n)?;
+        self.q.copy_from_slice(q);
         self.inner
-            .update_q(&q.to_vec())
+            .update_q(&self.q)
             .map_err(|e| OptError::Backend(e.to_string()))
     }
 
@@ -376,10 +474,8 @@ impl QpSolver {
     /// # Errors
     /// [`OptError::Dimension`] or [`OptError::NonFinite`]; the data are then unchanged.
     pub fn update_b(&mut self, b: &[f64]) -> Result<(), OptError> {
-        check_len("b", b, self.m_eq, "one entry per equality")?;
-        check_finite("b", b)?;
-        self.b[..self.m_eq].copy_from_slice(b);
-        self.push_b()
+        check_rhs("b", b, self.m_eq)?;
+        self.push_b(0, b)
     }
 
     /// Replaces the right-hand side h of the inequalities A_ineq x ≤ h.
@@ -387,47 +483,41 @@ impl QpSolver {
     /// # Errors
     /// [`OptError::Dimension`] or [`OptError::NonFinite`]; the data are then unchanged.
     pub fn update_h(&mut self, h: &[f64]) -> Result<(), OptError> {
-        check_len("h", h, self.m_ineq, "one entry per inequality")?;
-        check_finite("h", h)?;
-        self.b[self.m_eq..self.m_eq + self.m_ineq].copy_from_slice(h);
-        self.push_b()
+        check_rhs("h", h, self.m_ineq)?;
+        self.push_b(self.m_eq, h)
     }
 
     /// Replaces the bounds. The pattern of infinite entries must stay that of the problem the
     /// solver was built with (an infinite bound has no constraint row to update).
     ///
     /// # Errors
-    /// [`OptError::Dimension`] for a wrong length or a changed pattern of infinite bounds,
-    /// [`OptError::NonFinite`] for NaN.
+    /// [`OptError::Dimension`] for a wrong length, [`OptError::BoundPattern`] for a changed
+    /// pattern of infinite bounds, [`OptError::NonFinite`] for NaN; the data are then
+    /// unchanged.
     pub fn update_bounds(&mut self, lower: &[f64], upper: &[f64]) -> Result<(), OptError> {
-        check_len("lower", lower, self.n, "one bound per variable")?;
-        check_len("upper", upper, self.n, "one bound per variable")?;
-        check_no_nan("lower", lower)?;
-        check_no_nan("upper", upper)?;
-        let upper_idx: Vec<usize> = (0..self.n).filter(|&i| upper[i] < f64::INFINITY).collect();
-        let lower_idx: Vec<usize> = (0..self.n)
-            .filter(|&i| lower[i] > f64::NEG_INFINITY)
-            .collect();
-        if upper_idx != self.upper_idx || lower_idx != self.lower_idx {
-            return Err(OptError::Dimension {
-                what: "bounds",
-                rows: self.n,
-                cols: 2,
-                expected: "the same pattern of infinite bounds as when the solver was built".into(),
-            });
+        check_bounds(lower, upper, self.n)?;
+        let changed = |rows: &[Option<usize>], finite: &dyn Fn(usize) -> bool| {
+            (0..self.n).find(|&i| rows[i].is_some() != finite(i))
+        };
+        let variable = changed(&self.upper_row, &|i| upper[i] < f64::INFINITY)
+            .or_else(|| changed(&self.lower_row, &|i| lower[i] > f64::NEG_INFINITY));
+        if let Some(variable) = variable {
+            return Err(OptError::BoundPattern { variable });
         }
-        let off = self.m_eq + self.m_ineq;
-        for (k, &i) in self.upper_idx.iter().enumerate() {
-            self.b[off + k] = upper[i];
+        for i in 0..self.n {
+            if let Some(r) = self.upper_row[i] {
+                self.b[r] = upper[i];
+            }
+            if let Some(r) = self.lower_row[i] {
+                self.b[r] = -lower[i];
+            }
         }
-        let off = off + self.upper_idx.len();
-        for (k, &i) in self.lower_idx.iter().enumerate() {
-            self.b[off + k] = -lower[i];
-        }
-        self.push_b()
+        self.push_b(0, &[])
     }
 
-    fn push_b(&mut self) -> Result<(), OptError> {
+    /// Copies `part` into the right-hand side from row `offset` and hands it to clarabel.
+    fn push_b(&mut self, offset: usize, part: &[f64]) -> Result<(), OptError> {
+        self.b[offset..offset + part.len()].copy_from_slice(part);
         self.inner
             .update_b(&self.b)
             .map_err(|e| OptError::Backend(e.to_string()))

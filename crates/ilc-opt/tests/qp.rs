@@ -356,7 +356,7 @@ fn updated_bounds_and_h_match_a_fresh_solver() {
     .unwrap();
     assert!(matches!(
         half.update_bounds(&[0.0, 0.0], &[1.0; 2]),
-        Err(OptError::Dimension { what: "bounds", .. })
+        Err(OptError::BoundPattern { variable: 1 })
     ));
 }
 
