@@ -4,8 +4,9 @@
 //! triangular with blocks C A^{i−j} B) the cost is
 //! (Y_r − Ŷ)ᵀ Q̄ (Y_r − Ŷ) + Uᵀ R̄ U = ½ Uᵀ (2H) U + … with H = ΓᵀQ̄Γ + R̄, and its minimiser
 //! without bounds is U = F [x; Y_r] with F = −H⁻¹ [ΓᵀQ̄Φ, −ΓᵀQ̄] (computed once through a
-//! Cholesky factor of H). Clarabel holds the QP `min ½UᵀHU + qᵀU s.t. |U|∞ ≤ u_max` with
-//! q = ΓᵀQ̄(Φx − Y_r); each step only q changes (`update_q`, the solver is never rebuilt).
+//! Cholesky factor of H). An [`ilc_opt::QpSolver`] holds the QP
+//! `min ½UᵀHU + qᵀU s.t. |U|∞ ≤ u_max` with q = ΓᵀQ̄(Φx − Y_r); each step only q changes
+//! (`update_q`, the solver is never rebuilt). Γ is [`ilc_model::markov_toeplitz`] with shift 1.
 //!
 //! ```
 //! use ilc_mpc::{Mpc, MpcSettings, StepPath};
@@ -23,75 +24,18 @@
 #![allow(non_snake_case)]
 
 use crate::{MpcError, MpcSettings};
-use clarabel::algebra::CscMatrix;
-use clarabel::solver::{
-    DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
-};
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt;
 use faer::linalg::solvers::Solve;
-use faer::{Mat, MatRef, Side};
-use ilc_model::StateSpace;
+use faer::{Mat, MatMut, MatRef, Par, Side};
+use ilc_model::{check_len, markov_toeplitz, DimensionError, StateSpace};
+use ilc_opt::{ActiveBound, QpMatrix, QpProblem, QpSettings, QpSolver};
 use serde::{Deserialize, Serialize};
+
+pub use ilc_opt::QpStatus;
 
 /// Relative margin under which an applied input counts as saturated: |u_i| ≥ (1 − 1e-6)·u_max.
 pub const SATURATION_MARGIN: f64 = 1e-6;
-
-/// Clarabel's termination status, passed through faithfully (plus two outcomes of this crate).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-#[non_exhaustive]
-pub enum QpStatus {
-    /// Solved to the requested accuracy.
-    Solved,
-    /// Solved to reduced accuracy.
-    AlmostSolved,
-    /// The bound set is empty (cannot happen for a box around 0; reported if clarabel says so).
-    PrimalInfeasible,
-    /// The QP is unbounded (cannot happen with H ≻ 0; reported if clarabel says so).
-    DualInfeasible,
-    /// Primal infeasible to reduced accuracy.
-    AlmostPrimalInfeasible,
-    /// Dual infeasible to reduced accuracy.
-    AlmostDualInfeasible,
-    /// Iteration limit reached.
-    MaxIterations,
-    /// Time limit reached.
-    MaxTime,
-    /// Clarabel stopped on a numerical error.
-    NumericalError,
-    /// Clarabel stopped for lack of progress.
-    InsufficientProgress,
-    /// Clarabel stopped for another reason (not run, or a callback).
-    Other,
-    /// Clarabel reported a solution with a non-finite entry.
-    NonFiniteSolution,
-    /// Clarabel refused the data update of q.
-    UpdateRejected,
-}
-
-impl QpStatus {
-    /// Whether the status comes with a usable minimiser (`Solved` or `AlmostSolved`).
-    pub fn has_solution(self) -> bool {
-        matches!(self, QpStatus::Solved | QpStatus::AlmostSolved)
-    }
-}
-
-impl From<SolverStatus> for QpStatus {
-    fn from(status: SolverStatus) -> Self {
-        match status {
-            SolverStatus::Solved => QpStatus::Solved,
-            SolverStatus::AlmostSolved => QpStatus::AlmostSolved,
-            SolverStatus::PrimalInfeasible => QpStatus::PrimalInfeasible,
-            SolverStatus::DualInfeasible => QpStatus::DualInfeasible,
-            SolverStatus::AlmostPrimalInfeasible => QpStatus::AlmostPrimalInfeasible,
-            SolverStatus::AlmostDualInfeasible => QpStatus::AlmostDualInfeasible,
-            SolverStatus::MaxIterations => QpStatus::MaxIterations,
-            SolverStatus::MaxTime => QpStatus::MaxTime,
-            SolverStatus::NumericalError => QpStatus::NumericalError,
-            SolverStatus::InsufficientProgress => QpStatus::InsufficientProgress,
-            _ => QpStatus::Other,
-        }
-    }
-}
 
 /// How the input of one step was obtained.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -100,10 +44,11 @@ pub enum StepPath {
     /// The precomputed unconstrained minimiser, which satisfied the bound (so it is the QP's
     /// minimiser too).
     Unconstrained,
-    /// Clarabel's QP.
+    /// The QP (clarabel through [`ilc_opt::QpSolver`]).
     Qp {
-        /// Clarabel's termination status. Without a solution, the applied input is the
-        /// unconstrained minimiser clipped to the bound.
+        /// The QP's termination status ([`QpStatus::UpdateRejected`] if the update of q was
+        /// refused). Without a solution, the applied input is the unconstrained minimiser
+        /// clipped to the bound.
         status: QpStatus,
         /// Interior-point iterations.
         iterations: u32,
@@ -138,7 +83,8 @@ impl StepInfo {
 /// The condensed linear MPC on a nominal discrete model (see the module docs for the math).
 ///
 /// Built once by [`Mpc::new`]; [`Mpc::step`] computes one input and [`Mpc::run_trial`] closes
-/// the loop around an actual plant. No allocation happens per step.
+/// the loop around an actual plant. No allocation happens per step (the polish factorizes in
+/// preallocated workspace).
 pub struct Mpc {
     settings: MpcSettings,
     n: usize,
@@ -164,7 +110,9 @@ pub struct Mpc {
     free: Vec<usize>,
     reduced: Vec<f64>,
     rhs: Vec<f64>,
-    solver: DefaultSolver<f64>,
+    /// Scratch memory of faer's in-place Cholesky factorization of the reduced matrix.
+    llt_scratch: MemBuffer,
+    solver: QpSolver,
 }
 
 impl std::fmt::Debug for Mpc {
@@ -200,18 +148,6 @@ fn apply_map(map: &[f64], x: &[f64], r: &[f64], out: &mut [f64]) {
     }
 }
 
-fn check_len(what: &'static str, v: &[f64], expected: usize) -> Result<(), MpcError> {
-    if v.len() == expected {
-        Ok(())
-    } else {
-        Err(MpcError::Dimension {
-            what,
-            got: v.len(),
-            expected,
-        })
-    }
-}
-
 pub(crate) fn check_finite(what: &'static str, v: &[f64]) -> Result<(), MpcError> {
     match v.iter().position(|x| !x.is_finite()) {
         None => Ok(()),
@@ -231,13 +167,13 @@ pub(crate) fn has_feedthrough(sys: &StateSpace) -> bool {
 impl Mpc {
     /// Builds the condensed MPC on a nominal discrete model: prediction matrices, the
     /// Cholesky factor of the condensed Hessian, the unconstrained solution map and the
-    /// clarabel solver (presolve off, so that `update_q` is allowed).
+    /// QP solver ([`ilc_opt::QpSolver`], refreshed by `update_q` each step).
     ///
     /// # Errors
     /// [`MpcError::ContinuousModel`] for a continuous model, [`MpcError::Feedthrough`] for
     /// D ≠ 0, [`MpcError::InvalidSetting`] / [`MpcError::Dimension`] for bad settings,
     /// [`MpcError::Hessian`] if the Hessian is not positive definite and
-    /// [`MpcError::Solver`] if clarabel rejects the problem.
+    /// [`MpcError::Qp`] if the QP layer rejects the problem.
     pub fn new(model: &StateSpace, settings: MpcSettings) -> Result<Self, MpcError> {
         let dt = model.dt().ok_or(MpcError::ContinuousModel)?;
         settings.validate()?;
@@ -246,43 +182,32 @@ impl Mpc {
         }
         let (n, m, p) = (model.n_states(), model.n_inputs(), model.n_outputs());
         if m == 0 || p == 0 {
-            return Err(MpcError::Dimension {
+            return Err(DimensionError {
                 what: if m == 0 {
-                    "model inputs"
+                    "model inputs (at least one)"
                 } else {
-                    "model outputs"
+                    "model outputs (at least one)"
                 },
-                got: 0,
                 expected: 1,
-            });
+                found: 0,
+            }
+            .into());
         }
         let q_diag = settings.q.diagonal("q", p)?;
         let r_diag = settings.r.diagonal("r", m)?;
         let np = settings.horizon;
-        let (A, B, C) = (model.a(), model.b(), model.c());
+        let (A, C) = (model.a(), model.c());
 
-        // Φ (block i = C A^{i+1}) and the Markov blocks C A^i B.
+        // Φ (block i = C A^{i+1}) and Γ (block (i, j) = C A^{i−j} B).
         let mut phi = Mat::<f64>::zeros(np * p, n);
-        let mut markov = Vec::with_capacity(np);
-        let mut a_pow_b = B.to_owned();
         let mut c_a_pow = C.to_owned();
         for i in 0..np {
-            markov.push(C * &a_pow_b);
-            a_pow_b = A * &a_pow_b;
             c_a_pow = &c_a_pow * A;
             phi.as_mut()
                 .submatrix_mut(i * p, 0, p, n)
                 .copy_from(c_a_pow.as_ref());
         }
-        let mut gamma = Mat::<f64>::zeros(np * p, np * m);
-        for i in 0..np {
-            for j in 0..=i {
-                gamma
-                    .as_mut()
-                    .submatrix_mut(i * p, j * m, p, m)
-                    .copy_from(markov[i - j].as_ref());
-            }
-        }
+        let gamma = markov_toeplitz(model, np, 1)?;
         // ΓᵀQ̄ and H = ΓᵀQ̄Γ + R̄.
         let gtq = Mat::from_fn(np * m, np * p, |i, j| gamma[(j, i)] * q_diag[j % p]);
         let mut hessian = &gtq * &gamma;
@@ -308,8 +233,13 @@ impl Mpc {
             return Err(MpcError::Hessian);
         }
 
-        let solver = build_solver(hessian.as_ref(), settings.u_max, settings.qp_max_iter)?;
         let nu = np * m;
+        let solver = build_solver(hessian.as_ref(), settings.u_max, settings.qp_max_iter)?;
+        let llt_scratch = MemBuffer::new(llt::factor::cholesky_in_place_scratch::<f64>(
+            nu,
+            Par::Seq,
+            Default::default(),
+        ));
         let h = to_col_major(hessian.as_ref());
         Ok(Self {
             settings,
@@ -330,6 +260,7 @@ impl Mpc {
             free: Vec::with_capacity(nu),
             reduced: vec![0.0; nu * nu],
             rhs: vec![0.0; nu],
+            llt_scratch,
             solver,
         })
     }
@@ -388,11 +319,12 @@ impl Mpc {
 
     pub(crate) fn check_reference(&self, reference: &ilc_model::Reference) -> Result<(), MpcError> {
         if reference.n_outputs() != self.p {
-            return Err(MpcError::Dimension {
+            return Err(DimensionError {
                 what: "reference outputs",
-                got: reference.n_outputs(),
                 expected: self.p,
-            });
+                found: reference.n_outputs(),
+            }
+            .into());
         }
         let window = reference.window();
         if window.first_step() != 1 {
@@ -401,11 +333,12 @@ impl Mpc {
             });
         }
         if window.n_steps == 0 {
-            return Err(MpcError::Dimension {
-                what: "reference steps",
-                got: 0,
+            return Err(DimensionError {
+                what: "reference steps (at least one)",
                 expected: 1,
-            });
+                found: 0,
+            }
+            .into());
         }
         Ok(())
     }
@@ -432,8 +365,8 @@ impl Mpc {
     /// r_{k+1..k+N_p} (time-major, see [`Mpc::fill_preview`]), written into `u_out`.
     ///
     /// Takes the precomputed unconstrained minimiser when it satisfies the bound over the
-    /// whole horizon (and `fast_path` is on); otherwise updates q in clarabel and solves the
-    /// QP. A failed QP is reported in [`StepInfo::path`] and the unconstrained minimiser,
+    /// whole horizon (and `fast_path` is on); otherwise updates q in the QP solver and solves
+    /// the QP. A failed QP is reported in [`StepInfo::path`] and the unconstrained minimiser,
     /// clipped to the bound, is applied.
     ///
     /// # Errors
@@ -445,12 +378,11 @@ impl Mpc {
         preview: &[f64],
         u_out: &mut [f64],
     ) -> Result<StepInfo, MpcError> {
-        self.check_step_args(x, preview, u_out)?;
         let force_qp = !self.settings.fast_path;
-        Ok(self.step_unchecked(x, preview, u_out, force_qp))
+        self.step_checked(x, preview, u_out, force_qp)
     }
 
-    /// As [`Mpc::step`], but always solves the QP with clarabel (the forced-QP path).
+    /// As [`Mpc::step`], but always solves the QP (the forced-QP path).
     ///
     /// # Errors
     /// As [`Mpc::step`].
@@ -460,8 +392,18 @@ impl Mpc {
         preview: &[f64],
         u_out: &mut [f64],
     ) -> Result<StepInfo, MpcError> {
+        self.step_checked(x, preview, u_out, true)
+    }
+
+    fn step_checked(
+        &mut self,
+        x: &[f64],
+        preview: &[f64],
+        u_out: &mut [f64],
+        force_qp: bool,
+    ) -> Result<StepInfo, MpcError> {
         self.check_step_args(x, preview, u_out)?;
-        Ok(self.step_unchecked(x, preview, u_out, true))
+        Ok(self.step_unchecked(x, preview, u_out, force_qp))
     }
 
     pub(crate) fn step_unchecked(
@@ -498,21 +440,17 @@ impl Mpc {
     /// Solves the QP for q = grad·[x; r]; leaves the applied sequence in `planned`.
     fn solve_qp(&mut self, x: &[f64], preview: &[f64]) -> StepPath {
         apply_map(&self.grad, x, preview, &mut self.q);
-        let (status, iterations) = if self.solver.update_q(&self.q).is_ok() {
-            self.solver.solve();
-            let solution = &self.solver.solution;
-            let mut status = QpStatus::from(solution.status);
-            if status.has_solution() && solution.x.iter().any(|v| !v.is_finite()) {
-                status = QpStatus::NonFiniteSolution;
+        let (status, iterations) = match self.solver.update_q(&self.q) {
+            Ok(()) => {
+                let info = self.solver.solve_in_place();
+                (info.status, info.iterations)
             }
-            (status, solution.iterations)
-        } else {
-            (QpStatus::UpdateRejected, 0)
+            Err(_) => (QpStatus::UpdateRejected, 0),
         };
         let polished = status.has_solution() && self.settings.polish && self.polish();
         if !polished {
             let source = if status.has_solution() {
-                &self.solver.solution.x
+                self.solver.x()
             } else {
                 &self.unconstrained
             };
@@ -531,20 +469,19 @@ impl Mpc {
         }
     }
 
-    /// Active-set polish of clarabel's solution (as OSQP's `polish`): take the bounds whose
-    /// dual exceeds their slack as active, re-solve H_FF U_F = −q_F − H_FA U_A exactly on the
+    /// Active-set polish of the QP's solution (as OSQP's `polish`): take the bounds whose
+    /// dual exceeds their slack as active ([`QpSolver::active_bound`]), re-solve H_FF U_F = −q_F − H_FA U_A exactly on the
     /// free set, and accept the result (into `planned`) only if it is feasible and the
     /// gradient g = HU + q has the KKT sign on every active bound.
     fn polish(&mut self) -> bool {
         let nu = self.planned.len();
         let b = self.settings.u_max.unwrap_or(f64::INFINITY);
-        let solution = &self.solver.solution;
         self.free.clear();
         for i in 0..nu {
-            self.active[i] = match self.settings.u_max {
-                Some(_) if solution.z[i] > solution.s[i] => 1,
-                Some(_) if solution.z[nu + i] > solution.s[nu + i] => -1,
-                _ => 0,
+            self.active[i] = match self.solver.active_bound(i) {
+                ActiveBound::Upper => 1,
+                ActiveBound::Lower => -1,
+                ActiveBound::Free => 0,
             };
             if self.active[i] == 0 {
                 self.free.push(i);
@@ -565,9 +502,25 @@ impl Mpc {
                 self.reduced[fj * nf + fi] = self.h[j * nu + i];
             }
         }
-        if !cholesky_solve(&mut self.reduced[..nf * nf], nf, &mut self.rhs[..nf]) {
+        let mut reduced = MatMut::from_column_major_slice_mut(&mut self.reduced[..nf * nf], nf, nf);
+        let stack = MemStack::new(&mut self.llt_scratch);
+        if llt::factor::cholesky_in_place(
+            reduced.as_mut(),
+            Default::default(),
+            Par::Seq,
+            stack,
+            Default::default(),
+        )
+        .is_err()
+        {
             return false;
         }
+        llt::solve::solve_in_place(
+            reduced.as_ref(),
+            MatMut::from_column_major_slice_mut(&mut self.rhs[..nf], nf, 1),
+            Par::Seq,
+            stack,
+        );
         for (fi, &i) in self.free.iter().enumerate() {
             let u = self.rhs[fi];
             if u.is_nan() || u.abs() > b * (1.0 + 1e-12) {
@@ -595,96 +548,18 @@ impl Mpc {
     }
 }
 
-/// Solves A x = rhs in place for a symmetric positive definite column-major `dim`×`dim` A
-/// (overwritten by its Cholesky factor). Returns `false` on a non-positive pivot.
-fn cholesky_solve(a: &mut [f64], dim: usize, rhs: &mut [f64]) -> bool {
-    // Lower factor L, stored in the lower triangle: a[j*dim + i] = L_ij for i ≥ j.
-    for j in 0..dim {
-        let mut d = a[j * dim + j];
-        for k in 0..j {
-            d -= a[k * dim + j] * a[k * dim + j];
-        }
-        if !(d > 0.0 && d.is_finite()) {
-            return false;
-        }
-        let d = d.sqrt();
-        a[j * dim + j] = d;
-        for i in j + 1..dim {
-            let mut v = a[j * dim + i];
-            for k in 0..j {
-                v -= a[k * dim + i] * a[k * dim + j];
-            }
-            a[j * dim + i] = v / d;
-        }
-    }
-    // L y = rhs, then Lᵀ x = y.
-    for i in 0..dim {
-        let mut v = rhs[i];
-        for k in 0..i {
-            v -= a[k * dim + i] * rhs[k];
-        }
-        rhs[i] = v / a[i * dim + i];
-    }
-    for i in (0..dim).rev() {
-        let mut v = rhs[i];
-        for k in i + 1..dim {
-            v -= a[i * dim + k] * rhs[k];
-        }
-        rhs[i] = v / a[i * dim + i];
-    }
-    true
-}
-
-/// Clarabel's QP `min ½UᵀHU + qᵀU s.t. U ≤ u_max, −U ≤ u_max` (no constraint without a bound),
-/// with presolve off so that `update_q` is allowed.
+/// The QP `min ½UᵀHU + qᵀU s.t. −u_max ≤ U ≤ u_max` (no bounds without u_max), q = 0 until
+/// the first `update_q`.
 fn build_solver(
     hessian: MatRef<'_, f64>,
     u_max: Option<f64>,
     max_iter: u32,
-) -> Result<DefaultSolver<f64>, MpcError> {
+) -> Result<QpSolver, MpcError> {
     let nu = hessian.nrows();
-    // Upper triangle of H, column by column; exact zeros (decoupled channels) are left out.
-    let mut colptr = Vec::with_capacity(nu + 1);
-    let mut rowval = Vec::new();
-    let mut nzval = Vec::new();
-    colptr.push(0);
-    for j in 0..nu {
-        for i in 0..=j {
-            let h = hessian[(i, j)];
-            if h.abs() > 0.0 {
-                rowval.push(i);
-                nzval.push(h);
-            }
-        }
-        colptr.push(rowval.len());
+    let mut problem = QpProblem::new(QpMatrix::from_dense(hessian), vec![0.0; nu]);
+    if let Some(bound) = u_max {
+        problem = problem.with_bounds(vec![-bound; nu], vec![bound; nu]);
     }
-    let P = CscMatrix::new(nu, nu, colptr, rowval, nzval);
-    let (A, b, cones) = match u_max {
-        Some(bound) => {
-            let colptr = (0..=nu).map(|j| 2 * j).collect();
-            let rowval = (0..nu).flat_map(|j| [j, nu + j]).collect();
-            let nzval = (0..nu).flat_map(|_| [1.0, -1.0]).collect();
-            (
-                CscMatrix::new(2 * nu, nu, colptr, rowval, nzval),
-                vec![bound; 2 * nu],
-                vec![SupportedConeT::NonnegativeConeT(2 * nu)],
-            )
-        }
-        None => (CscMatrix::zeros((0, nu)), Vec::new(), Vec::new()),
-    };
-    let settings = DefaultSettingsBuilder::default()
-        .verbose(false)
-        .presolve_enable(false)
-        .max_iter(max_iter)
-        .build()
-        .map_err(|e| MpcError::Solver(e.to_string()))?;
-    let q = vec![0.0; nu];
-    let solver = DefaultSolver::new(&P, &q, &A, &b, &cones, settings)
-        .map_err(|e| MpcError::Solver(e.to_string()))?;
-    if !solver.is_data_update_allowed() {
-        return Err(MpcError::Solver(
-            "data updating is not allowed by the solver settings".into(),
-        ));
-    }
-    Ok(solver)
+    let settings = QpSettings::builder().max_iter(max_iter).build()?;
+    Ok(QpSolver::new(&problem, &settings)?)
 }

@@ -12,7 +12,8 @@
 //! assert!(matches!(err, MpcError::ContinuousModel));
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
-use ilc_model::ModelError;
+use ilc_model::{DimensionError, ModelError};
+use ilc_opt::OptError;
 use thiserror::Error;
 
 /// Everything that makes an MPC design or a trial meaningless.
@@ -22,16 +23,10 @@ pub enum MpcError {
     /// The MPC needs a sampled (discrete-time) model.
     #[error("the MPC needs a discrete-time model; discretize the continuous model first")]
     ContinuousModel,
-    /// A vector or matrix has the wrong size for its role.
-    #[error("dimension mismatch: {what} has {got}, expected {expected}")]
-    Dimension {
-        /// Which vector or matrix.
-        what: &'static str,
-        /// What was found.
-        got: usize,
-        /// What was expected.
-        expected: usize,
-    },
+    /// A vector, a weight diagonal or a model dimension has the wrong size for its role (the
+    /// workspace's one dimension-error shape).
+    #[error(transparent)]
+    Dimension(#[from] DimensionError),
     /// A setting outside its admissible range.
     #[error("{what} must be {expected}, got {value}")]
     InvalidSetting {
@@ -75,9 +70,9 @@ pub enum MpcError {
     /// The condensed Hessian ΓᵀQΓ + R is not positive definite to working precision.
     #[error("the condensed Hessian is not positive definite (Cholesky failed)")]
     Hessian,
-    /// Clarabel rejected the problem data at setup or on a data update.
-    #[error("clarabel rejected the QP: {0}")]
-    Solver(String),
+    /// The QP layer rejected the problem data at setup.
+    #[error("the QP layer rejected the MPC's QP: {0}")]
+    Qp(#[from] OptError),
     /// An error from the model crate.
     #[error(transparent)]
     Model(#[from] ModelError),

@@ -14,6 +14,7 @@
 //! assert!(MpcSettings::default().with_horizon(0).validate().is_err());
 //! ```
 use crate::MpcError;
+use ilc_model::check_len;
 use serde::{Deserialize, Serialize};
 
 /// A diagonal weight matrix: a scalar times the identity, or one entry per channel.
@@ -50,13 +51,7 @@ impl Weight {
         let diag = match self {
             Weight::Scalar(w) => vec![*w; dim],
             Weight::Diagonal(d) => {
-                if d.len() != dim {
-                    return Err(MpcError::Dimension {
-                        what,
-                        got: d.len(),
-                        expected: dim,
-                    });
-                }
+                check_len(what, d, dim)?;
                 d.clone()
             }
         };

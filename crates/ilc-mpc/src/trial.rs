@@ -19,7 +19,7 @@
 //! ```
 use crate::controller::{check_finite, has_feedthrough};
 use crate::{Mpc, MpcError, QpStatus, StepPath};
-use ilc_model::{Reference, StateSpace};
+use ilc_model::{DimensionError, Reference, StateSpace};
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
@@ -142,18 +142,19 @@ impl Mpc {
                 })
             }
         }
-        for (what, got, expected) in [
+        for (what, found, expected) in [
             ("actual plant states", actual.n_states(), n),
             ("actual plant inputs", actual.n_inputs(), m),
             ("actual plant outputs", actual.n_outputs(), p),
             ("x0", x0.len(), n),
         ] {
-            if got != expected {
-                return Err(MpcError::Dimension {
+            if found != expected {
+                return Err(DimensionError {
                     what,
-                    got,
                     expected,
-                });
+                    found,
+                }
+                .into());
             }
         }
         if has_feedthrough(actual) {

@@ -6,6 +6,7 @@
 
 use faer::linalg::solvers::Solve;
 use faer::Mat;
+use ilc_model::DimensionError;
 use ilc_model::{Circle, Discretization, OutputWindow, Reference, StateSpace, TimeDomain};
 use ilc_mpc::{Mpc, MpcError, MpcSettings, MpcStatus, MpcTrial, QpStatus, StepPath, Weight};
 use proptest::prelude::*;
@@ -546,7 +547,7 @@ fn bad_settings_are_errors() {
     }
     assert!(matches!(
         Mpc::new(&sys, MpcSettings::default().with_q(vec![1.0, 2.0, 3.0])),
-        Err(MpcError::Dimension { what: "q", .. })
+        Err(MpcError::Dimension(DimensionError { what: "q", .. }))
     ));
     let continuous = StateSpace::double_integrator_2d(1.0).expect("plant");
     assert!(matches!(
@@ -574,7 +575,7 @@ fn mismatched_trial_inputs_are_errors() {
     let actual = plant(0.8);
     assert!(matches!(
         mpc.run_trial(&actual, &[0.0; 3], &reference),
-        Err(MpcError::Dimension { what: "x0", .. })
+        Err(MpcError::Dimension(DimensionError { what: "x0", .. }))
     ));
     assert!(matches!(
         mpc.run_trial(&actual, &[0.0, f64::NAN, 0.0, 0.0], &reference),
@@ -610,10 +611,10 @@ fn mismatched_trial_inputs_are_errors() {
     .expect("plant");
     assert!(matches!(
         mpc.run_trial(&three_states, &[0.0; 4], &reference),
-        Err(MpcError::Dimension {
+        Err(MpcError::Dimension(DimensionError {
             what: "actual plant states",
             ..
-        })
+        }))
     ));
     let shifted = Reference::circle(
         &Circle::seed(),
@@ -650,18 +651,18 @@ fn mismatched_step_slices_are_errors() {
     let mut u = [0.0; 2];
     assert!(matches!(
         mpc.step(&[0.0; 3], &preview, &mut u),
-        Err(MpcError::Dimension { what: "state", .. })
+        Err(MpcError::Dimension(DimensionError { what: "state", .. }))
     ));
     assert!(matches!(
         mpc.step(&[0.0; 4], &preview[..38], &mut u),
-        Err(MpcError::Dimension {
+        Err(MpcError::Dimension(DimensionError {
             what: "preview",
             ..
-        })
+        }))
     ));
     assert!(matches!(
         mpc.step(&[0.0; 4], &preview, &mut [0.0; 3]),
-        Err(MpcError::Dimension { what: "input", .. })
+        Err(MpcError::Dimension(DimensionError { what: "input", .. }))
     ));
     assert!(matches!(
         mpc.step_qp(&[0.0, 0.0, f64::INFINITY, 0.0], &preview, &mut u),
@@ -669,10 +670,10 @@ fn mismatched_step_slices_are_errors() {
     ));
     assert!(matches!(
         mpc.fill_preview(&seed_reference(N), 0, &mut [0.0; 10]),
-        Err(MpcError::Dimension {
+        Err(MpcError::Dimension(DimensionError {
             what: "preview",
             ..
-        })
+        }))
     ));
 }
 

@@ -29,11 +29,11 @@
 //! assert!(sol.max_abs_input <= 5.0);
 //! # Ok::<(), ilc_opt::OptError>(())
 //! ```
+use crate::error::check_finite;
 use crate::psd::SYMMETRY_TOL;
 use crate::{Infeasibility, OptError, QpMatrix, QpProblem, QpSettings, QpSolver, QpStatus};
 use faer::linalg::solvers::Solve;
 use faer::{Mat, Side};
-use crate::error::check_finite;
 use ilc_model::{check_len, DimensionError, ModelError, Simulation, StateSpace, Waypoint};
 use std::time::Instant;
 

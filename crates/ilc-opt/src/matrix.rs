@@ -10,9 +10,9 @@
 //! # Ok::<(), ilc_opt::OptError>(())
 //! ```
 use crate::OptError;
-use ilc_model::DimensionError;
 use clarabel::algebra::CscMatrix;
 use faer::{Mat, MatRef};
+use ilc_model::DimensionError;
 
 /// A sparse matrix (compressed sparse column) holding QP data: P, A_eq or A_ineq.
 ///

@@ -17,11 +17,11 @@
 use crate::error::{check_finite, check_no_nan};
 use crate::psd::{check_psd, symmetric_upper};
 use crate::{OptError, QpMatrix, QpSettings};
-use ilc_model::{check_len, DimensionError};
 use clarabel::solver::{
     DefaultSolver, IPSolver, SolverStatus,
     SupportedConeT::{NonnegativeConeT, ZeroConeT},
 };
+use ilc_model::{check_len, DimensionError};
 use serde::{Deserialize, Serialize};
 
 /// The data of a convex QP: min ½xᵀPx + qᵀx s.t. A_eq x = b, A_ineq x ≤ h, lower ≤ x ≤ upper.
@@ -285,7 +285,9 @@ fn bound_rows(
     (upper_row, lower_row)
 }
 
+/// `a` (named `name`, its rows and columns named by `what`) fits `rhs` and n, all finite.
 fn check_matrix(
+    name: &'static str,
     what: [&'static str; 2],
     a: &QpMatrix,
     rhs_what: &'static str,
@@ -293,7 +295,7 @@ fn check_matrix(
     n: usize,
 ) -> Result<(), OptError> {
     check_dims(what, a, rhs.len(), n)?;
-    a.check_finite(what[0])?;
+    a.check_finite(name)?;
     check_finite(rhs_what, rhs)
 }
 
@@ -326,7 +328,12 @@ impl QpSolver {
     pub fn new(problem: &QpProblem, settings: &QpSettings) -> Result<Self, OptError> {
         let clarabel_settings = settings.to_clarabel()?;
         let n = problem.q.len();
-        check_dims(["rows of P (= length of q)", "columns of P (= length of q)"], &problem.p, n, n)?;
+        check_dims(
+            ["rows of P (= length of q)", "columns of P (= length of q)"],
+            &problem.p,
+            n,
+            n,
+        )?;
         problem.p.check_finite("P")?;
         check_finite("q", &problem.q)?;
         let p_upper = symmetric_upper(&problem.p, "P")?;
@@ -342,13 +349,33 @@ impl QpSolver {
         };
         let mut m_eq = 0;
         if let Some((a, rhs)) = &problem.a_eq {
-            check_matrix(["rows of A_eq (= length of b)", "columns of A_eq (= number of variables)"], a, "b", rhs, n)?;
+            check_matrix(
+                "A_eq",
+                [
+                    "rows of A_eq (= length of b)",
+                    "columns of A_eq (= number of variables)",
+                ],
+                a,
+                "b",
+                rhs,
+                n,
+            )?;
             add_rows(a, rhs, &mut triplets, &mut b);
             m_eq = rhs.len();
         }
         let mut m_ineq = 0;
         if let Some((a, rhs)) = &problem.a_ineq {
-            check_matrix(["rows of A_ineq (= length of h)", "columns of A_ineq (= number of variables)"], a, "h", rhs, n)?;
+            check_matrix(
+                "A_ineq",
+                [
+                    "rows of A_ineq (= length of h)",
+                    "columns of A_ineq (= number of variables)",
+                ],
+                a,
+                "h",
+                rhs,
+                n,
+            )?;
             add_rows(a, rhs, &mut triplets, &mut b);
             m_ineq = rhs.len();
         }
@@ -356,11 +383,19 @@ impl QpSolver {
         if let Some((lower, upper)) = &problem.bounds {
             check_bounds(lower, upper, n)?;
             (upper_row, lower_row) = bound_rows(lower, upper, b.len());
-            for (i, &u) in upper.iter().enumerate().filter(|(_, u)| **u < f64::INFINITY) {
+            for (i, &u) in upper
+                .iter()
+                .enumerate()
+                .filter(|(_, u)| **u < f64::INFINITY)
+            {
                 triplets.push((b.len(), i, 1.0));
                 b.push(u);
             }
-            for (i, &l) in lower.iter().enumerate().filter(|(_, l)| **l > f64::NEG_INFINITY) {
+            for (i, &l) in lower
+                .iter()
+                .enumerate()
+                .filter(|(_, l)| **l > f64::NEG_INFINITY)
+            {
                 triplets.push((b.len(), i, -1.0));
                 b.push(-l);
             }
@@ -444,9 +479,9 @@ impl QpSolver {
     pub fn active_bound(&self, i: usize) -> ActiveBound {
         let sol = &self.inner.solution;
         let active = |row: Option<&Option<usize>>| {
-            row.copied()
-                .flatten()
-                .is_some_and(|r| matches!((sol.z.get(r), sol.s.get(r)), (Some(z), Some(s)) if z > s))
+            row.copied().flatten().is_some_and(
+                |r| matches!((sol.z.get(r), sol.s.get(r)), (Some(z), Some(s)) if z > s),
+            )
         };
         if active(self.upper_row.get(i)) {
             ActiveBound::Upper
