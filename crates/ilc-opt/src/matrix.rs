@@ -34,23 +34,28 @@ impl QpMatrix {
         ncols: usize,
         entries: &[(usize, usize, f64)],
     ) -> Result<Self, OptError> {
-        let rows_needed = entries.iter().map(|e| e.0 + 1).max().unwrap_or(0);
-        if rows_needed > nrows {
-            return Err(DimensionError {
-                what: "rows spanned by the triplets",
-                expected: nrows,
-                found: rows_needed,
+        let spans = [
+            (
+                "rows spanned by the triplets",
+                nrows,
+                entries.iter().map(|e| e.0 + 1).max(),
+            ),
+            (
+                "columns spanned by the triplets",
+                ncols,
+                entries.iter().map(|e| e.1 + 1).max(),
+            ),
+        ];
+        for (what, expected, needed) in spans {
+            let found = needed.unwrap_or(0);
+            if found > expected {
+                return Err(DimensionError {
+                    what,
+                    expected,
+                    found,
+                }
+                .into());
             }
-            .into());
-        }
-        let cols_needed = entries.iter().map(|e| e.1 + 1).max().unwrap_or(0);
-        if cols_needed > ncols {
-            return Err(DimensionError {
-                what: "columns spanned by the triplets",
-                expected: ncols,
-                found: cols_needed,
-            }
-            .into());
         }
         let rows = entries.iter().map(|e| e.0).collect();
         let cols = entries.iter().map(|e| e.1).collect();

@@ -347,38 +347,31 @@ impl QpSolver {
             b.extend_from_slice(rhs);
             row0 += a.nrows();
         };
-        let mut m_eq = 0;
-        if let Some((a, rhs)) = &problem.a_eq {
-            check_matrix(
+        let blocks = [
+            (
+                &problem.a_eq,
                 "A_eq",
-                [
-                    "rows of A_eq (= length of b)",
-                    "columns of A_eq (= number of variables)",
-                ],
-                a,
                 "b",
-                rhs,
-                n,
-            )?;
-            add_rows(a, rhs, &mut triplets, &mut b);
-            m_eq = rhs.len();
-        }
-        let mut m_ineq = 0;
-        if let Some((a, rhs)) = &problem.a_ineq {
-            check_matrix(
+                "rows of A_eq (= length of b)",
+                "columns of A_eq (= number of variables)",
+            ),
+            (
+                &problem.a_ineq,
                 "A_ineq",
-                [
-                    "rows of A_ineq (= length of h)",
-                    "columns of A_ineq (= number of variables)",
-                ],
-                a,
                 "h",
-                rhs,
-                n,
-            )?;
-            add_rows(a, rhs, &mut triplets, &mut b);
-            m_ineq = rhs.len();
+                "rows of A_ineq (= length of h)",
+                "columns of A_ineq (= number of variables)",
+            ),
+        ];
+        let mut n_rows = [0; 2];
+        for ((block, name, rhs_what, rows, cols), count) in blocks.into_iter().zip(&mut n_rows) {
+            if let Some((a, rhs)) = block {
+                check_matrix(name, [rows, cols], a, rhs_what, rhs, n)?;
+                add_rows(a, rhs, &mut triplets, &mut b);
+                *count = rhs.len();
+            }
         }
+        let [m_eq, m_ineq] = n_rows;
         let (mut upper_row, mut lower_row) = (vec![None; n], vec![None; n]);
         if let Some((lower, upper)) = &problem.bounds {
             check_bounds(lower, upper, n)?;

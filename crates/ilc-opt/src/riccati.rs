@@ -270,6 +270,18 @@ fn asymmetry(m: MatRef<'_, f64>) -> f64 {
     }
 }
 
+/// `dst = lhs·rhs` (or `dst += lhs·rhs`), then [`symmetrize`]d.
+fn matmul_symmetrized(
+    mut dst: MatMut<'_, f64>,
+    accum: Accum,
+    lhs: MatRef<'_, f64>,
+    rhs: MatRef<'_, f64>,
+    par: faer::Par,
+) {
+    matmul(dst.as_mut(), accum, lhs, rhs, 1.0, par);
+    symmetrize(dst);
+}
+
 /// Replaces the square `m` by `(m + mᵀ)/2` in place (shared with the ILC-LQR closed form of
 /// `ilc-laws`).
 pub fn symmetrize(mut m: MatMut<'_, f64>) {
@@ -349,6 +361,28 @@ fn mul(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> Mat<f64> {
     out
 }
 
+/// Shapes (A n×n, B n×m, Q n×n, R m×m) and finiteness of the DARE data; returns (n, m).
+fn check_dare_data(
+    a: MatRef<'_, f64>,
+    b: MatRef<'_, f64>,
+    q: MatRef<'_, f64>,
+    r: MatRef<'_, f64>,
+) -> Result<(usize, usize), RiccatiError> {
+    let (n, m) = (a.nrows(), b.ncols());
+    for (what, x, rows, cols) in [
+        ("A", a, n, n),
+        ("B", b, n, m),
+        ("Q", q, n, n),
+        ("R", r, m, m),
+    ] {
+        check_shape(what, x, rows, cols)?;
+    }
+    for (what, x) in [("A", a), ("B", b), ("Q", q), ("R", r)] {
+        check_finite(what, x)?;
+    }
+    Ok((n, m))
+}
+
 /// Solves the DARE `P = AᵀPA − AᵀPB(R + BᵀPB)⁻¹BᵀPA + Q` for its stabilizing solution with
 /// the structure-preserving doubling algorithm (see the [module docs](self)).
 ///
@@ -371,16 +405,7 @@ pub fn solve_dare(
     r: MatRef<'_, f64>,
     settings: &DareSettings,
 ) -> Result<DareSolution, RiccatiError> {
-    let n = a.nrows();
-    let m = b.ncols();
-    check_shape("A", a, n, n)?;
-    check_shape("B", b, n, m)?;
-    check_shape("Q", q, n, n)?;
-    check_shape("R", r, m, m)?;
-    check_finite("A", a)?;
-    check_finite("B", b)?;
-    check_finite("Q", q)?;
-    check_finite("R", r)?;
+    let (n, m) = check_dare_data(a, b, q, r)?;
     check_positive("tolerance", settings.tolerance)?;
     if settings.max_iterations == 0 {
         return Err(RiccatiError::InvalidParameter {
@@ -438,26 +463,16 @@ fn doubling(
         let (x1, x2) = rhs.as_ref().split_at_col(n);
         // ΔH = A_kᵀ H_k X₁
         matmul(tmp.as_mut(), Accum::Replace, h.as_ref(), x1, 1.0, par);
-        matmul(
+        matmul_symmetrized(
             dh.as_mut(),
             Accum::Replace,
             ak.transpose(),
             tmp.as_ref(),
-            1.0,
             par,
         );
-        symmetrize(dh.as_mut());
         // G_{k+1} = G_k + A_k X₂ A_kᵀ
         matmul(tmp.as_mut(), Accum::Replace, ak.as_ref(), x2, 1.0, par);
-        matmul(
-            g.as_mut(),
-            Accum::Add,
-            tmp.as_ref(),
-            ak.transpose(),
-            1.0,
-            par,
-        );
-        symmetrize(g.as_mut());
+        matmul_symmetrized(g.as_mut(), Accum::Add, tmp.as_ref(), ak.transpose(), par);
         // A_{k+1} = A_k X₁
         matmul(tmp.as_mut(), Accum::Replace, ak.as_ref(), x1, 1.0, par);
         std::mem::swap(&mut ak, &mut tmp);
@@ -673,15 +688,7 @@ pub fn dare_residual(
     r: MatRef<'_, f64>,
     p: MatRef<'_, f64>,
 ) -> Result<f64, RiccatiError> {
-    let n = a.nrows();
-    let m = b.ncols();
-    check_shape("A", a, n, n)?;
-    check_shape("B", b, n, m)?;
-    check_shape("Q", q, n, n)?;
-    check_shape("R", r, m, m)?;
+    let (n, _) = check_dare_data(a, b, q, r)?;
     check_shape("P", p, n, n)?;
-    for (what, x) in [("A", a), ("B", b), ("Q", q), ("R", r)] {
-        check_finite(what, x)?;
-    }
     evaluate(a, b, q, r, p).map(|ev| ev.relative_residual)
 }
