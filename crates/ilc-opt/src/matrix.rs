@@ -12,6 +12,7 @@
 use crate::OptError;
 use clarabel::algebra::CscMatrix;
 use faer::{Mat, MatRef};
+use ilc_model::DimensionError;
 
 /// A sparse matrix (compressed sparse column) holding QP data: P, A_eq or A_ineq.
 ///
@@ -26,19 +27,35 @@ impl QpMatrix {
     /// From `(row, col, value)` triplets in any order; repeated positions are summed.
     ///
     /// # Errors
-    /// [`OptError::Dimension`] for an index outside `nrows × ncols`.
+    /// [`OptError::Dimension`] for an index outside `nrows × ncols` (the rows or columns the
+    /// triplets span exceed the matrix's).
     pub fn from_triplets(
         nrows: usize,
         ncols: usize,
         entries: &[(usize, usize, f64)],
     ) -> Result<Self, OptError> {
-        if let Some(&(i, j, _)) = entries.iter().find(|(i, j, _)| *i >= nrows || *j >= ncols) {
-            return Err(OptError::Dimension {
-                what: "triplet index",
-                rows: i,
-                cols: j,
-                expected: format!("an index inside {nrows}×{ncols}"),
-            });
+        let spans = [
+            (
+                "rows spanned by the triplets",
+                nrows,
+                entries.iter().map(|e| e.0 + 1).max(),
+            ),
+            (
+                "columns spanned by the triplets",
+                ncols,
+                entries.iter().map(|e| e.1 + 1).max(),
+            ),
+        ];
+        for (what, expected, needed) in spans {
+            let found = needed.unwrap_or(0);
+            if found > expected {
+                return Err(DimensionError {
+                    what,
+                    expected,
+                    found,
+                }
+                .into());
+            }
         }
         let rows = entries.iter().map(|e| e.0).collect();
         let cols = entries.iter().map(|e| e.1).collect();
