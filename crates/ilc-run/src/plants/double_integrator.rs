@@ -1,5 +1,5 @@
 //! `kind = "double_integrator"`: the seed's planar double integrator, state
-//! [p_x, v_x, p_y, v_y], A[0,1] = A[2,3] = `velocity_gain`.
+//! `[p_x, v_x, p_y, v_y]`, `A[0,1] = A[2,3] = velocity_gain`.
 //!
 //! | key | default | range |
 //! |---|---|---|
