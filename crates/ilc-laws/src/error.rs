@@ -1,3 +1,5 @@
+//! The error type of the laws, [`LawError`], and how it relates to a run's [`Status`](crate::Status).
+use ilc_model::plant::PlantError;
 use ilc_model::ModelError;
 use thiserror::Error;
 
@@ -40,10 +42,35 @@ pub enum LawError {
     /// The Riccati equation has no usable solution.
     #[error(transparent)]
     Riccati(#[from] crate::riccati::RiccatiError),
-    /// A QP of the law could not be set up or did not solve.
+    /// A QP of the law could not be set up (ilc-opt rejected the data or the settings).
+    ///
+    /// A QP that is set up but does not solve is not an error: the trial loop ends with
+    /// [`Status::QpFailed`](crate::Status::QpFailed).
+    #[cfg(feature = "qp")]
     #[error("QP: {0}")]
-    Qp(String),
-    /// The plant could not run a trial.
-    #[error("plant trial failed: {0}")]
-    Plant(String),
+    Qp(#[from] ilc_opt::OptError),
+    /// The QP of the law did not solve (the solver's status). The trial loop turns this into
+    /// [`Status::QpFailed`](crate::Status::QpFailed) and keeps the history so far.
+    #[cfg(feature = "qp")]
+    #[error("the QP did not solve: status {status:?} after {iterations} iterations")]
+    QpNotSolved {
+        /// The solver's final status.
+        status: ilc_opt::QpStatus,
+        /// Interior-point iterations taken.
+        iterations: u32,
+    },
+    /// The plant could not run a trial ([`PlantError::Trial`]).
+    #[error(transparent)]
+    Plant(PlantError),
+}
+
+/// A plant's [`PlantError::Model`] (e.g. a wrong slice length) becomes [`LawError::Model`],
+/// as when the law itself finds it; any other plant error becomes [`LawError::Plant`].
+impl From<PlantError> for LawError {
+    fn from(err: PlantError) -> Self {
+        match err {
+            PlantError::Model(e) => LawError::Model(e),
+            other => LawError::Plant(other),
+        }
+    }
 }

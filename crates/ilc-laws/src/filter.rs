@@ -478,6 +478,8 @@ impl LearningLaw for FilterLaw {
         _plant: &mut dyn Plant,
         next: &mut [f64],
     ) -> Result<UpdateInfo, LawError> {
+        let len = self.n_steps * self.channels;
+        trial.check_lengths(next, len, len)?;
         self.learn(trial.e, next);
         for (n, u) in next.iter_mut().zip(trial.u) {
             *n += u;

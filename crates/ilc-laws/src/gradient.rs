@@ -28,6 +28,7 @@
 use crate::inverse::positive;
 use crate::law::require_square;
 use crate::{Design, LawError, LearningLaw, Nominal, Plant, TrialView, UpdateInfo};
+use ilc_model::kernel::dot;
 use serde::{Deserialize, Serialize};
 
 /// How the gradient law picks its step α in u_{k+1} = u_k + α Gᵀe_k.
@@ -95,12 +96,32 @@ fn reverse_blocks(src: &[f64], block: usize, dst: &mut [f64]) {
     }
 }
 
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
-}
-
-impl Design for GradientParams {
-    fn design(&self, nominal: &Nominal) -> Result<Box<dyn LearningLaw>, LawError> {
+impl GradientParams {
+    /// The model-free law for a trial of `n_steps` samples with `n_inputs` inputs and
+    /// `n_outputs` outputs per sample, without any model: the plant is only ever run.
+    ///
+    /// The law measures τ G τ e, which is the gradient Gᵀe only when every Markov block of
+    /// the plant is symmetric (e.g. decoupled axes, or collocated actuators and sensors).
+    /// [`Design::design`] checks that on the nominal model; here it is the caller's promise.
+    ///
+    /// ```
+    /// use ilc_laws::{GradientParams, LearningLaw, StepRule};
+    /// let law = GradientParams { step: StepRule::Fixed { alpha: 0.5 } }.design_model_free(200, 2, 2)?;
+    /// assert_eq!(law.name(), "gradient");
+    /// // The time-reversal adjoint pairs input and output channels one to one.
+    /// assert!(GradientParams::default().design_model_free(200, 2, 3).is_err());
+    /// # Ok::<(), ilc_laws::LawError>(())
+    /// ```
+    ///
+    /// # Errors
+    /// [`LawError::InvalidParameter`] for a non-positive step or `n_steps = 0`,
+    /// [`LawError::Unsupported`] when `n_inputs ≠ n_outputs`.
+    pub fn design_model_free(
+        &self,
+        n_steps: usize,
+        n_inputs: usize,
+        n_outputs: usize,
+    ) -> Result<GradientLaw, LawError> {
         match self.step {
             StepRule::BarzilaiBorwein { fallback } | StepRule::Safeguarded { fallback } => {
                 positive("fallback_step", fallback)?;
@@ -109,9 +130,33 @@ impl Design for GradientParams {
                 positive("step", alpha)?;
             }
         }
+        require_square("the time-reversal adjoint", n_inputs, n_outputs)?;
+        if n_steps == 0 || n_inputs == 0 {
+            return Err(LawError::InvalidParameter {
+                what: "trial length × channels",
+                expected: "at least 1",
+                value: 0.0,
+            });
+        }
+        let n = n_steps * n_inputs;
+        Ok(GradientLaw {
+            step: self.step,
+            block: n_outputs,
+            g: vec![0.0; n],
+            g_prev: vec![0.0; n],
+            u_prev: vec![0.0; n],
+            probe: vec![0.0; n],
+            y_probe: vec![0.0; n_steps * n_outputs],
+        })
+    }
+}
+
+impl Design for GradientParams {
+    fn design(&self, nominal: &Nominal) -> Result<Box<dyn LearningLaw>, LawError> {
         let sys = nominal.model();
         let (m, p) = (sys.n_inputs(), sys.n_outputs());
-        require_square("the time-reversal adjoint", m, p)?;
+        // Parameters and shape first (as before the symmetry test, which needs m = p).
+        let law = self.design_model_free(nominal.n_steps(), m, p)?;
         // Two systems of order ≤ n with the same first 2n Markov parameters are equal, so
         // symmetry of h_0..h_{2n} means the transposed plant is the plant: τGτ = Gᵀ.
         let markov = sys.markov_parameters(2 * sys.n_states() + 1)?;
@@ -125,16 +170,7 @@ impl Design for GradientParams {
                 )));
             }
         }
-        let n = nominal.n_inputs();
-        Ok(Box::new(GradientLaw {
-            step: self.step,
-            block: p,
-            g: vec![0.0; n],
-            g_prev: vec![0.0; n],
-            u_prev: vec![0.0; n],
-            probe: vec![0.0; n],
-            y_probe: vec![0.0; nominal.n_outputs()],
-        }))
+        Ok(Box::new(law))
     }
 }
 
@@ -181,6 +217,7 @@ impl LearningLaw for GradientLaw {
         plant: &mut dyn Plant,
         next: &mut [f64],
     ) -> Result<UpdateInfo, LawError> {
+        trial.check_lengths(next, self.g.len(), self.y_probe.len())?;
         // g = τ G τ e, measured: probe = u + τe, one trial, g = τ(y(probe) − y). The block
         // reversals are fused into the additions (one pass each instead of two).
         for ((p, s), u) in self

@@ -26,8 +26,9 @@
 //! }
 //! # Ok::<(), ilc_laws::LawError>(())
 //! ```
-use crate::law::require_square;
+use crate::law::{apply_step, require_square};
 use crate::{Design, LawError, LearningLaw, Nominal, Plant, TrialView, UpdateInfo};
+use ilc_model::kernel::{dot_onto, row_major};
 use faer::linalg::solvers::{Llt, PartialPivLu};
 use faer::prelude::*;
 use faer::{Mat, MatRef, Side};
@@ -44,7 +45,10 @@ pub enum InverseSolver {
     /// predicted y_{j+r} equals e_j. O(N·n²) per update, no N² memory.
     Recursion,
     /// The seed's formulation: an equality-constrained QP solved by clarabel every
-    /// iteration (slow; ≈ 4e-4 relative from the exact solution on the seed's G).
+    /// iteration (slow; ≈ 4e-4 relative from the exact solution on the seed's G). Needs the
+    /// cargo feature `qp` (on by default); without it, designing with it is
+    /// [`LawError::Unsupported`]. A solve without a solution ends the trial loop with
+    /// [`Status::QpFailed`](crate::Status::QpFailed).
     Qp,
 }
 
@@ -62,12 +66,15 @@ pub struct InverseParams {
 /// ILC-QP designed for a nominal model.
 pub struct InverseLaw {
     path: InversePath,
+    n_inputs: usize,
+    n_outputs: usize,
     delta: Vec<f64>,
 }
 
 enum InversePath {
     Lu(PartialPivLu<f64>),
     Recursion(Recursion),
+    #[cfg(feature = "qp")]
     Qp(Box<crate::qp_path::EqualityQp>),
 }
 
@@ -91,21 +98,6 @@ struct Recursion {
     w: Vec<f64>,
     w_next: Vec<f64>,
     rhs: Vec<f64>,
-}
-
-fn row_major(m: MatRef<'_, f64>) -> Vec<f64> {
-    (0..m.nrows())
-        .flat_map(|i| (0..m.ncols()).map(move |j| m[(i, j)]))
-        .collect()
-}
-
-#[inline(always)]
-fn dot(a: &[f64], x: &[f64]) -> f64 {
-    let mut acc = 0.0;
-    for (ai, xi) in a.iter().zip(x) {
-        acc += ai * xi;
-    }
-    acc
 }
 
 impl Recursion {
@@ -151,10 +143,10 @@ impl Recursion {
             .take(self.n_steps);
         for (ej, uj) in steps {
             for ((ri, ei), ca_i) in self.rhs.iter_mut().zip(ej).zip(self.ca.chunks_exact(n)) {
-                *ri = ei - dot(ca_i, &self.w);
+                *ri = ei - dot_onto(0.0, ca_i, &self.w);
             }
             for (ui, l_i) in uj.iter_mut().zip(self.lead_inv.chunks_exact(m)) {
-                *ui = dot(l_i, &self.rhs);
+                *ui = dot_onto(0.0, l_i, &self.rhs);
             }
             for ((wn, a_i), b_i) in self
                 .w_next
@@ -162,7 +154,7 @@ impl Recursion {
                 .zip(self.a.chunks_exact(n))
                 .zip(self.b_r.chunks_exact(m))
             {
-                *wn = dot(a_i, &self.w) + dot(b_i, uj);
+                *wn = dot_onto(0.0, a_i, &self.w) + dot_onto(0.0, b_i, uj);
             }
             std::mem::swap(&mut self.w, &mut self.w_next);
         }
@@ -187,8 +179,36 @@ fn check_invertible(m: MatRef<'_, f64>, what: &str) -> Result<(), LawError> {
     }
 }
 
-impl Design for InverseParams {
-    fn design(&self, nominal: &Nominal) -> Result<Box<dyn LearningLaw>, LawError> {
+impl InverseParams {
+    /// Designs the law and returns it with its concrete type.
+    ///
+    /// # Errors
+    /// [`LawError`] for a nominal G that is not square or not invertible (LU and recursion
+    /// paths), or a QP that cannot be set up.
+    pub fn design_inverse(&self, nominal: &Nominal) -> Result<InverseLaw, LawError> {
+        #[cfg(feature = "qp")]
+        let qp = ilc_opt::QpSettings::default();
+        #[cfg(not(feature = "qp"))]
+        let qp = ();
+        self.design_impl(nominal, &qp)
+    }
+
+    /// As [`InverseParams::design_inverse`], with the given clarabel settings for the
+    /// [`InverseSolver::Qp`] path (they are ignored by the other paths); e.g. a tighter
+    /// tolerance, or an iteration limit.
+    ///
+    /// # Errors
+    /// As [`InverseParams::design_inverse`].
+    #[cfg(feature = "qp")]
+    pub fn design_with_qp_settings(
+        &self,
+        nominal: &Nominal,
+        settings: &ilc_opt::QpSettings,
+    ) -> Result<InverseLaw, LawError> {
+        self.design_impl(nominal, settings)
+    }
+
+    fn design_impl(&self, nominal: &Nominal, qp: &QpConfig) -> Result<InverseLaw, LawError> {
         let path = match self.solver {
             InverseSolver::Lu => {
                 let g = nominal.dense()?.matrix();
@@ -205,14 +225,37 @@ impl Design for InverseParams {
                 InversePath::Lu(g.partial_piv_lu())
             }
             InverseSolver::Recursion => InversePath::Recursion(Recursion::new(nominal)?),
+            #[cfg(feature = "qp")]
             InverseSolver::Qp => InversePath::Qp(Box::new(crate::qp_path::EqualityQp::new(
                 nominal.dense()?.matrix(),
+                qp,
             )?)),
+            #[cfg(not(feature = "qp"))]
+            InverseSolver::Qp => {
+                let () = *qp;
+                return Err(LawError::Unsupported(
+                    "solver = \"qp\" needs ilc-laws' cargo feature `qp`; use solver = \"lu\""
+                        .into(),
+                ));
+            }
         };
-        Ok(Box::new(InverseLaw {
+        Ok(InverseLaw {
             path,
+            n_inputs: nominal.n_inputs(),
+            n_outputs: nominal.n_outputs(),
             delta: vec![0.0; nominal.n_inputs()],
-        }))
+        })
+    }
+}
+
+#[cfg(feature = "qp")]
+type QpConfig = ilc_opt::QpSettings;
+#[cfg(not(feature = "qp"))]
+type QpConfig = ();
+
+impl Design for InverseParams {
+    fn design(&self, nominal: &Nominal) -> Result<Box<dyn LearningLaw>, LawError> {
+        Ok(Box::new(self.design_inverse(nominal)?))
     }
 }
 
@@ -226,6 +269,7 @@ impl LearningLaw for InverseLaw {
         _plant: &mut dyn Plant,
         next: &mut [f64],
     ) -> Result<UpdateInfo, LawError> {
+        trial.check_lengths(next, self.n_inputs, self.n_outputs)?;
         let mut info = UpdateInfo::default();
         match &mut self.path {
             InversePath::Lu(lu) => {
@@ -236,13 +280,12 @@ impl LearningLaw for InverseLaw {
                 }
             }
             InversePath::Recursion(rec) => rec.solve(trial.e, &mut self.delta),
+            #[cfg(feature = "qp")]
             InversePath::Qp(qp) => {
                 info.qp_iterations = Some(qp.solve(trial.e, &mut self.delta)?);
             }
         }
-        for ((n, u), d) in next.iter_mut().zip(trial.u).zip(&self.delta) {
-            *n = u + d;
-        }
+        apply_step(next, trial.u, &self.delta, false);
         Ok(info)
     }
 }
@@ -271,6 +314,7 @@ impl Default for NormOptimalParams {
 
 /// Norm-optimal ILC designed for a nominal model (a Cholesky factor of qGᵀG + rI).
 pub struct NormOptimalLaw {
+    /// G of the nominal model (n_outputs × n_inputs).
     g: Mat<f64>,
     llt: Llt<f64>,
     q: f64,
@@ -314,12 +358,11 @@ impl LearningLaw for NormOptimalLaw {
         _plant: &mut dyn Plant,
         next: &mut [f64],
     ) -> Result<UpdateInfo, LawError> {
+        trial.check_lengths(next, self.g.ncols(), self.g.nrows())?;
         let e = MatRef::from_column_major_slice(trial.e, trial.e.len(), 1);
         let mut rhs = Scale(self.q) * (self.g.transpose() * e);
         self.llt.solve_in_place(&mut rhs);
-        for ((n, u), d) in next.iter_mut().zip(trial.u).zip(rhs.col_as_slice(0)) {
-            *n = u + d;
-        }
+        apply_step(next, trial.u, rhs.col_as_slice(0), false);
         Ok(UpdateInfo::default())
     }
 }

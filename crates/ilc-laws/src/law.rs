@@ -1,5 +1,6 @@
 //! The learning-law interface: design once from the nominal model, then update per trial.
-use crate::{LawError, Plant};
+use crate::LawError;
+use ilc_model::plant::Plant;
 use ilc_model::{DenseLifted, ModelError, OutputWindow, StateSpace};
 use serde::Serialize;
 use std::sync::OnceLock;
@@ -31,6 +32,47 @@ pub struct TrialView<'a> {
     pub error_norm: f64,
 }
 
+impl TrialView<'_> {
+    /// Checks the lengths of the trial's vectors (`u` against `n_inputs`, `y` and `e`
+    /// against `n_outputs`) and of the output buffer `next` (`n_inputs`): the prologue of every
+    /// [`LearningLaw::update`], for laws written outside this crate too.
+    ///
+    /// # Errors
+    /// [`LawError::Length`] naming the first vector that does not fit.
+    pub fn check_lengths(
+        &self,
+        next: &[f64],
+        n_inputs: usize,
+        n_outputs: usize,
+    ) -> Result<(), LawError> {
+        for (what, found, expected) in [
+            ("trial input u_k", self.u.len(), n_inputs),
+            ("trial output y_k", self.y.len(), n_outputs),
+            ("trial error e_k", self.e.len(), n_outputs),
+            ("next input", next.len(), n_inputs),
+        ] {
+            if found != expected {
+                return Err(LawError::Length {
+                    what,
+                    found,
+                    expected,
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// next = u + Δu (or u − Δu with `subtract`), the last step of the additive laws.
+pub(crate) fn apply_step(next: &mut [f64], u: &[f64], delta: &[f64], subtract: bool) {
+    let pairs = next.iter_mut().zip(u).zip(delta);
+    if subtract {
+        pairs.for_each(|((n, u), d)| *n = u - d);
+    } else {
+        pairs.for_each(|((n, u), d)| *n = u + d);
+    }
+}
+
 /// What an update did, beyond the new input.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct UpdateInfo {
@@ -58,6 +100,22 @@ pub trait LearningLaw: Send {
         plant: &mut dyn Plant,
         next: &mut [f64],
     ) -> Result<UpdateInfo, LawError>;
+}
+
+/// A boxed law is a law, so `TrialLoop::run(&mut law, ..)` works with the
+/// `Box<dyn LearningLaw>` that [`Design::design`] returns (as does `law.as_mut()`).
+impl<L: LearningLaw + ?Sized> LearningLaw for Box<L> {
+    fn name(&self) -> &'static str {
+        (**self).name()
+    }
+    fn update(
+        &mut self,
+        trial: &TrialView<'_>,
+        plant: &mut dyn Plant,
+        next: &mut [f64],
+    ) -> Result<UpdateInfo, LawError> {
+        (**self).update(trial, plant, next)
+    }
 }
 
 /// linfa's params → model step: a law's parameters plus the nominal model give a ready law,

@@ -1,22 +1,67 @@
 #![doc = include_str!("../README.md")]
 #![forbid(unsafe_code)]
+//!
+//! # Modules and features
+//!
+//! Every module is public, with its own documentation (one module per law, the
+//! [`law`] interface and the [`trial`] loop); the items are also re-exported at the crate
+//! root, and [`prelude`] brings what the example above uses in with one `use`.
+//!
+//! The plant abstraction lives in [`ilc_model::plant`] (so that other crates, e.g. an MPC
+//! baseline, share it) and is re-exported here: [`Plant`], [`PlantError`],
+//! [`SimulatedPlant`] and [`NoisyPlant`].
+//!
+//! | cargo feature | default | what it adds |
+//! |---|---|---|
+//! | `qp` | on | [`InverseSolver::Qp`] through clarabel (`ilc-opt`), `Status::QpFailed` |
+//! | `noise` | on | [`NoisyPlant`] (forwards `ilc-model/noise`: rand, rand_chacha, rand_distr) |
+//!
+//! Without `qp`, `ilc-opt` and clarabel are not built, and designing an
+//! [`InverseSolver::Qp`] law is a [`LawError::Unsupported`] error.
 
-mod error;
-mod filter;
-mod gradient;
-mod inverse;
-mod law;
-mod lqr;
-mod plant;
+pub mod error;
+pub mod filter;
+pub mod gradient;
+pub mod inverse;
+pub mod law;
+pub mod lqr;
+#[cfg(feature = "qp")]
 mod qp_path;
 pub mod riccati;
-mod trial;
+pub mod trial;
 
 pub use error::LawError;
 pub use filter::{FilterLaw, FilterParams, FrequencyCheck, LearningFunction, QFilter};
 pub use gradient::{GradientLaw, GradientParams, StepRule};
+#[cfg(feature = "noise")]
+pub use ilc_model::plant::NoisyPlant;
+pub use ilc_model::plant::{Plant, PlantError, SimulatedPlant};
 pub use inverse::{InverseLaw, InverseParams, InverseSolver, NormOptimalLaw, NormOptimalParams};
 pub use law::{Design, LearningLaw, Nominal, TrialView, UpdateInfo};
 pub use lqr::{LqrLaw, LqrMethod, LqrParams};
-pub use plant::{NoisyPlant, Plant, SimulatedPlant};
 pub use trial::{History, Outcome, Snapshot, Status, StopRules, TrialLoop};
+
+/// What a user needs to design a law, run it on a plant and read the outcome, plus the
+/// model-side items of [`ilc_model::prelude`] (state space, discretization, references, faer):
+/// `use ilc_laws::prelude::*;`.
+///
+/// ```
+/// use ilc_laws::prelude::*;
+/// let zoh = |m: f64| StateSpace::double_integrator_2d(m)?.discretize(0.05, Discretization::ZeroOrderHold);
+/// let nominal = Nominal::new(zoh(1.0)?, 100, vec![0.0; 4])?;
+/// let mut plant = SimulatedPlant::new(&zoh(0.8)?, 100, &[0.0; 4])?;
+/// let reference = Reference::circle(&Circle::seed(), 0.05, nominal.window())?;
+/// let mut law = InverseParams::default().design(&nominal)?;
+/// let outcome = TrialLoop::new(StopRules::default())
+///     .run(&mut law, &mut plant, reference.lifted(), &vec![0.0; 200])?;
+/// assert_eq!(outcome.status, Status::Converged);
+/// # Ok::<(), LawError>(())
+/// ```
+pub mod prelude {
+    pub use crate::{
+        Design, FilterParams, GradientParams, InverseParams, InverseSolver, LawError,
+        LearningLaw, LqrParams, Nominal, NormOptimalParams, Outcome, Status, StepRule,
+        StopRules, TrialLoop, TrialView, UpdateInfo,
+    };
+    pub use ilc_model::prelude::*;
+}

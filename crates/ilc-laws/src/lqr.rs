@@ -16,6 +16,7 @@
 //! # Ok::<(), ilc_laws::LawError>(())
 //! ```
 use crate::inverse::positive;
+use crate::law::apply_step;
 use crate::riccati::{ilc_lqr_gain, ilc_lqr_gain_dare, DareSettings};
 use crate::{Design, LawError, LearningLaw, Nominal, Plant, TrialView, UpdateInfo};
 use faer::{Mat, MatRef};
@@ -105,11 +106,10 @@ impl LearningLaw for LqrLaw {
         _plant: &mut dyn Plant,
         next: &mut [f64],
     ) -> Result<UpdateInfo, LawError> {
+        trial.check_lengths(next, self.k.nrows(), self.k.ncols())?;
         let e = MatRef::from_column_major_slice(trial.e, trial.e.len(), 1);
         let du = &self.k * e;
-        for ((n, u), d) in next.iter_mut().zip(trial.u).zip(du.col_as_slice(0)) {
-            *n = u - d;
-        }
+        apply_step(next, trial.u, du.col_as_slice(0), true);
         Ok(UpdateInfo::default())
     }
 }

@@ -57,8 +57,13 @@ impl Default for StopRules {
 }
 
 /// How a trial loop ended.
+///
+/// `#[non_exhaustive]`: [`Status::QpFailed`] exists only with the cargo feature `qp`, so a
+/// match needs a wildcard arm. [`Status::as_str`] (and `Display`) give the snake_case name
+/// written to result files.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
+#[non_exhaustive]
 pub enum Status {
     /// ‖e‖₂ reached the tolerance.
     Converged,
@@ -70,6 +75,13 @@ pub enum Status {
     Stalled,
     /// The law or the plant reported an error; see [`Outcome::message`].
     Failed,
+    /// A QP of the law did not solve (the solver ran, but found no solution): a scientific
+    /// outcome, not an error. The history up to the last completed trial is kept.
+    #[cfg(feature = "qp")]
+    QpFailed {
+        /// The solver's final status (never `Solved` or `AlmostSolved`).
+        status: ilc_opt::QpStatus,
+    },
 }
 
 impl Status {
@@ -81,6 +93,20 @@ impl Status {
             Status::Diverged => "diverged",
             Status::Stalled => "stalled",
             Status::Failed => "failed",
+            #[cfg(feature = "qp")]
+            Status::QpFailed { .. } => "qp_failed",
+        }
+    }
+}
+
+/// The snake_case name of [`Status::as_str`]; `qp_failed` adds the solver's status, e.g.
+/// `qp_failed (MaxIterations)`.
+impl std::fmt::Display for Status {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            #[cfg(feature = "qp")]
+            Status::QpFailed { status } => write!(f, "{} ({status:?})", self.as_str()),
+            _ => f.write_str(self.as_str()),
         }
     }
 }
@@ -282,6 +308,11 @@ impl TrialLoop {
             };
             match law.update(&view, plant, &mut next) {
                 Ok(i) => info = i,
+                #[cfg(feature = "qp")]
+                Err(err @ LawError::QpNotSolved { status, .. }) => {
+                    message = Some(err.to_string());
+                    break Status::QpFailed { status };
+                }
                 Err(err) => {
                     message = Some(err.to_string());
                     break Status::Failed;

@@ -1,3 +1,4 @@
+//! The error type of the model layer, [`ModelError`].
 use thiserror::Error;
 
 /// Everything that can make a model, a lifting or a contraction check meaningless.
@@ -41,7 +42,8 @@ pub enum ModelError {
         value: f64,
     },
     /// The operation needs a discrete-time model (or a continuous one, for discretization).
-    #[error("{operation} needs a {expected}-time model")]
+    /// The message says how to get one.
+    #[error("{operation} needs a {expected}-time model{}", time_domain_hint(expected))]
     WrongTimeDomain {
         /// The operation that was asked for.
         operation: &'static str,
@@ -66,4 +68,14 @@ pub enum ModelError {
     /// A dense factorization failed to converge.
     #[error("{0} did not converge")]
     NoConvergence(&'static str),
+}
+
+/// What to do about a [`ModelError::WrongTimeDomain`].
+fn time_domain_hint(expected: &str) -> &'static str {
+    if expected == "discrete" {
+        ": the model is continuous; discretize it first: \
+         `.discretize(dt, Discretization::ZeroOrderHold)`"
+    } else {
+        ": the model is already discrete; build the continuous model and discretize that"
+    }
 }

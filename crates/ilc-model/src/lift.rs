@@ -20,6 +20,7 @@
 //! # Ok::<(), ilc_model::ModelError>(())
 //! ```
 use crate::check;
+use crate::kernel::{dot, dot_onto, row_major};
 use crate::{ModelError, StateSpace};
 use faer::{Mat, MatRef};
 use serde::{Deserialize, Serialize};
@@ -245,33 +246,6 @@ impl LiftedOperator for DenseLifted {
     fn to_dense(&self) -> Mat<f64> {
         self.g.clone()
     }
-}
-
-/// Row-major copy of a small matrix, for the inner loops of the matrix-free products
-/// (n is small and a call into a BLAS-like kernel per step costs more than it saves).
-fn row_major(m: MatRef<'_, f64>) -> Vec<f64> {
-    (0..m.nrows())
-        .flat_map(|i| (0..m.ncols()).map(move |j| m[(i, j)]))
-        .collect()
-}
-
-/// Σ a_i x_i, accumulated left to right from −0.0 (the neutral element of `Iterator::sum`).
-#[inline(always)]
-fn dot(a: &[f64], x: &[f64]) -> f64 {
-    let mut acc = -0.0;
-    for (ai, xi) in a.iter().zip(x) {
-        acc += ai * xi;
-    }
-    acc
-}
-
-/// `acc + Σ a_i x_i`, accumulated left to right.
-#[inline(always)]
-fn dot_onto(mut acc: f64, a: &[f64], x: &[f64]) -> f64 {
-    for (ai, xi) in a.iter().zip(x) {
-        acc += ai * xi;
-    }
-    acc
 }
 
 /// out = M x for a row-major `rows`×`cols` matrix.
@@ -519,6 +493,10 @@ mod tests {
     /// The fixed-size kernels and the generic loops give bit-identical products.
     #[test]
     fn fixed_kernels_are_bit_identical_to_generic_loops() {
+        // Plants that cannot be lifted (n = 0 without D: no input-to-output path) are
+        // skipped; count the ones compared so the test cannot pass vacuously.
+        let mut compared = 0;
+        let mut skipped = Vec::new();
         for n in 0..=9 {
             for (m, p, with_d) in [(1, 1, false), (2, 2, false), (2, 3, true), (3, 1, true)] {
                 let seed = (n * 100 + m * 10 + p) as u64;
@@ -531,9 +509,11 @@ mod tests {
                 let c = Mat::from_fn(p, n, |i, j| c[i * n + j]);
                 let d = with_d.then(|| Mat::from_fn(p, m, |i, j| d[i * m + j]));
                 let Ok(sys) = StateSpace::new(a, b, c, d, TimeDomain::Discrete { dt: 1.0 }) else {
+                    skipped.push((n, m, p, with_d));
                     continue;
                 };
                 let Ok(op) = StateSpaceLifted::new(&sys, 23, &vec![0.0; n]) else {
+                    skipped.push((n, m, p, with_d));
                     continue;
                 };
                 let u = pseudo_random(op.n_inputs(), seed + 1);
@@ -547,7 +527,14 @@ mod tests {
                 op.apply_transpose(&e, &mut g1).unwrap();
                 op.apply_transpose_dyn(&e, &mut g2);
                 assert_eq!(bits(&g1), bits(&g2), "transpose, n = {n}, m = {m}, p = {p}");
+                compared += 1;
             }
         }
+        // 10 state dimensions × 4 shapes; only the two n = 0 plants without D may drop out,
+        // and every fixed-size kernel (n = 1..=8) must have been exercised.
+        assert!(
+            compared >= 38 && skipped.iter().all(|&(n, _, _, with_d)| n == 0 && !with_d),
+            "compared {compared} cases, skipped {skipped:?}"
+        );
     }
 }

@@ -138,6 +138,53 @@ impl Reference {
         })
     }
 
+    /// A reference from a function of the output sample index: `f(step)` gives the p
+    /// outputs required at output sample `step`, for each step of the window
+    /// (`window.step(0)` = r … `window.step(N − 1)` = r + N − 1; multiply by dt for the time).
+    /// `f` may return an array `[f64; P]`, a `Vec<f64>` or a slice.
+    ///
+    /// ```
+    /// use ilc_model::{OutputWindow, Reference};
+    /// let window = OutputWindow { n_steps: 100, relative_degree: 1 };
+    /// let dt = 0.01;
+    /// // A planar figure eight, sampled at t = step·dt for steps 1..=100.
+    /// let r = Reference::from_fn(window, 2, |step| {
+    ///     let t = step as f64 * dt;
+    ///     [(2.0 * std::f64::consts::PI * t).sin(), (4.0 * std::f64::consts::PI * t).sin()]
+    /// })?;
+    /// assert_eq!(r.lifted().len(), 200);
+    /// // t = 0.25 s: a quarter period of the first output, half of the second.
+    /// let y = r.at_step(25).unwrap();
+    /// assert!((y[0] - 1.0).abs() < 1e-12 && y[1].abs() < 1e-12);
+    /// # Ok::<(), ilc_model::ModelError>(())
+    /// ```
+    ///
+    /// # Errors
+    /// [`ModelError::Dimension`] when `f` returns a sample whose length is not `n_outputs`,
+    /// [`ModelError::NonFinite`] for a non-finite sample.
+    pub fn from_fn<S, F>(window: OutputWindow, n_outputs: usize, mut f: F) -> Result<Self, ModelError>
+    where
+        S: AsRef<[f64]>,
+        F: FnMut(usize) -> S,
+    {
+        let mut samples = Vec::with_capacity(window.n_steps * n_outputs);
+        for i in 0..window.n_steps {
+            let step = window.step(i);
+            let sample = f(step);
+            let sample = sample.as_ref();
+            if sample.len() != n_outputs {
+                return Err(ModelError::Dimension {
+                    what: "reference sample",
+                    rows: sample.len(),
+                    cols: 1,
+                    expected: format!("{n_outputs} outputs at output step {step}"),
+                });
+            }
+            samples.extend_from_slice(sample);
+        }
+        Self::from_samples(n_outputs, window, samples)
+    }
+
     /// y_ref, time-major over the window.
     pub fn lifted(&self) -> &[f64] {
         &self.samples
