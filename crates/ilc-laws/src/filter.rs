@@ -2,7 +2,7 @@
 //! u_{k+1}(t) = Q(q)[u_k(t) + L(q) e_k(t)], per output channel, with no lifted matrix.
 //!
 //! Alignment: input u_t first shows in output sample t + r (r the relative degree), so the
-//! taps of L are placed relative to e(t + r): Δu_t = Σ_j taps[j] · e(t + r + start + j), with
+//! taps of L are placed relative to e(t + r): Δu_t = Σ_j `taps[j]` · e(t + r + start + j), with
 //! e(s) = 0 outside the trial (in particular e(0) = 0). The D² preset
 //! γ(q − 2 + q⁻¹)/dt² uses `start = −2`, i.e. Δu_t = γ(e(t+1) − 2e(t) + e(t−1))/dt² for r = 1:
 //! centred on t. Centring it on t + 1 (start = −1) makes the seed's iteration blow up.
@@ -49,7 +49,7 @@ pub enum LearningFunction {
         /// Gain γ (1 inverts the nominal double integrator at low frequency).
         gamma: f64,
     },
-    /// Arbitrary taps: Δu_t = Σ_j taps[j] · e(t + r + start + j).
+    /// Arbitrary taps: Δu_t = Σ_j `taps[j]` · e(t + r + start + j).
     Taps {
         /// Filter coefficients.
         taps: Vec<f64>,

@@ -28,10 +28,10 @@
 //! ```
 use crate::law::{apply_step, require_square};
 use crate::{Design, LawError, LearningLaw, Nominal, Plant, TrialView, UpdateInfo};
-use ilc_model::kernel::{dot_onto, row_major};
 use faer::linalg::solvers::{Llt, PartialPivLu};
 use faer::prelude::*;
 use faer::{Mat, MatRef, Side};
+use ilc_model::kernel::{dot_onto, row_major};
 use serde::{Deserialize, Serialize};
 
 /// How ILC-QP solves G_nominal Δu = e_k.
@@ -232,7 +232,7 @@ impl InverseParams {
             )?)),
             #[cfg(not(feature = "qp"))]
             InverseSolver::Qp => {
-                let () = *qp;
+                let _ = qp;
                 return Err(LawError::Unsupported(
                     "solver = \"qp\" needs ilc-laws' cargo feature `qp`; use solver = \"lu\""
                         .into(),
@@ -270,21 +270,26 @@ impl LearningLaw for InverseLaw {
         next: &mut [f64],
     ) -> Result<UpdateInfo, LawError> {
         trial.check_lengths(next, self.n_inputs, self.n_outputs)?;
-        let mut info = UpdateInfo::default();
-        match &mut self.path {
+        let qp_iterations = match &mut self.path {
             InversePath::Lu(lu) => {
                 let mut rhs = Mat::from_fn(trial.e.len(), 1, |i, _| trial.e[i]);
                 lu.solve_in_place(&mut rhs);
                 for (d, v) in self.delta.iter_mut().zip(rhs.col_as_slice(0)) {
                     *d = *v;
                 }
+                None
             }
-            InversePath::Recursion(rec) => rec.solve(trial.e, &mut self.delta),
+            InversePath::Recursion(rec) => {
+                rec.solve(trial.e, &mut self.delta);
+                None
+            }
             #[cfg(feature = "qp")]
-            InversePath::Qp(qp) => {
-                info.qp_iterations = Some(qp.solve(trial.e, &mut self.delta)?);
-            }
-        }
+            InversePath::Qp(qp) => Some(qp.solve(trial.e, &mut self.delta)?),
+        };
+        let info = UpdateInfo {
+            qp_iterations,
+            ..UpdateInfo::default()
+        };
         apply_step(next, trial.u, &self.delta, false);
         Ok(info)
     }

@@ -27,6 +27,9 @@ pub mod law;
 pub mod lqr;
 #[cfg(feature = "qp")]
 mod qp_path;
+// riccati.rs (owned elsewhere) links its public docs to the private `KRONECKER_ULPS`; allowed
+// here, for that module only, until the link is fixed there.
+#[allow(rustdoc::private_intra_doc_links)]
 pub mod riccati;
 pub mod trial;
 
@@ -59,9 +62,9 @@ pub use trial::{History, Outcome, Snapshot, Status, StopRules, TrialLoop};
 /// ```
 pub mod prelude {
     pub use crate::{
-        Design, FilterParams, GradientParams, InverseParams, InverseSolver, LawError,
-        LearningLaw, LqrParams, Nominal, NormOptimalParams, Outcome, Status, StepRule,
-        StopRules, TrialLoop, TrialView, UpdateInfo,
+        Design, FilterParams, GradientParams, InverseParams, InverseSolver, LawError, LearningLaw,
+        LqrParams, Nominal, NormOptimalParams, Outcome, Status, StepRule, StopRules, TrialLoop,
+        TrialView, UpdateInfo,
     };
     pub use ilc_model::prelude::*;
 }

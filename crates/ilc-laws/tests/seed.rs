@@ -247,6 +247,7 @@ fn ilc_lqr_dare_and_structured_gains_agree() {
     assert!(diff < 1e-7, "relative difference {diff:.2e}");
 }
 
+#[cfg(feature = "qp")]
 #[test]
 fn ilc_qp_through_clarabel_matches_the_exact_path() {
     let exact = run(&InverseParams::default(), rules(100), 0.8);

@@ -43,7 +43,10 @@ pub enum ModelError {
     },
     /// The operation needs a discrete-time model (or a continuous one, for discretization).
     /// The message says how to get one.
-    #[error("{operation} needs a {expected}-time model{}", time_domain_hint(expected))]
+    #[error(
+        "{operation} needs a {expected}-time model{}",
+        time_domain_hint(expected)
+    )]
     WrongTimeDomain {
         /// The operation that was asked for.
         operation: &'static str,

@@ -53,7 +53,7 @@ pub mod prelude {
     pub use crate::plant::NoisyPlant;
     pub use crate::plant::{Plant, PlantError, SimulatedPlant};
     pub use crate::{
-        Circle, DenseLifted, Discretization, LiftedOperator, ModelError, OutputWindow,
-        Reference, StateSpace, StateSpaceLifted, TimeDomain,
+        Circle, DenseLifted, Discretization, LiftedOperator, ModelError, OutputWindow, Reference,
+        StateSpace, StateSpaceLifted, TimeDomain,
     };
 }

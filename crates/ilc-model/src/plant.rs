@@ -79,6 +79,18 @@ impl PlantError {
 /// `Arc<Mutex<Connection>>`, or keep the device on one thread and talk to it over a
 /// channel (`std::sync::mpsc::Sender` is `Send`).
 ///
+/// ```compile_fail
+/// use ilc_model::plant::{Plant, PlantError};
+/// use std::rc::Rc;
+/// struct Bench { handle: Rc<std::cell::RefCell<Vec<f64>>> } // Rc is not Send
+/// impl Plant for Bench { // error[E0277]: `Rc<..>` cannot be sent between threads safely
+///     fn n_inputs(&self) -> usize { 1 }
+///     fn n_outputs(&self) -> usize { 1 }
+///     fn run(&mut self, _: &[f64], _: &mut [f64]) -> Result<(), PlantError> { Ok(()) }
+///     fn trials(&self) -> usize { 0 }
+/// }
+/// ```
+///
 /// # Example: a user plant
 ///
 /// A one-axis motor with a hand-written simulation stands in for hardware here; a real

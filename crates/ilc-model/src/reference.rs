@@ -162,7 +162,11 @@ impl Reference {
     /// # Errors
     /// [`ModelError::Dimension`] when `f` returns a sample whose length is not `n_outputs`,
     /// [`ModelError::NonFinite`] for a non-finite sample.
-    pub fn from_fn<S, F>(window: OutputWindow, n_outputs: usize, mut f: F) -> Result<Self, ModelError>
+    pub fn from_fn<S, F>(
+        window: OutputWindow,
+        n_outputs: usize,
+        mut f: F,
+    ) -> Result<Self, ModelError>
     where
         S: AsRef<[f64]>,
         F: FnMut(usize) -> S,

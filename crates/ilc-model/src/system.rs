@@ -136,9 +136,9 @@ impl StateSpace {
         )
     }
 
-    /// The seed plant: a planar double integrator with state [p_x, v_x, p_y, v_y], input
-    /// [a_x, a_y] and output [p_x, p_y]; the velocity gain `m` sits at A[0,1] and A[2,3]
-    /// (nominal model m = 1, the seed's actual plant m = 0.8). Continuous time.
+    /// The seed plant: a planar double integrator with state (p_x, v_x, p_y, v_y), input
+    /// (a_x, a_y) and output (p_x, p_y); the velocity gain `m` sits at `A[(0, 1)]` and
+    /// `A[(2, 3)]` (nominal model m = 1, the seed's actual plant m = 0.8). Continuous time.
     ///
     /// # Errors
     /// [`ModelError::NonFinite`] if `velocity_gain` is not finite.

@@ -203,7 +203,22 @@ fn wrong_time_domain_is_an_error() {
         StateSpaceLifted::new(&continuous, 10, &[0.0; 4]),
         Err(ModelError::WrongTimeDomain { .. })
     ));
+    // The message says what to do.
+    let msg = DenseLifted::new(&continuous, 10, &[0.0; 4])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        msg.starts_with("lifting needs a discrete-time model")
+            && msg
+                .contains("discretize it first: `.discretize(dt, Discretization::ZeroOrderHold)`"),
+        "{msg}"
+    );
     let discrete = seed_zoh(1.0, 0.05);
+    assert!(discrete
+        .discretize(0.05, Discretization::ZeroOrderHold)
+        .unwrap_err()
+        .to_string()
+        .contains("already discrete"));
     assert!(matches!(
         discrete.discretize(0.05, Discretization::ZeroOrderHold),
         Err(ModelError::WrongTimeDomain {

@@ -141,3 +141,58 @@ fn bad_circles_are_errors() {
     };
     assert!(Reference::circle(&c, DT, window(10)).is_err());
 }
+
+#[test]
+fn reference_from_a_closure_samples_the_window_steps() {
+    // r = 2 (forward Euler): block i is output step i + 2, and the closure sees that step.
+    let window = OutputWindow {
+        n_steps: 5,
+        relative_degree: 2,
+    };
+    let mut seen = Vec::new();
+    let r = Reference::from_fn(window, 2, |step| {
+        seen.push(step);
+        vec![step as f64, -(step as f64)]
+    })
+    .unwrap();
+    assert_eq!(seen, vec![2, 3, 4, 5, 6]);
+    assert_eq!(r.n_outputs(), 2);
+    assert_eq!(r.window(), window);
+    assert_eq!(r.at_step(4), Some(&[4.0, -4.0][..]));
+    // The same as from_samples with the samples written out; arrays work as well as Vecs.
+    let from_array = Reference::from_fn(window, 2, |s| [s as f64, -(s as f64)]).unwrap();
+    let samples = (2..7).flat_map(|s| [s as f64, -(s as f64)]).collect();
+    assert_eq!(
+        from_array,
+        Reference::from_samples(2, window, samples).unwrap()
+    );
+    // The circle constructor is one instance of it.
+    let w = OutputWindow {
+        n_steps: 40,
+        relative_degree: 1,
+    };
+    let (dt, period) = (0.05, 40.0 * 0.05);
+    let circle = Circle::seed();
+    let by_fn = Reference::from_fn(w, 2, |s| circle.position(s as f64 * dt, period)).unwrap();
+    assert_eq!(by_fn, Reference::circle(&circle, dt, w).unwrap());
+}
+
+#[test]
+fn reference_from_a_closure_rejects_bad_samples() {
+    let window = OutputWindow {
+        n_steps: 3,
+        relative_degree: 1,
+    };
+    assert!(matches!(
+        Reference::from_fn(window, 2, |_| vec![0.0; 3]),
+        Err(ModelError::Dimension {
+            what: "reference sample",
+            rows: 3,
+            ..
+        })
+    ));
+    assert!(matches!(
+        Reference::from_fn(window, 1, |s| [if s == 2 { f64::NAN } else { 0.0 }]),
+        Err(ModelError::NonFinite { row: 1, .. })
+    ));
+}
