@@ -48,7 +48,7 @@ pub enum InverseSolver {
     /// iteration (slow; ≈ 4e-4 relative from the exact solution on the seed's G). Needs the
     /// cargo feature `qp` (on by default); without it, designing with it is
     /// [`LawError::Unsupported`]. A solve without a solution ends the trial loop with
-    /// [`Status::QpFailed`](crate::Status::QpFailed).
+    /// `Status::QpFailed`.
     Qp,
 }
 

@@ -9,12 +9,12 @@
 //!
 //! The plant abstraction lives in [`ilc_model::plant`] (so that other crates, e.g. an MPC
 //! baseline, share it) and is re-exported here: [`Plant`], [`PlantError`],
-//! [`SimulatedPlant`] and [`NoisyPlant`].
+//! [`SimulatedPlant`] and `NoisyPlant` (feature `noise`).
 //!
 //! | cargo feature | default | what it adds |
 //! |---|---|---|
 //! | `qp` | on | [`InverseSolver::Qp`] through clarabel (`ilc-opt`), `Status::QpFailed` |
-//! | `noise` | on | [`NoisyPlant`] (forwards `ilc-model/noise`: rand, rand_chacha, rand_distr) |
+//! | `noise` | on | `NoisyPlant` (forwards `ilc-model/noise`: rand, rand_chacha, rand_distr) |
 //!
 //! Without `qp`, `ilc-opt` and clarabel are not built, and designing an
 //! [`InverseSolver::Qp`] law is a [`LawError::Unsupported`] error.

@@ -58,7 +58,7 @@ impl Default for StopRules {
 
 /// How a trial loop ended.
 ///
-/// `#[non_exhaustive]`: [`Status::QpFailed`] exists only with the cargo feature `qp`, so a
+/// `#[non_exhaustive]`: `Status::QpFailed` exists only with the cargo feature `qp`, so a
 /// match needs a wildcard arm. [`Status::as_str`] (and `Display`) give the snake_case name
 /// written to result files.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

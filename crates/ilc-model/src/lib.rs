@@ -10,7 +10,7 @@
 //!
 //! | cargo feature | default | what it adds |
 //! |---|---|---|
-//! | `noise` | on | [`plant::NoisyPlant`] (pulls in `rand`, `rand_chacha`, `rand_distr`) |
+//! | `noise` | on | `plant::NoisyPlant` (pulls in `rand`, `rand_chacha`, `rand_distr`) |
 
 mod check;
 pub mod contraction;

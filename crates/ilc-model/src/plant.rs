@@ -2,7 +2,7 @@
 //!
 //! The [`Plant`] trait is what a learning law and a trial loop see of the machine; the model
 //! it was designed with is never consulted during a trial. [`SimulatedPlant`] stands for the
-//! machine in studies of model mismatch, and [`NoisyPlant`] (cargo feature `noise`, on by
+//! machine in studies of model mismatch, and `NoisyPlant` (cargo feature `noise`, on by
 //! default) adds seeded measurement noise to any plant.
 //!
 //! ```
