@@ -1,3 +1,4 @@
+//! The error type of the model layer, [`ModelError`].
 use thiserror::Error;
 
 /// A vector (or one dimension of a matrix) of the wrong length: the one dimension-error shape
@@ -83,7 +84,11 @@ pub enum ModelError {
         value: f64,
     },
     /// The operation needs a discrete-time model (or a continuous one, for discretization).
-    #[error("{operation} needs a {expected}-time model")]
+    /// The message says how to get one.
+    #[error(
+        "{operation} needs a {expected}-time model{}",
+        time_domain_hint(expected)
+    )]
     WrongTimeDomain {
         /// The operation that was asked for.
         operation: &'static str,
@@ -120,5 +125,15 @@ impl From<DimensionError> for ModelError {
             cols: 1,
             expected: format!("a vector of length {}", e.expected),
         }
+    }
+}
+
+/// What to do about a [`ModelError::WrongTimeDomain`].
+fn time_domain_hint(expected: &str) -> &'static str {
+    if expected == "discrete" {
+        ": the model is continuous; discretize it first: \
+         `.discretize(dt, Discretization::ZeroOrderHold)`"
+    } else {
+        ": the model is already discrete; build the continuous model and discretize that"
     }
 }

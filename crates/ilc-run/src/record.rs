@@ -77,6 +77,9 @@ impl RunStatus {
     /// `max_iterations`, `diverged`, `stalled`, `failed`, `no_learning`, …
     pub fn as_str(&self) -> &'static str {
         match self {
+            // A QP that did not solve ends the run as `failed`, as before the status carried the
+            // solver's verdict (written beside it as `qp_status`).
+            RunStatus::Law(Status::QpFailed { .. }) => "failed",
             RunStatus::Law(s) => s.as_str(),
             RunStatus::NoLearning(NoLearning::Completed) => "no_learning",
             RunStatus::NoLearning(NoLearning::Diverged) => "diverged",
@@ -238,6 +241,8 @@ struct Entry<'a> {
     message: Option<&'a str>,
     #[serde(skip_serializing_if = "Option::is_none")]
     failed_stage: Option<&'static str>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    qp_status: Option<String>,
     tolerance: f64,
     max_iterations: usize,
     #[serde(flatten)]
@@ -259,6 +264,11 @@ impl Serialize for RunResult {
             message: self.message(),
             failed_stage: match &self.status {
                 RunStatus::Failed { stage, .. } => Some(stage.as_str()),
+                RunStatus::Law(Status::QpFailed { .. }) => Some(Stage::Trial.as_str()),
+                _ => None,
+            },
+            qp_status: match &self.status {
+                RunStatus::Law(Status::QpFailed { status }) => Some(format!("{status:?}")),
                 _ => None,
             },
             tolerance: self.tolerance,

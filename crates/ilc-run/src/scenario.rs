@@ -5,7 +5,7 @@ use crate::plants::PlantModel;
 use crate::references::ReferenceModel;
 use crate::source::KeyPath;
 use anyhow::Result;
-use ilc_laws::{Nominal, Plant, SimulatedPlant};
+use ilc_laws::{Nominal, Plant, PlantError, SimulatedPlant};
 use ilc_model::{contraction, Contraction, DenseLifted, Reference, StateSpace, Waypoint};
 use ilc_opt::Collocation;
 use serde::Serialize;
@@ -233,6 +233,7 @@ impl Scenario {
         let mut y = vec![0.0; y_ref.len()];
         let simulate = |model: &StateSpace, key: &str, y: &mut [f64]| {
             SimulatedPlant::new(model, n, &x0)
+                .map_err(PlantError::from)
                 .and_then(|mut p| p.run(&initial.u0, y))
                 .map_err(at(key, "simulating u_0"))
         };

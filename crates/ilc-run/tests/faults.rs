@@ -246,6 +246,12 @@ fn singular_nominal_model_failed_qp_and_no_stabilizing_riccati_solution() {
         ends(run_named(&s, name), "failed", message);
     }
     history_is_whole(tmp.path(), run_named(&s, "qp-clarabel"));
+    // The solver's verdict is kept, not flattened into the message.
+    let qp = run_named(&s, "qp-clarabel");
+    assert!(
+        qp["qp_status"].as_str().is_some_and(|q| !q.is_empty()) && qp["failed_stage"] == "trial",
+        "{qp}"
+    );
     // The other runs went on.
     assert_ne!(run_named(&s, "mf")["status"], "failed");
     assert_eq!(run_named(&s, "mpc")["status"], "no_learning");
