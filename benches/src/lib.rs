@@ -13,7 +13,7 @@ use ilc_model::{
 use ilc_opt::{Collocation, QpSettings};
 use std::path::PathBuf;
 
-/// The seed's sample time [s].
+/// The seed's sample time, in seconds.
 pub const DT: f64 = 0.05;
 
 /// The seed's trial length N at [`DT`] (T = 10 s).

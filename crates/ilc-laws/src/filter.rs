@@ -469,9 +469,6 @@ impl Design for FilterParams {
 }
 
 impl LearningLaw for FilterLaw {
-    fn name(&self) -> &'static str {
-        "pd"
-    }
     fn update(
         &mut self,
         trial: &TrialView<'_>,

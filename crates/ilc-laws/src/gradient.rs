@@ -107,7 +107,6 @@ impl GradientParams {
     /// ```
     /// use ilc_laws::{GradientParams, LearningLaw, StepRule};
     /// let law = GradientParams { step: StepRule::Fixed { alpha: 0.5 } }.design_model_free(200, 2, 2)?;
-    /// assert_eq!(law.name(), "gradient");
     /// // The time-reversal adjoint pairs input and output channels one to one.
     /// assert!(GradientParams::default().design_model_free(200, 2, 3).is_err());
     /// # Ok::<(), ilc_laws::LawError>(())
@@ -208,9 +207,6 @@ impl GradientLaw {
 }
 
 impl LearningLaw for GradientLaw {
-    fn name(&self) -> &'static str {
-        "gradient"
-    }
     fn update(
         &mut self,
         trial: &TrialView<'_>,

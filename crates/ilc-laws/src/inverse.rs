@@ -285,9 +285,6 @@ impl Design for InverseParams {
 }
 
 impl LearningLaw for InverseLaw {
-    fn name(&self) -> &'static str {
-        "qp"
-    }
     fn update(
         &mut self,
         trial: &TrialView<'_>,
@@ -315,8 +312,9 @@ impl LearningLaw for InverseLaw {
             qp_iterations,
             ..UpdateInfo::default()
         };
+        // Exactly 1 is the seed's law, kept bit-identical to u + G⁻¹e.
+        #[allow(clippy::float_cmp)]
         if self.gain == 1.0 {
-            // Kept separate so that the seed's law is bit-identical to u + G⁻¹e.
             apply_step(next, trial.u, &self.delta, false);
         } else {
             let gain = self.gain;
@@ -387,9 +385,6 @@ impl Design for NormOptimalParams {
 }
 
 impl LearningLaw for NormOptimalLaw {
-    fn name(&self) -> &'static str {
-        "norm_optimal"
-    }
     fn update(
         &mut self,
         trial: &TrialView<'_>,

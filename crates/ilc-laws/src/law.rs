@@ -87,8 +87,6 @@ pub struct UpdateInfo {
 /// A designed learning law (argmin's `next_iter` in the trial domain): it holds its
 /// parameters and caches; the loop, the stopping rules and the history are the caller's.
 pub trait LearningLaw: Send {
-    /// Stable name of the law, the same string as its config `kind`.
-    fn name(&self) -> &'static str;
     /// Writes u_{k+1} into `next` from the last trial. `plant` is there for laws that
     /// measure what they need (model-free); they report the trials spent in [`UpdateInfo`].
     ///
@@ -105,9 +103,6 @@ pub trait LearningLaw: Send {
 /// A boxed law is a law, so `TrialLoop::run(&mut law, ..)` works with the
 /// `Box<dyn LearningLaw>` that [`Design::design`] returns (as does `law.as_mut()`).
 impl<L: LearningLaw + ?Sized> LearningLaw for Box<L> {
-    fn name(&self) -> &'static str {
-        (**self).name()
-    }
     fn update(
         &mut self,
         trial: &TrialView<'_>,

@@ -68,3 +68,8 @@ pub mod prelude {
     };
     pub use ilc_model::prelude::*;
 }
+
+/// The workspace README's example, compiled and run as a doctest.
+#[cfg(doctest)]
+#[doc = include_str!("../../../README.md")]
+struct WorkspaceReadme;

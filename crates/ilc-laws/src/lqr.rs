@@ -12,7 +12,6 @@
 //! let sys = StateSpace::double_integrator_2d(1.0)?.discretize(0.05, Discretization::ZeroOrderHold)?;
 //! let nominal = Nominal::new(sys, 40, vec![0.0; 4])?;
 //! let law = LqrParams { q: 10.0, r: 0.1, method: LqrMethod::Structured }.design(&nominal)?;
-//! assert_eq!(law.name(), "lqr");
 //! # Ok::<(), ilc_laws::LawError>(())
 //! ```
 use crate::inverse::positive;
@@ -97,9 +96,6 @@ impl Design for LqrParams {
 }
 
 impl LearningLaw for LqrLaw {
-    fn name(&self) -> &'static str {
-        "lqr"
-    }
     fn update(
         &mut self,
         trial: &TrialView<'_>,

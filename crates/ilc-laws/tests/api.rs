@@ -23,7 +23,6 @@ fn bits(v: &[f64]) -> Vec<u64> {
 fn a_boxed_law_runs_by_reference_like_as_mut() {
     let (nominal, mut plant, reference) = seed_parts(60);
     let mut law: Box<dyn LearningLaw> = InverseParams::default().design(&nominal).unwrap();
-    assert_eq!(law.name(), "qp");
     let u0 = vec![0.0; nominal.n_inputs()];
     let by_ref = TrialLoop::default()
         .run(&mut law, &mut plant, &reference, &u0)
@@ -102,9 +101,6 @@ struct FailsLater {
 
 #[cfg(feature = "qp")]
 impl LearningLaw for FailsLater {
-    fn name(&self) -> &'static str {
-        "fails_later"
-    }
     fn update(
         &mut self,
         trial: &TrialView<'_>,
@@ -261,8 +257,15 @@ fn every_law_checks_the_lengths_of_the_trial_it_is_given() {
     ];
     let ok = vec![0.0; 40];
     let short = vec![0.0; 39];
-    for mut law in laws {
-        let name = law.name();
+    let names = [
+        "qp-lu",
+        "qp-recursion",
+        "norm_optimal",
+        "lqr",
+        "filter",
+        "gradient",
+    ];
+    for (name, mut law) in names.into_iter().zip(laws) {
         for (u, e, next_len, what) in [
             (&short, &ok, 40, "trial input u_k"),
             (&ok, &short, 40, "trial error e_k"),

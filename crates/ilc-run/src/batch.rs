@@ -195,11 +195,7 @@ fn run_config(path: &Path, loaded: &Loaded, dir: &Path, o: &RunOptions<'_>) -> R
                 resumed_runs: Vec::new(),
                 wall_seconds: started.elapsed().as_secs_f64(),
             };
-            let json = serde_json::to_vec_pretty(&summary).context("encoding summary.json")?;
-            results::write_atomic(&work.join("summary.json"), &json)?;
-            if replacing {
-                replace_dir(&work, dir)?;
-            }
+            finish(&work, dir, replacing, &summary)?;
             if !o.quiet {
                 println!(
                     "{}: the scenario could not be built: {reason}\nall {} runs are marked failed in {}",
@@ -335,12 +331,7 @@ fn run_config(path: &Path, loaded: &Loaded, dir: &Path, o: &RunOptions<'_>) -> R
         resumed_runs: resumed.iter().map(|&i| runs[i].name.as_str()).collect(),
         wall_seconds: started.elapsed().as_secs_f64(),
     };
-    let json = serde_json::to_vec_pretty(&summary).context("encoding summary.json")?;
-    // Last: a folder with summary.json is complete.
-    results::write_atomic(&work.join("summary.json"), &json)?;
-    if replacing {
-        replace_dir(&work, dir)?;
-    }
+    finish(&work, dir, replacing, &summary)?;
     if !o.quiet {
         print!("{}", results::table(runs, &results));
         for r in &results {
@@ -367,6 +358,17 @@ fn run_config(path: &Path, loaded: &Loaded, dir: &Path, o: &RunOptions<'_>) -> R
         eprintln!("error writing {e}");
     }
     Ok(results.iter().all(RunResult::ok) && write_errors.is_empty())
+}
+
+/// Writes `summary.json` — last: a folder with it is complete — and, for `--force`, swaps
+/// the finished folder `work` in for `dir`.
+fn finish(work: &Path, dir: &Path, replacing: bool, summary: &Summary<'_>) -> Result<()> {
+    let json = serde_json::to_vec_pretty(summary).context("encoding summary.json")?;
+    results::write_atomic(&work.join("summary.json"), &json)?;
+    if replacing {
+        replace_dir(work, dir)?;
+    }
+    Ok(())
 }
 
 /// Builds the scenario of a loaded config; a failure (infeasible collocation, singular

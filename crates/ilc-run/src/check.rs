@@ -236,7 +236,7 @@ fn deserialize_at<T: DeserializeOwned>(
 ///
 /// # Errors
 /// A missing `kind` (located at the table) or one that is not a string.
-pub fn take_kind(
+fn take_kind(
     ctx: &Ctx<'_>,
     path: &KeyPath,
     table: &mut toml::Table,
@@ -255,16 +255,51 @@ pub fn take_kind(
     }
 }
 
-/// The error for a `kind` that is not one of `kinds`.
-pub fn unknown_kind(ctx: &Ctx<'_>, path: &KeyPath, kind: &str, kinds: &[&str]) -> ConfigError {
-    let list: Vec<String> = kinds.iter().map(|k| format!("`{k}`")).collect();
-    ctx.err_value(
+/// One kind of a registry: its TOML `kind` and what reads a table of it.
+#[derive(Clone, Copy)]
+pub struct Entry<P: 'static> {
+    /// The TOML `kind`.
+    pub kind: &'static str,
+    /// The parser of the kind's keys.
+    pub parse: P,
+}
+
+impl<P> fmt::Debug for Entry<P> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.kind)
+    }
+}
+
+/// Kinds that were renamed: (old, new), for a message that says so.
+const RENAMED: &[(&str, &str)] = &[("pd", "filter")];
+
+/// Takes `kind` out of a kinded table and finds its entry in `registry`.
+///
+/// # Errors
+/// A missing `kind`, or one that no entry has (the message lists them).
+pub fn lookup<'r, P>(
+    ctx: &Ctx<'_>,
+    path: &KeyPath,
+    table: &mut toml::Table,
+    registry: &'r [Entry<P>],
+) -> Result<&'r P, ConfigError> {
+    let kind = take_kind(ctx, path, table)?;
+    if let Some(e) = registry.iter().find(|e| e.kind == kind) {
+        return Ok(&e.parse);
+    }
+    let list: Vec<String> = registry.iter().map(|e| format!("`{}`", e.kind)).collect();
+    let renamed = RENAMED
+        .iter()
+        .find(|(old, new)| *old == kind && registry.iter().any(|e| e.kind == *new))
+        .map(|(_, new)| format!(" (`{kind}` is now called `{new}`)"))
+        .unwrap_or_default();
+    Err(ctx.err_value(
         &path.key("kind"),
         format!(
-            "unknown variant `{kind}`, expected one of {}",
+            "unknown variant `{kind}`, expected one of {}{renamed}",
             list.join(", ")
         ),
-    )
+    ))
 }
 
 /// The text between `prefix` and the next backtick of `message`.

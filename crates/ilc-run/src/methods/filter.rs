@@ -9,7 +9,7 @@
 //! | `taps`, `start` | —, 0 | `taps`: non-empty finite list, tap j acts on e(t + r + start + j) |
 //! | `q_filter` | `none` | `none`, `butterworth` |
 //! | `order`, `cutoff_hz` | 2, — | `butterworth`: order 1..=8, cutoff > 0 Hz (required) |
-use super::{learn, Claim, Dims, Failure, Finished, Method, MethodKind, Observe};
+use super::{learn, Dims, Failure, Finished, Info, Method, MethodKind, Observe};
 use crate::check::{ConfigError, Ctx};
 use crate::record::{RunResult, RunStatus};
 use crate::scenario::Scenario;
@@ -166,7 +166,14 @@ fn q_filter(k: &Keys, ctx: &Ctx<'_>, path: &KeyPath) -> Result<QFilter, ConfigEr
 }
 
 impl MethodKind for Filter {
-    const KIND: &'static str = "filter";
+    const INFO: Info = Info {
+        kind: "filter",
+        label: "ILC with L(q), Q(q)",
+        legend: "ILC-L(q)",
+        model_required: "none (the plant's relative degree)",
+        claim: None,
+        learns: true,
+    };
     type Keys = Keys;
     fn validate(k: Keys, ctx: &Ctx<'_>, path: &KeyPath, _: Dims) -> Result<Self, ConfigError> {
         Ok(Self {
@@ -179,32 +186,14 @@ impl MethodKind for Filter {
 }
 
 impl Method for Filter {
-    fn kind(&self) -> &'static str {
-        Self::KIND
-    }
-    fn label(&self) -> &'static str {
-        "ILC with L(q), Q(q)"
-    }
-    fn legend(&self) -> &'static str {
-        "ILC-L(q)"
-    }
-    fn model_required(&self) -> &'static str {
-        "none (the plant's relative degree)"
-    }
-    fn claim(&self) -> Option<Claim> {
-        None
+    fn info(&self) -> &'static Info {
+        &Self::INFO
     }
     fn needs_dense(&self) -> bool {
         false
     }
-    fn learns(&self) -> bool {
-        true
-    }
     fn cost_hint(&self, stop: &StopRules) -> usize {
         stop.max_iterations.min(50)
-    }
-    fn planned(&self, stop: &StopRules, _: Option<usize>) -> usize {
-        stop.max_iterations
     }
     fn certificate(&self, name: &str, s: &Scenario, _: Option<&Contraction>) -> Vec<String> {
         let p = &self.params;
@@ -235,7 +224,7 @@ impl Method for Filter {
         }
         let qp = all
             .iter()
-            .find(|o| o.kind == <super::qp::Qp as MethodKind>::KIND && o.status == converged);
+            .find(|o| o.kind == <super::qp::Qp as MethodKind>::INFO.kind && o.status == converged);
         Some(format!(
             "Not in Table 1 (the presentation's future work): {} iterations, {}model-free apart from the plant's relative degree (and, for D², its double-integrator structure), at O(N) per update.",
             r.iterations(),

@@ -6,7 +6,7 @@
 //! | `step` | `barzilai_borwein` | `barzilai_borwein` (the seed's), `safeguarded` (monotone BB), `fixed` |
 //! | `fallback_step` | 0.01 | > 0, BB rules only: the first step and the step after a failed BB quotient |
 //! | `alpha` | — | > 0, required for `fixed` |
-use super::{learn, Claim, Dims, Failure, Finished, Method, MethodKind, Observe};
+use super::{learn, Claim, Dims, Failure, Finished, Info, Method, MethodKind, Observe};
 use crate::check::{ConfigError, Ctx};
 use crate::record::{RunResult, RunStatus};
 use crate::scenario::Scenario;
@@ -43,7 +43,17 @@ pub struct Keys {
 }
 
 impl MethodKind for Gradient {
-    const KIND: &'static str = "gradient";
+    const INFO: Info = Info {
+        kind: "gradient",
+        label: "ILC-MF",
+        legend: "ILC-MF",
+        model_required: "none (one extra trial)",
+        claim: Some(Claim {
+            model: "×",
+            convergence: "> 200",
+        }),
+        learns: true,
+    };
     type Keys = Keys;
     fn validate(k: Keys, ctx: &Ctx<'_>, path: &KeyPath, _: Dims) -> Result<Self, ConfigError> {
         let step = match k.step.unwrap_or(StepName::BarzilaiBorwein) {
@@ -84,35 +94,14 @@ impl MethodKind for Gradient {
 }
 
 impl Method for Gradient {
-    fn kind(&self) -> &'static str {
-        Self::KIND
-    }
-    fn label(&self) -> &'static str {
-        "ILC-MF"
-    }
-    fn legend(&self) -> &'static str {
-        "ILC-MF"
-    }
-    fn model_required(&self) -> &'static str {
-        "none (one extra trial)"
-    }
-    fn claim(&self) -> Option<Claim> {
-        Some(Claim {
-            model: "×",
-            convergence: "> 200",
-        })
+    fn info(&self) -> &'static Info {
+        &Self::INFO
     }
     fn needs_dense(&self) -> bool {
         false
     }
-    fn learns(&self) -> bool {
-        true
-    }
     fn cost_hint(&self, stop: &StopRules) -> usize {
         2 * stop.max_iterations
-    }
-    fn planned(&self, stop: &StopRules, _: Option<usize>) -> usize {
-        stop.max_iterations
     }
     fn certificate(&self, name: &str, _: &Scenario, _: Option<&Contraction>) -> Vec<String> {
         let why = match self.params.step {

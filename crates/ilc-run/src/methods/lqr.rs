@@ -6,7 +6,9 @@
 //! | `q` | 10 | > 0 |
 //! | `r` | 0.1 | > 0 |
 //! | `method` | `structured` | `structured` (closed form via the SVD of G), `dare` |
-use super::{learn, scalar_weight, Claim, Dims, Failure, Finished, Method, MethodKind, Observe};
+use super::{
+    learn, scalar_weight, Claim, Dims, Failure, Finished, Info, Method, MethodKind, Observe,
+};
 use crate::check::{ConfigError, Ctx};
 use crate::record::{RunResult, RunStatus};
 use crate::scenario::Scenario;
@@ -82,7 +84,17 @@ fn on_actual(m: &LqrModes) -> String {
 }
 
 impl MethodKind for Lqr {
-    const KIND: &'static str = "lqr";
+    const INFO: Info = Info {
+        kind: "lqr",
+        label: "ILC-LQR",
+        legend: "ILC-LQR",
+        model_required: "nominal lifted G",
+        claim: Some(Claim {
+            model: "Less accurate",
+            convergence: "< 10",
+        }),
+        learns: true,
+    };
     type Keys = Keys;
     fn validate(k: Keys, ctx: &Ctx<'_>, path: &KeyPath, _: Dims) -> Result<Self, ConfigError> {
         Ok(Self {
@@ -96,35 +108,14 @@ impl MethodKind for Lqr {
 }
 
 impl Method for Lqr {
-    fn kind(&self) -> &'static str {
-        Self::KIND
-    }
-    fn label(&self) -> &'static str {
-        "ILC-LQR"
-    }
-    fn legend(&self) -> &'static str {
-        "ILC-LQR"
-    }
-    fn model_required(&self) -> &'static str {
-        "nominal lifted G"
-    }
-    fn claim(&self) -> Option<Claim> {
-        Some(Claim {
-            model: "Less accurate",
-            convergence: "< 10",
-        })
+    fn info(&self) -> &'static Info {
+        &Self::INFO
     }
     fn needs_dense(&self) -> bool {
         true
     }
-    fn learns(&self) -> bool {
-        true
-    }
     fn cost_hint(&self, stop: &StopRules) -> usize {
         stop.max_iterations + 200
-    }
-    fn planned(&self, stop: &StopRules, _: Option<usize>) -> usize {
-        stop.max_iterations
     }
     fn certificate(&self, name: &str, s: &Scenario, _: Option<&Contraction>) -> Vec<String> {
         self.modes(s)

@@ -6,7 +6,7 @@
 //! Adding a law: write `methods/<law>.rs` with a type implementing [`Method`] and
 //! [`MethodKind`], and add one line to [`REGISTRY`]. The compiler checks that every item of
 //! the traits is there; the runner, the report, the figures and `ilc check` ask the method.
-use crate::check::{take_kind, unknown_kind, ConfigError, Ctx};
+use crate::check::{lookup, ConfigError, Ctx};
 use crate::record::{RunResult, RunStatus, Stage, Trace};
 use crate::scenario::Scenario;
 use crate::source::KeyPath;
@@ -26,12 +26,12 @@ pub mod qp;
 
 /// Every run kind, in the order `ilc` lists them.
 pub const REGISTRY: &[Entry] = &[
-    Entry::of::<qp::Qp>(),
-    Entry::of::<norm_optimal::NormOptimal>(),
-    Entry::of::<lqr::Lqr>(),
-    Entry::of::<gradient::Gradient>(),
-    Entry::of::<filter::Filter>(),
-    Entry::of::<mpc::MpcRun>(),
+    entry::<qp::Qp>(),
+    entry::<norm_optimal::NormOptimal>(),
+    entry::<lqr::Lqr>(),
+    entry::<gradient::Gradient>(),
+    entry::<filter::Filter>(),
+    entry::<mpc::MpcRun>(),
 ];
 
 /// The keys every `[[run]]` has besides its kind's own.
@@ -68,27 +68,17 @@ pub struct Dims {
     pub outputs: usize,
 }
 
-/// A registry entry: a kind string and its parser.
-#[derive(Clone, Copy)]
-pub struct Entry {
-    /// The TOML `kind`.
-    pub kind: &'static str,
-    parse: fn(&Ctx<'_>, &KeyPath, toml::Table, Dims) -> Result<Arc<dyn Method>, ConfigError>,
-}
+/// Reads the keys of one run kind.
+pub type Parser = fn(&Ctx<'_>, &KeyPath, toml::Table, Dims) -> Result<Arc<dyn Method>, ConfigError>;
 
-impl fmt::Debug for Entry {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.kind)
-    }
-}
+/// A registry entry.
+pub type Entry = crate::check::Entry<Parser>;
 
-impl Entry {
-    /// The entry of method `M`.
-    pub const fn of<M: MethodKind>() -> Self {
-        Self {
-            kind: M::KIND,
-            parse: parse_as::<M>,
-        }
+/// The entry of method `M`.
+pub const fn entry<M: MethodKind>() -> Entry {
+    Entry {
+        kind: M::INFO.kind,
+        parse: parse_as::<M>,
     }
 }
 
@@ -98,7 +88,7 @@ fn parse_as<M: MethodKind>(
     table: toml::Table,
     dims: Dims,
 ) -> Result<Arc<dyn Method>, ConfigError> {
-    let keys: M::Keys = ctx.kinded(path, table, M::KIND, COMMON_KEYS)?;
+    let keys: M::Keys = ctx.kinded(path, table, M::INFO.kind, COMMON_KEYS)?;
     Ok(Arc::new(M::validate(keys, ctx, path, dims)?))
 }
 
@@ -113,20 +103,14 @@ pub fn parse(
     mut table: toml::Table,
     dims: Dims,
 ) -> Result<Arc<dyn Method>, ConfigError> {
-    let kind = take_kind(ctx, path, &mut table)?;
-    match REGISTRY.iter().find(|e| e.kind == kind) {
-        Some(e) => (e.parse)(ctx, path, table, dims),
-        None => {
-            let kinds: Vec<&str> = REGISTRY.iter().map(|e| e.kind).collect();
-            Err(unknown_kind(ctx, path, &kind, &kinds))
-        }
-    }
+    let parse = lookup(ctx, path, &mut table, REGISTRY)?;
+    parse(ctx, path, table, dims)
 }
 
 /// How a method is read from TOML.
 pub trait MethodKind: Method + Sized + 'static {
-    /// The TOML `kind`.
-    const KIND: &'static str;
+    /// What it is (its `kind` is the TOML `kind`).
+    const INFO: Info;
     /// The kind's own keys, as written (`deny_unknown_fields`).
     type Keys: DeserializeOwned;
     /// Validates the keys into the method.
@@ -148,6 +132,23 @@ pub struct Claim {
     pub model: &'static str,
     /// Its "convergence" column.
     pub convergence: &'static str,
+}
+
+/// What a method is: the names the report, the tables and the figures use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Info {
+    /// The TOML `kind`.
+    pub kind: &'static str,
+    /// The name in the report's Table 1, e.g. `ILC-QP`.
+    pub label: &'static str,
+    /// The short name in figure legends, e.g. `ILC-L(q)`.
+    pub legend: &'static str,
+    /// The report's "model required" column.
+    pub model_required: &'static str,
+    /// The seed presentation's claim, if the method is in its Table 1.
+    pub claim: Option<Claim>,
+    /// Whether it learns across trials (MPC does not).
+    pub learns: bool,
 }
 
 /// A method's result before the engine adds the run's name and stopping rules.
@@ -179,24 +180,18 @@ pub type Observe<'a> = &'a mut dyn FnMut(usize, f64);
 
 /// A validated run kind with its parameters.
 pub trait Method: fmt::Debug + Send + Sync {
-    /// The TOML `kind` (the [`MethodKind::KIND`]).
-    fn kind(&self) -> &'static str;
-    /// The name in the report's Table 1, e.g. `ILC-QP`.
-    fn label(&self) -> &'static str;
-    /// The short name in figure legends, e.g. `ILC-L(q)`.
-    fn legend(&self) -> &'static str;
-    /// The report's "model required" column.
-    fn model_required(&self) -> &'static str;
-    /// The seed presentation's claim, if the method is in its Table 1.
-    fn claim(&self) -> Option<Claim>;
+    /// What it is (the [`MethodKind::INFO`]).
+    fn info(&self) -> &'static Info;
     /// Whether it needs the dense lifted G (refused beyond [`crate::scenario::DENSE_MAX`]).
     fn needs_dense(&self) -> bool;
-    /// Whether it learns across trials (MPC does not).
-    fn learns(&self) -> bool;
     /// Relative cost, for scheduling the longest runs first.
     fn cost_hint(&self, stop: &StopRules) -> usize;
-    /// Trials or iterations a progress bar counts to (`trial_cap`: `--max-iterations`).
-    fn planned(&self, stop: &StopRules, trial_cap: Option<usize>) -> usize;
+    /// Trials or iterations a progress bar counts to (`trial_cap`: `--max-iterations`); a
+    /// learning law's iteration cap unless the method counts otherwise.
+    fn planned(&self, stop: &StopRules, trial_cap: Option<usize>) -> usize {
+        let _ = trial_cap;
+        stop.max_iterations
+    }
     /// The `ilc check` lines for run `name` (certificates, or why there is none).
     fn certificate(
         &self,
@@ -218,6 +213,17 @@ pub trait Method: fmt::Debug + Send + Sync {
         trial_cap: Option<usize>,
         observe: Observe<'_>,
     ) -> Result<Finished, Failure>;
+}
+
+impl dyn Method {
+    /// The TOML `kind`.
+    pub fn kind(&self) -> &'static str {
+        self.info().kind
+    }
+    /// Whether it learns across trials.
+    pub fn learns(&self) -> bool {
+        self.info().learns
+    }
 }
 
 /// The learning laws' common run: design on the nominal model (timed), then the trial loop on

@@ -8,7 +8,7 @@
 //! | `u_max` | none | > 0: the box |u|∞ ≤ u_max |
 //! | `trials` | 2 | ≥ 1 (they are all the same: MPC has no memory of past trials) |
 //! | `fast_path` | true | the unconstrained closed form where no bound can be active |
-use super::{Claim, Dims, Failure, Finished, Method, MethodKind, Observe};
+use super::{Claim, Dims, Failure, Finished, Info, Method, MethodKind, Observe};
 use crate::check::{ConfigError, Ctx};
 use crate::record::{NoLearning, RunResult, RunStatus, Stage, Trace};
 use crate::scenario::{error_norm, Scenario};
@@ -60,7 +60,17 @@ fn weight(
 }
 
 impl MethodKind for MpcRun {
-    const KIND: &'static str = "mpc";
+    const INFO: Info = Info {
+        kind: "mpc",
+        label: "MPC",
+        legend: "MPC",
+        model_required: "nominal model, every step",
+        claim: Some(Claim {
+            model: "Most accurate",
+            convergence: "×",
+        }),
+        learns: false,
+    };
     type Keys = Keys;
     fn validate(k: Keys, ctx: &Ctx<'_>, path: &KeyPath, dims: Dims) -> Result<Self, ConfigError> {
         let d = MpcSettings::default();
@@ -101,28 +111,10 @@ impl MpcRun {
 }
 
 impl Method for MpcRun {
-    fn kind(&self) -> &'static str {
-        Self::KIND
-    }
-    fn label(&self) -> &'static str {
-        "MPC"
-    }
-    fn legend(&self) -> &'static str {
-        "MPC"
-    }
-    fn model_required(&self) -> &'static str {
-        "nominal model, every step"
-    }
-    fn claim(&self) -> Option<Claim> {
-        Some(Claim {
-            model: "Most accurate",
-            convergence: "×",
-        })
+    fn info(&self) -> &'static Info {
+        &Self::INFO
     }
     fn needs_dense(&self) -> bool {
-        false
-    }
-    fn learns(&self) -> bool {
         false
     }
     fn cost_hint(&self, _: &StopRules) -> usize {

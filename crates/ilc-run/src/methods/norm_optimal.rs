@@ -4,7 +4,7 @@
 //! |---|---|---|
 //! | `q` | 1 | > 0 (a number: Q = q·I) |
 //! | `r` | 1e-6 | > 0 (R = r·I) |
-use super::{learn, scalar_weight, Claim, Dims, Failure, Finished, Method, MethodKind, Observe};
+use super::{learn, scalar_weight, Dims, Failure, Finished, Info, Method, MethodKind, Observe};
 use crate::check::{ConfigError, Ctx};
 use crate::record::RunResult;
 use crate::scenario::Scenario;
@@ -29,7 +29,14 @@ pub struct Keys {
 }
 
 impl MethodKind for NormOptimal {
-    const KIND: &'static str = "norm_optimal";
+    const INFO: Info = Info {
+        kind: "norm_optimal",
+        label: "ILC norm-optimal",
+        legend: "ILC-NO",
+        model_required: "nominal lifted G",
+        claim: None,
+        learns: true,
+    };
     type Keys = Keys;
     fn validate(k: Keys, ctx: &Ctx<'_>, path: &KeyPath, _: Dims) -> Result<Self, ConfigError> {
         let d = NormOptimalParams::default();
@@ -43,32 +50,14 @@ impl MethodKind for NormOptimal {
 }
 
 impl Method for NormOptimal {
-    fn kind(&self) -> &'static str {
-        Self::KIND
-    }
-    fn label(&self) -> &'static str {
-        "ILC norm-optimal"
-    }
-    fn legend(&self) -> &'static str {
-        "ILC-NO"
-    }
-    fn model_required(&self) -> &'static str {
-        "nominal lifted G"
-    }
-    fn claim(&self) -> Option<Claim> {
-        None
+    fn info(&self) -> &'static Info {
+        &Self::INFO
     }
     fn needs_dense(&self) -> bool {
         true
     }
-    fn learns(&self) -> bool {
-        true
-    }
     fn cost_hint(&self, stop: &StopRules) -> usize {
         stop.max_iterations + 200
-    }
-    fn planned(&self, stop: &StopRules, _: Option<usize>) -> usize {
-        stop.max_iterations
     }
     fn certificate(&self, name: &str, _: &Scenario, c: Option<&Contraction>) -> Vec<String> {
         c.map(|k| {

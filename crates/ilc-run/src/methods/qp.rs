@@ -4,7 +4,7 @@
 //! |---|---|---|
 //! | `solver` | `lu` | `lu` (dense LU), `recursion` (O(N·n²), matrix-free), `qp` (clarabel) |
 //! | `gain` | 1 | γ > 0; converges on the seed for 0 < γ < 2/m, γ < 1 trades speed for noise |
-use super::{learn, Claim, Dims, Failure, Finished, Method, MethodKind, Observe};
+use super::{learn, Claim, Dims, Failure, Finished, Info, Method, MethodKind, Observe};
 use crate::check::{ConfigError, Ctx};
 use crate::record::{RunResult, RunStatus};
 use crate::scenario::Scenario;
@@ -27,8 +27,26 @@ pub struct Keys {
     gain: Option<f64>,
 }
 
+impl Qp {
+    /// Whether the gain is the seed's (exactly 1).
+    #[allow(clippy::float_cmp)]
+    fn unit_gain(&self) -> bool {
+        self.params.gain == 1.0
+    }
+}
+
 impl MethodKind for Qp {
-    const KIND: &'static str = "qp";
+    const INFO: Info = Info {
+        kind: "qp",
+        label: "ILC-QP",
+        legend: "ILC-QP",
+        model_required: "nominal lifted G",
+        claim: Some(Claim {
+            model: "Less accurate",
+            convergence: "< 10",
+        }),
+        learns: true,
+    };
     type Keys = Keys;
     fn validate(k: Keys, ctx: &Ctx<'_>, path: &KeyPath, _: Dims) -> Result<Self, ConfigError> {
         let gain = match k.gain {
@@ -45,35 +63,14 @@ impl MethodKind for Qp {
 }
 
 impl Method for Qp {
-    fn kind(&self) -> &'static str {
-        Self::KIND
-    }
-    fn label(&self) -> &'static str {
-        "ILC-QP"
-    }
-    fn legend(&self) -> &'static str {
-        "ILC-QP"
-    }
-    fn model_required(&self) -> &'static str {
-        "nominal lifted G"
-    }
-    fn claim(&self) -> Option<Claim> {
-        Some(Claim {
-            model: "Less accurate",
-            convergence: "< 10",
-        })
+    fn info(&self) -> &'static Info {
+        &Self::INFO
     }
     fn needs_dense(&self) -> bool {
         self.params.solver != InverseSolver::Recursion
     }
-    fn learns(&self) -> bool {
-        true
-    }
     fn cost_hint(&self, stop: &StopRules) -> usize {
         stop.max_iterations.min(50)
-    }
-    fn planned(&self, stop: &StopRules, _: Option<usize>) -> usize {
-        stop.max_iterations
     }
     fn certificate(&self, name: &str, _: &Scenario, c: Option<&Contraction>) -> Vec<String> {
         let gain = self.params.gain;
@@ -82,7 +79,7 @@ impl Method for Qp {
                 "  {name} (qp): contraction norm {:.6}, spectral radius {:.6}",
                 k.norm, k.spectral_radius
             );
-            if gain != 1.0 {
+            if !self.unit_gain() {
                 line.push_str(&format!(
                     " (for gain 1; with γ = {gain} the iteration matrix is I − γ G_a G_n⁻¹)"
                 ));
@@ -95,7 +92,7 @@ impl Method for Qp {
     fn verdict(&self, r: &RunResult, _: &[RunResult]) -> Option<String> {
         let it = r.iterations();
         (r.status == RunStatus::Law(Status::Converged) && it < 10).then(|| {
-            if self.params.gain == 1.0 {
+            if self.unit_gain() {
                 format!("Agrees: {it} iterations; the error shrinks by ‖I − G_a G_n⁻¹‖ = |1 − m| each iteration.")
             } else {
                 format!("Agrees: {it} iterations with learning gain γ = {}; the error shrinks by ‖I − γ G_a G_n⁻¹‖ (= |1 − γ m| for G_a = m G_n) each iteration.", self.params.gain)

@@ -1,7 +1,7 @@
 //! Plant kinds (`[plant.nominal]`, `[plant.actual]`): one module per kind, each with its
 //! TOML keys and how it becomes a discrete model; [`REGISTRY`] is the only other place a
 //! kind is named.
-use crate::check::{take_kind, unknown_kind, ConfigError, Ctx};
+use crate::check::{lookup, ConfigError, Ctx};
 use crate::source::KeyPath;
 use ilc_model::{ModelError, StateSpace};
 use serde::de::DeserializeOwned;
@@ -14,8 +14,8 @@ pub mod state_space;
 
 /// Every plant kind.
 pub const REGISTRY: &[Entry] = &[
-    Entry::of::<double_integrator::DoubleIntegrator>(),
-    Entry::of::<state_space::StateSpaceKind>(),
+    entry::<double_integrator::DoubleIntegrator>(),
+    entry::<state_space::StateSpaceKind>(),
 ];
 
 /// A validated plant description.
@@ -44,27 +44,17 @@ pub trait PlantKind: PlantModel + Sized + 'static {
     fn validate(keys: Self::Keys, ctx: &Ctx<'_>, path: &KeyPath) -> Result<Self, ConfigError>;
 }
 
+/// Reads the keys of one kind.
+pub type Parser = fn(&Ctx<'_>, &KeyPath, toml::Table) -> Result<Arc<dyn PlantModel>, ConfigError>;
+
 /// A registry entry.
-#[derive(Clone, Copy)]
-pub struct Entry {
-    /// The TOML `kind`.
-    pub kind: &'static str,
-    parse: fn(&Ctx<'_>, &KeyPath, toml::Table) -> Result<Arc<dyn PlantModel>, ConfigError>,
-}
+pub type Entry = crate::check::Entry<Parser>;
 
-impl fmt::Debug for Entry {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.kind)
-    }
-}
-
-impl Entry {
-    /// The entry of kind `K`.
-    pub const fn of<K: PlantKind>() -> Self {
-        Self {
-            kind: K::KIND,
-            parse: parse_as::<K>,
-        }
+/// The entry of kind `K`.
+pub const fn entry<K: PlantKind>() -> Entry {
+    Entry {
+        kind: K::KIND,
+        parse: parse_as::<K>,
     }
 }
 
@@ -86,14 +76,8 @@ pub fn parse(
     path: &KeyPath,
     mut table: toml::Table,
 ) -> Result<Arc<dyn PlantModel>, ConfigError> {
-    let kind = take_kind(ctx, path, &mut table)?;
-    match REGISTRY.iter().find(|e| e.kind == kind) {
-        Some(e) => (e.parse)(ctx, path, table),
-        None => {
-            let kinds: Vec<&str> = REGISTRY.iter().map(|e| e.kind).collect();
-            Err(unknown_kind(ctx, path, &kind, &kinds))
-        }
-    }
+    let parse = lookup(ctx, path, &mut table, REGISTRY)?;
+    parse(ctx, path, table)
 }
 
 /// `discretization = "zoh" | "forward_euler"` of continuous models.

@@ -1,6 +1,6 @@
 //! Reference kinds (`[reference]`): one module per kind; [`REGISTRY`] is the only other
 //! place a kind is named.
-use crate::check::{take_kind, unknown_kind, ConfigError, Ctx};
+use crate::check::{lookup, ConfigError, Ctx};
 use crate::source::KeyPath;
 use ilc_model::{ModelError, OutputWindow, Reference};
 use serde::de::DeserializeOwned;
@@ -11,10 +11,7 @@ pub mod circle;
 pub mod csv;
 
 /// Every reference kind.
-pub const REGISTRY: &[Entry] = &[
-    Entry::of::<circle::CircleKind>(),
-    Entry::of::<csv::CsvKind>(),
-];
+pub const REGISTRY: &[Entry] = &[entry::<circle::CircleKind>(), entry::<csv::CsvKind>()];
 
 /// What the reference must fit: the trial length and the plant's outputs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -59,30 +56,18 @@ pub trait ReferenceKind: ReferenceModel + Sized + 'static {
     ) -> Result<Self, ConfigError>;
 }
 
-type Parser =
+/// Reads the keys of one kind.
+pub type Parser =
     fn(&Ctx<'_>, &KeyPath, toml::Table, Shape) -> Result<Arc<dyn ReferenceModel>, ConfigError>;
 
 /// A registry entry.
-#[derive(Clone, Copy)]
-pub struct Entry {
-    /// The TOML `kind`.
-    pub kind: &'static str,
-    parse: Parser,
-}
+pub type Entry = crate::check::Entry<Parser>;
 
-impl fmt::Debug for Entry {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.kind)
-    }
-}
-
-impl Entry {
-    /// The entry of kind `K`.
-    pub const fn of<K: ReferenceKind>() -> Self {
-        Self {
-            kind: K::KIND,
-            parse: parse_as::<K>,
-        }
+/// The entry of kind `K`.
+pub const fn entry<K: ReferenceKind>() -> Entry {
+    Entry {
+        kind: K::KIND,
+        parse: parse_as::<K>,
     }
 }
 
@@ -106,12 +91,6 @@ pub fn parse(
     mut table: toml::Table,
     shape: Shape,
 ) -> Result<Arc<dyn ReferenceModel>, ConfigError> {
-    let kind = take_kind(ctx, path, &mut table)?;
-    match REGISTRY.iter().find(|e| e.kind == kind) {
-        Some(e) => (e.parse)(ctx, path, table, shape),
-        None => {
-            let kinds: Vec<&str> = REGISTRY.iter().map(|e| e.kind).collect();
-            Err(unknown_kind(ctx, path, &kind, &kinds))
-        }
-    }
+    let parse = lookup(ctx, path, &mut table, REGISTRY)?;
+    parse(ctx, path, table, shape)
 }

@@ -71,15 +71,15 @@ pub fn report_md(
     let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
     for (spec, r) in specs.iter().zip(runs) {
         let m = &spec.method;
-        let (cm, cc) = m.claim().map_or(("—", "— (not in Table 1)"), |c| {
+        let (cm, cc) = m.info().claim.map_or(("—", "— (not in Table 1)"), |c| {
             (c.model, c.convergence)
         });
         let _ = writeln!(
             s,
             "| {} | {} | {} | {} | {:.4e} | {} | {:.4} | {} | {} |",
-            m.label(),
+            m.info().label,
             r.name,
-            m.model_required(),
+            m.info().model_required,
             iterations_text(r),
             r.final_error(),
             r.trials(),
@@ -93,7 +93,7 @@ pub fn report_md(
         let _ = writeln!(
             s,
             "- **{}** (`{}`): {}",
-            spec.method.label(),
+            spec.method.info().label,
             r.name,
             verdict(spec, r, runs)
         );
@@ -127,7 +127,7 @@ pub fn table(specs: &[RunSpec], runs: &[RunResult]) -> String {
     for (spec, r) in specs.iter().zip(runs) {
         rows.push([
             format!("{} ({})", r.name, r.kind),
-            spec.method.model_required().into(),
+            spec.method.info().model_required.into(),
             r.status.as_str().into(),
             r.iterations().to_string(),
             r.trials().to_string(),

@@ -393,7 +393,7 @@ pub fn cmd_sweep(
 mod tests {
     use super::*;
     use crate::check::{ConfigError, Ctx};
-    use crate::methods::{Claim, Failure, Finished, Method, Observe};
+    use crate::methods::{Failure, Finished, Info, Method, Observe};
     use crate::record::RunResult;
     use ilc_laws::StopRules;
     use ilc_model::Contraction;
@@ -492,31 +492,20 @@ mod tests {
     struct Panicking;
 
     impl Method for Panicking {
-        fn kind(&self) -> &'static str {
-            "panicking"
-        }
-        fn label(&self) -> &'static str {
-            "panicking"
-        }
-        fn legend(&self) -> &'static str {
-            "panicking"
-        }
-        fn model_required(&self) -> &'static str {
-            "none"
-        }
-        fn claim(&self) -> Option<Claim> {
-            None
+        fn info(&self) -> &'static Info {
+            &Info {
+                kind: "panicking",
+                label: "panicking",
+                legend: "panicking",
+                model_required: "none",
+                claim: None,
+                learns: true,
+            }
         }
         fn needs_dense(&self) -> bool {
             false
         }
-        fn learns(&self) -> bool {
-            true
-        }
         fn cost_hint(&self, _: &StopRules) -> usize {
-            1
-        }
-        fn planned(&self, _: &StopRules, _: Option<usize>) -> usize {
             1
         }
         fn certificate(&self, _: &str, _: &Scenario, _: Option<&Contraction>) -> Vec<String> {
