@@ -254,6 +254,40 @@ impl StateSpace {
         })
     }
 
+    /// One step of a discrete model, x⁺ = A x + B u, written into `x_next` — the one state
+    /// update that simulation, the simulated plants and MPC's closed loop share.
+    ///
+    /// The lengths are the caller's contract (n, m, n); entries beyond them are ignored.
+    pub fn step_into(&self, x: &[f64], u: &[f64], x_next: &mut [f64]) {
+        for (i, xi) in x_next.iter_mut().enumerate() {
+            let mut acc = 0.0;
+            for (j, xj) in x.iter().enumerate() {
+                acc += self.a[(i, j)] * xj;
+            }
+            for (j, uj) in u.iter().enumerate() {
+                acc += self.b[(i, j)] * uj;
+            }
+            *xi = acc;
+        }
+    }
+
+    /// The output y = C x + D u written into `y`; with `u = None` the feedthrough is left out
+    /// (the output measured before the next input is chosen).
+    pub fn output_into(&self, x: &[f64], u: Option<&[f64]>, y: &mut [f64]) {
+        for (i, yi) in y.iter_mut().enumerate() {
+            let mut acc = 0.0;
+            for (j, xj) in x.iter().enumerate() {
+                acc += self.c[(i, j)] * xj;
+            }
+            if let Some(u) = u {
+                for (j, uj) in u.iter().enumerate() {
+                    acc += self.d[(i, j)] * uj;
+                }
+            }
+            *yi = acc;
+        }
+    }
+
     /// Simulates a discrete model from `x0` with the time-major input sequence
     /// `u = [u_0; …; u_{N−1}]` (N = `u.len() / n_inputs`).
     ///
@@ -283,30 +317,9 @@ impl StateSpace {
             let x = &done[k * n..];
             let uk = (k < steps).then(|| &u[k * m..(k + 1) * m]);
             let y = &mut outputs[k * p..(k + 1) * p];
-            for (i, yi) in y.iter_mut().enumerate() {
-                let mut acc = 0.0;
-                for (j, xj) in x.iter().enumerate() {
-                    acc += self.c[(i, j)] * xj;
-                }
-                if let Some(uk) = uk {
-                    for (j, uj) in uk.iter().enumerate() {
-                        acc += self.d[(i, j)] * uj;
-                    }
-                }
-                *yi = acc;
-            }
+            self.output_into(x, uk, y);
             if let Some(uk) = uk {
-                let next = &mut rest[..n];
-                for (i, xi) in next.iter_mut().enumerate() {
-                    let mut acc = 0.0;
-                    for (j, xj) in x.iter().enumerate() {
-                        acc += self.a[(i, j)] * xj;
-                    }
-                    for (j, uj) in uk.iter().enumerate() {
-                        acc += self.b[(i, j)] * uj;
-                    }
-                    *xi = acc;
-                }
+                self.step_into(x, uk, &mut rest[..n]);
             }
         }
         Ok(Simulation {

@@ -91,28 +91,6 @@ pub struct MpcTrial {
     pub max_step_seconds: f64,
 }
 
-/// x_next = A x + B u, y = C x_next, for dense faer views.
-fn plant_step(sys: &StateSpace, x: &[f64], u: &[f64], x_next: &mut [f64], y: &mut [f64]) {
-    let (a, b, c) = (sys.a(), sys.b(), sys.c());
-    for (i, xi) in x_next.iter_mut().enumerate() {
-        let mut acc = 0.0;
-        for (j, xj) in x.iter().enumerate() {
-            acc += a[(i, j)] * xj;
-        }
-        for (j, uj) in u.iter().enumerate() {
-            acc += b[(i, j)] * uj;
-        }
-        *xi = acc;
-    }
-    for (i, yi) in y.iter_mut().enumerate() {
-        let mut acc = 0.0;
-        for (j, xj) in x_next.iter().enumerate() {
-            acc += c[(i, j)] * xj;
-        }
-        *yi = acc;
-    }
-}
-
 impl Mpc {
     /// Runs one closed-loop trial of N = `reference.window().n_steps` steps on the `actual`
     /// plant from `x0`, measuring its full state each step.
@@ -216,7 +194,8 @@ impl Mpc {
                     };
                 }
             }
-            plant_step(actual, x, &u, &mut x_next, &mut y);
+            actual.step_into(x, &u, &mut x_next);
+            actual.output_into(&x_next, None, &mut y);
             inputs.extend_from_slice(&u);
             states.extend_from_slice(&x_next);
             outputs.extend_from_slice(&y);
