@@ -1,4 +1,4 @@
-//! The parser and validator (`config::load_str`, the library entry point `ilc run` and
+//! The parser and validator (`schema::load_str`, the library entry point `ilc run` and
 //! `ilc check` use) never panic: on arbitrary text, and on randomly mutated copies of every
 //! config in `configs/`. The same entry point is the cargo-fuzz target in
 //! `crates/ilc-run/fuzz` (see docs/fuzzing.md).
