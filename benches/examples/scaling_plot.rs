@@ -21,16 +21,8 @@ type Series = Vec<(f64, f64)>;
 type Res<T> = Result<T, Box<dyn Error>>;
 
 const FONT: &str = "sans-serif";
-const PALETTE: [RGBColor; 8] = [
-    RGBColor(31, 119, 180),
-    RGBColor(214, 39, 40),
-    RGBColor(44, 160, 44),
-    RGBColor(255, 127, 14),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-    RGBColor(227, 119, 194),
-    RGBColor(23, 190, 207),
-];
+// The same colours as the runner's figures.
+use ilc_run::figures::PALETTE;
 
 /// Criterion medians in seconds by full benchmark id (e.g. `iteration/mf/1000`).
 fn criterion_medians(root: &Path) -> Res<BTreeMap<String, f64>> {

@@ -14,7 +14,8 @@ pub use scenario::scenario_figures;
 pub use sweep::sweep_figure;
 
 const FONT: &str = "sans-serif";
-pub(crate) const PALETTE: [RGBColor; 8] = [
+/// The colours of the series, in order (matplotlib's tab10 colours).
+pub const PALETTE: [RGBColor; 8] = [
     RGBColor(31, 119, 180),
     RGBColor(214, 39, 40),
     RGBColor(44, 160, 44),

@@ -186,9 +186,6 @@ impl MethodKind for Filter {
 }
 
 impl Method for Filter {
-    fn info(&self) -> &'static Info {
-        &Self::INFO
-    }
     fn needs_dense(&self) -> bool {
         false
     }

@@ -94,9 +94,6 @@ impl MethodKind for Gradient {
 }
 
 impl Method for Gradient {
-    fn info(&self) -> &'static Info {
-        &Self::INFO
-    }
     fn needs_dense(&self) -> bool {
         false
     }

@@ -108,9 +108,6 @@ impl MethodKind for Lqr {
 }
 
 impl Method for Lqr {
-    fn info(&self) -> &'static Info {
-        &Self::INFO
-    }
     fn needs_dense(&self) -> bool {
         true
     }

@@ -178,10 +178,20 @@ pub struct Failure {
 /// Progress callback: (iteration or trial, ‖e‖₂).
 pub type Observe<'a> = &'a mut dyn FnMut(usize, f64);
 
-/// A validated run kind with its parameters.
-pub trait Method: fmt::Debug + Send + Sync {
-    /// What it is (the [`MethodKind::INFO`]).
+/// What a method is; every [`MethodKind`] answers with its [`MethodKind::INFO`].
+pub trait Described {
+    /// The method's names and kind.
     fn info(&self) -> &'static Info;
+}
+
+impl<M: MethodKind> Described for M {
+    fn info(&self) -> &'static Info {
+        &M::INFO
+    }
+}
+
+/// A validated run kind with its parameters.
+pub trait Method: Described + fmt::Debug + Send + Sync {
     /// Whether it needs the dense lifted G (refused beyond [`crate::scenario::DENSE_MAX`]).
     fn needs_dense(&self) -> bool;
     /// Relative cost, for scheduling the longest runs first.

@@ -111,9 +111,6 @@ impl MpcRun {
 }
 
 impl Method for MpcRun {
-    fn info(&self) -> &'static Info {
-        &Self::INFO
-    }
     fn needs_dense(&self) -> bool {
         false
     }

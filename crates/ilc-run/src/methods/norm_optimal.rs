@@ -50,9 +50,6 @@ impl MethodKind for NormOptimal {
 }
 
 impl Method for NormOptimal {
-    fn info(&self) -> &'static Info {
-        &Self::INFO
-    }
     fn needs_dense(&self) -> bool {
         true
     }

@@ -63,9 +63,6 @@ impl MethodKind for Qp {
 }
 
 impl Method for Qp {
-    fn info(&self) -> &'static Info {
-        &Self::INFO
-    }
     fn needs_dense(&self) -> bool {
         self.params.solver != InverseSolver::Recursion
     }

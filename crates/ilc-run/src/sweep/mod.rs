@@ -393,8 +393,9 @@ pub fn cmd_sweep(
 mod tests {
     use super::*;
     use crate::check::{ConfigError, Ctx};
-    use crate::methods::{Failure, Finished, Info, Method, Observe};
+    use crate::methods::{Dims, Failure, Finished, Info, Method, MethodKind, Observe};
     use crate::record::RunResult;
+    use crate::source::KeyPath;
     use ilc_laws::StopRules;
     use ilc_model::Contraction;
     use std::sync::Arc;
@@ -491,17 +492,22 @@ mod tests {
     #[derive(Debug)]
     struct Panicking;
 
-    impl Method for Panicking {
-        fn info(&self) -> &'static Info {
-            &Info {
-                kind: "panicking",
-                label: "panicking",
-                legend: "panicking",
-                model_required: "none",
-                claim: None,
-                learns: true,
-            }
+    impl MethodKind for Panicking {
+        const INFO: Info = Info {
+            kind: "panicking",
+            label: "panicking",
+            legend: "panicking",
+            model_required: "none",
+            claim: None,
+            learns: true,
+        };
+        type Keys = ();
+        fn validate(_: (), _: &Ctx<'_>, _: &KeyPath, _: Dims) -> Result<Self, ConfigError> {
+            Ok(Self)
         }
+    }
+
+    impl Method for Panicking {
         fn needs_dense(&self) -> bool {
             false
         }
