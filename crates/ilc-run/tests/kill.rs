@@ -36,12 +36,12 @@ max_iterations = 50
 [[run]]
 name = "mf-short"
 kind = "gradient"
-max_iterations = 2000
+max_iterations = 8000
 
 [[run]]
 name = "mf-mid"
 kind = "gradient"
-max_iterations = 10000
+max_iterations = 20000
 
 [[run]]
 name = "mf-long"
@@ -54,10 +54,12 @@ const RUNS: [&str; 4] = ["pd", "mf-short", "mf-mid", "mf-long"];
 /// How long the debug binary may take to reach a point of the batch on a loaded machine.
 const PATIENCE: Duration = Duration::from_secs(600);
 
-/// How many times a kill that should land mid-batch is tried. The runs of [`CONFIG`] finish
-/// a few hundred milliseconds apart (on an idle machine; further apart under load), and the
-/// folder is looked at every 2 ms: a kill misses only if the test thread is held up for that
-/// long, and then the attempt is repeated from scratch rather than failed.
+/// How many times a kill that should land mid-batch is tried. The runs of [`CONFIG`] run
+/// longest first, and while the contraction certificate holds one core they run one after
+/// the other: a --resume of the three shorter ones completes them ≈ 0.3 s apart (measured:
+/// mf-long 2.1 s, then mf-mid, mf-short, pd; at 2000 iterations mf-short was 70 ms behind
+/// mf-mid, which a test thread starved by a loaded machine could miss). The folder is looked
+/// at every 2 ms; a kill that misses is repeated from scratch rather than failed.
 const ATTEMPTS: usize = 5;
 
 /// A small pseudo-random delay in [lo, hi) ms (no RNG crate needed).
