@@ -36,12 +36,12 @@ max_iterations = 50
 [[run]]
 name = "mf-short"
 kind = "gradient"
-max_iterations = 8000
+max_iterations = 20000
 
 [[run]]
 name = "mf-mid"
 kind = "gradient"
-max_iterations = 20000
+max_iterations = 30000
 
 [[run]]
 name = "mf-long"
@@ -56,11 +56,11 @@ const PATIENCE: Duration = Duration::from_secs(600);
 
 /// How many times a kill that should land mid-batch is tried. The runs of [`CONFIG`] run
 /// longest first, and while the contraction certificate holds one core they run one after
-/// the other: a --resume of the three shorter ones completes them ≈ 0.3 s apart (measured:
-/// mf-long 2.1 s, then mf-mid, mf-short, pd; at 2000 iterations mf-short was 70 ms behind
-/// mf-mid, which a test thread starved by a loaded machine could miss). The folder is looked
-/// at every 2 ms; a kill that misses is repeated from scratch rather than failed.
-const ATTEMPTS: usize = 5;
+/// the other: a --resume of the three shorter ones completes them ≈ 1 s apart (measured:
+/// mf-long 2.1 s at 53 µs per iteration; with 2000 and 10000 iterations mf-short finished
+/// 70 ms after mf-mid, and on a loaded machine every attempt missed that window). The folder
+/// is looked at every 2 ms; a kill that misses is repeated from scratch rather than failed.
+const ATTEMPTS: usize = 8;
 
 /// A small pseudo-random delay in [lo, hi) ms (no RNG crate needed).
 fn delay(i: u64, lo: u64, hi: u64) -> Duration {
@@ -179,7 +179,16 @@ fn kill_once_complete(dir: &Path, args: &[&str], wanted: &[&str], signal: &str) 
         std::thread::sleep(Duration::from_millis(2));
     }
     stop(&mut child, signal);
-    !out.join("summary.json").exists() && check_whole(&out).len() < RUNS.len()
+    let landed = !out.join("summary.json").exists() && check_whole(&out).len() < RUNS.len();
+    if !landed {
+        eprintln!(
+            "kill of {args:?} after {:?} missed: complete {:?}, summary.json {}",
+            started.elapsed(),
+            check_whole(&out),
+            out.join("summary.json").exists()
+        );
+    }
+    landed
 }
 
 /// The bytes of every complete run's record, by run.
