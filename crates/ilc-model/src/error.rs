@@ -113,6 +113,48 @@ pub enum ModelError {
     /// A dense factorization failed to converge.
     #[error("{0} did not converge")]
     NoConvergence(&'static str),
+    /// A transfer function whose numerator has a higher degree than its denominator: it
+    /// has no state-space realization (it would differentiate its input).
+    #[error(
+        "improper transfer function: numerator degree {num_degree} > denominator degree {den_degree} (no state-space realization)"
+    )]
+    Improper {
+        /// Degree of the numerator (after removing exactly-zero leading coefficients).
+        num_degree: usize,
+        /// Degree of the denominator.
+        den_degree: usize,
+    },
+    /// A denominator whose leading (highest-power) coefficient is zero: its degree is
+    /// ambiguous, so it is refused rather than silently trimmed.
+    #[error(
+        "the leading coefficient of the denominator is zero: write the denominator without leading zeros"
+    )]
+    ZeroLeadingDenominator,
+    /// An empty or all-zero polynomial where a non-zero one is required.
+    #[error("{what} must have at least one non-zero coefficient")]
+    ZeroPolynomial {
+        /// `numerator` or `denominator`.
+        what: &'static str,
+    },
+    /// A single-input single-output model was required.
+    #[error("{operation} needs a SISO model, got {inputs} inputs and {outputs} outputs")]
+    NotSiso {
+        /// The operation.
+        operation: &'static str,
+        /// Inputs of the model.
+        inputs: usize,
+        /// Outputs of the model.
+        outputs: usize,
+    },
+    /// Two models of an interconnection disagree in time domain or sample time.
+    #[error("{operation}: the two models are not in the same time domain (or sample time)")]
+    DomainMismatch {
+        /// The interconnection.
+        operation: &'static str,
+    },
+    /// A feedback loop with an algebraic loop that has no solution: I + D₁D₂ is singular.
+    #[error("feedback: I + D_forward·D_feedback is singular, the loop is ill-posed")]
+    IllPosedLoop,
 }
 
 /// A wrong vector length becomes [`ModelError::Dimension`] with `cols = 1` and the expected

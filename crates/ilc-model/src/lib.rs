@@ -16,11 +16,13 @@ mod check;
 pub mod contraction;
 pub mod discretize;
 pub mod error;
+pub mod interconnect;
 pub mod kernel;
 pub mod lift;
 pub mod plant;
 pub mod reference;
 pub mod system;
+pub mod tf;
 
 pub use faer;
 
@@ -33,6 +35,7 @@ pub use plant::NoisyPlant;
 pub use plant::{Plant, PlantError, SimulatedPlant};
 pub use reference::{AngleProfile, Circle, Reference, Waypoint};
 pub use system::{mat_from_rows, Simulation, StateSpace, TimeDomain};
+pub use tf::{pid, TransferFunction};
 
 /// The items most programs need: `use ilc_model::prelude::*;`.
 ///

@@ -195,6 +195,54 @@ impl StateSpace {
         self.c.nrows()
     }
 
+    /// The model restricted to the inputs `cols` (the columns of B and D): one channel of a
+    /// multi-input model, with the same states and outputs.
+    ///
+    /// ```
+    /// use ilc_model::{StateSpace, TimeDomain};
+    /// let two = StateSpace::from_rows(&[vec![0.5]], &[vec![1.0, 2.0]], &[vec![1.0]], None,
+    ///                                 TimeDomain::Discrete { dt: 0.1 })?;
+    /// assert_eq!(two.input_columns(1..2)?.b()[(0, 0)], 2.0);
+    /// # Ok::<(), ilc_model::ModelError>(())
+    /// ```
+    ///
+    /// # Errors
+    /// [`ModelError::Dimension`] for a range beyond the inputs.
+    pub fn input_columns(&self, cols: std::ops::Range<usize>) -> Result<Self, ModelError> {
+        if cols.end > self.n_inputs() || cols.start > cols.end {
+            return Err(ModelError::Dimension {
+                what: "input columns",
+                rows: cols.end,
+                cols: 1,
+                expected: format!("a range within 0..{}", self.n_inputs()),
+            });
+        }
+        let w = cols.end - cols.start;
+        let b = Mat::from_fn(self.n_states(), w, |i, j| self.b[(i, cols.start + j)]);
+        let d = Mat::from_fn(self.n_outputs(), w, |i, j| self.d[(i, cols.start + j)]);
+        Self::new(self.a.clone(), b, self.c.clone(), Some(d), self.domain)
+    }
+
+    /// The eigenvalue of A of largest modulus (discrete) or largest real part
+    /// (continuous) — the pole that decides stability — or None without states.
+    ///
+    /// # Errors
+    /// [`ModelError::NoConvergence`] when the eigenvalue solver fails.
+    pub fn dominant_pole(&self) -> Result<Option<faer::c64>, ModelError> {
+        if self.n_states() == 0 {
+            return Ok(None);
+        }
+        let ev = self
+            .a
+            .eigenvalues()
+            .map_err(|_| ModelError::NoConvergence("eigenvalues of A"))?;
+        let key = |z: &faer::c64| match self.domain {
+            TimeDomain::Continuous => z.re,
+            TimeDomain::Discrete { .. } => z.norm(),
+        };
+        Ok(ev.into_iter().max_by(|a, b| key(a).total_cmp(&key(b))))
+    }
+
     pub(crate) fn require_discrete(&self, operation: &'static str) -> Result<f64, ModelError> {
         self.dt().ok_or(ModelError::WrongTimeDomain {
             operation,
