@@ -172,6 +172,7 @@ impl<P: Plant + ?Sized> Plant for Box<P> {
 #[derive(Debug, Clone)]
 pub struct SimulatedPlant {
     lifted: StateSpaceLifted,
+    offset: Option<Vec<f64>>,
     trials: usize,
 }
 
@@ -183,8 +184,31 @@ impl SimulatedPlant {
     pub fn new(sys: &StateSpace, n_steps: usize, x0: &[f64]) -> Result<Self, ModelError> {
         Ok(Self {
             lifted: StateSpaceLifted::new(sys, n_steps, x0)?,
+            offset: None,
             trials: 0,
         })
+    }
+    /// Adds a fixed output `d` to every trial, y = G u + (free response) + d: e.g. a feedback
+    /// loop's response to its reference when the learned signal is the other input.
+    ///
+    /// ```
+    /// use ilc_model::{Plant, SimulatedPlant, StateSpace, TimeDomain};
+    /// let sys = StateSpace::from_rows(&[vec![0.5]], &[vec![1.0]], &[vec![1.0]], None,
+    ///                                 TimeDomain::Discrete { dt: 0.1 })?;
+    /// let mut plant = SimulatedPlant::new(&sys, 2, &[0.0])?.with_offset(vec![1.0, 2.0])?;
+    /// let mut y = [0.0; 2];
+    /// plant.run(&[0.0; 2], &mut y).map_err(|_| ilc_model::ModelError::NoConvergence("run"))?;
+    /// assert_eq!(y, [1.0, 2.0]);
+    /// # Ok::<(), ilc_model::ModelError>(())
+    /// ```
+    ///
+    /// # Errors
+    /// [`ModelError::Dimension`] when `d` does not have one entry per lifted output.
+    pub fn with_offset(mut self, d: Vec<f64>) -> Result<Self, ModelError> {
+        crate::check_len("offset", &d, self.lifted.n_outputs())?;
+        crate::check::finite_slice("offset", &d)?;
+        self.offset = Some(d);
+        Ok(self)
     }
     /// The output window (relative-degree shift) of this plant.
     pub fn window(&self) -> OutputWindow {
@@ -203,6 +227,11 @@ impl Plant for SimulatedPlant {
         self.lifted.apply(u, y)?;
         for (yi, di) in y.iter_mut().zip(self.lifted.free_response()) {
             *yi += di;
+        }
+        if let Some(d) = &self.offset {
+            for (yi, di) in y.iter_mut().zip(d) {
+                *yi += di;
+            }
         }
         self.trials += 1;
         Ok(())

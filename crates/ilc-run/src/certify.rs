@@ -37,9 +37,16 @@ pub fn cmd_check(path: &Path) -> Result<i32> {
         Err(e) => println!("contraction: cannot be computed: {e:#}"),
     }
     for r in &c.runs {
+        // A run whose signal enters at a loop's reference is certified on that channel.
+        let own = scenario.for_signal(r.signal)?;
+        let own_contraction = own.as_ref().map(|s| s.contraction());
+        let k = match &own_contraction {
+            Some(c) => c.as_ref().ok(),
+            None => contraction.as_ref().ok(),
+        };
         for line in r
             .method
-            .certificate(&r.name, &scenario, contraction.as_ref().ok())
+            .certificate(&r.name, own.as_ref().unwrap_or(&scenario), k)
         {
             println!("{line}");
         }

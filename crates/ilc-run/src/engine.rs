@@ -38,6 +38,20 @@ pub fn run_one(
     let started = Instant::now();
     let method = &spec.method;
     let kind = method.kind();
+    let own = match scenario.for_signal(spec.signal) {
+        Ok(s) => s,
+        Err(e) => {
+            return RunResult::failed(
+                &spec.name,
+                kind,
+                Stage::Scenario,
+                e.to_string(),
+                0.0,
+                limits(spec),
+            )
+        }
+    };
+    let scenario: &Scenario = own.as_ref().unwrap_or(scenario);
     if method.needs_dense() {
         if let Err(e) = scenario.dense_allowed() {
             return RunResult::failed(

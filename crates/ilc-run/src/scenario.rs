@@ -6,9 +6,11 @@ use crate::references::ReferenceModel;
 use crate::source::KeyPath;
 use anyhow::Result;
 use ilc_laws::{Nominal, Plant, PlantError, SimulatedPlant};
-use ilc_model::{contraction, Contraction, DenseLifted, Reference, StateSpace, Waypoint};
+use ilc_model::{
+    contraction, Contraction, DenseLifted, ModelError, Reference, StateSpace, Waypoint,
+};
 use ilc_opt::Collocation;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::sync::Arc;
 use std::time::Instant;
@@ -27,6 +29,38 @@ pub enum InitialInputSpec {
         /// Waypoints.
         waypoints: Vec<Waypoint>,
     },
+}
+
+/// `signal = "input" | "reference"`: where the learned signal a enters a feedback plant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Signal {
+    /// At the process input: y = G_r r + G_u a.
+    #[default]
+    Input,
+    /// At the loop's reference: y = G_r (r + a).
+    Reference,
+}
+
+/// The fixed part d of y = G a + d of a feedback plant: the loop's response to its
+/// reference r(0..N−1) from the zero state (the response to x_0 is the lifted model's own).
+#[derive(Debug, Clone)]
+pub struct Offsets {
+    /// On the nominal loop.
+    pub nominal: Vec<f64>,
+    /// On the actual loop.
+    pub actual: Vec<f64>,
+}
+
+/// The reference channels G_r of feedback plants (the scenario's own models are G_u).
+#[derive(Debug, Clone)]
+pub struct Loops {
+    /// G_r of the nominal loop, discrete.
+    pub nominal_r: StateSpace,
+    /// G_r of the actual loop, discrete.
+    pub actual_r: StateSpace,
+    /// r(0..N−1), time-major: what feeds the loops.
+    pub reference_input: Vec<f64>,
 }
 
 /// Everything of a config that the runs share: sampling, plants, reference, u_0.
@@ -141,6 +175,19 @@ pub struct Scenario {
     pub reference: Reference,
     /// u_0 and its errors.
     pub initial: InitialInput,
+    /// d = G_r r of feedback plants (None: no loop).
+    pub offsets: Option<Offsets>,
+    /// The reference channels of feedback plants.
+    pub loops: Option<Loops>,
+}
+
+/// Splits a discrete model with `k` leading reference inputs into (G_u, G_r).
+fn split(full: StateSpace, k: usize) -> Result<(StateSpace, Option<StateSpace>), ModelError> {
+    if k == 0 {
+        return Ok((full, None));
+    }
+    let m = full.n_inputs();
+    Ok((full.input_columns(k..m)?, Some(full.input_columns(0..k)?)))
 }
 
 /// ‖r − y‖₂.
@@ -160,13 +207,15 @@ impl Scenario {
     /// With context naming the config key at fault (`plant.nominal`, `reference`,
     /// `initial_input`).
     pub fn build(spec: ScenarioSpec) -> Result<Self, ScenarioError> {
-        let nominal_model = spec
+        let (nominal_model, nominal_r) = spec
             .nominal
             .discrete(spec.dt)
+            .and_then(|m| split(m, spec.nominal.reference_inputs()))
             .map_err(at("plant.nominal", ""))?;
-        let actual_model = spec
+        let (actual_model, actual_r) = spec
             .actual
             .discrete(spec.dt)
+            .and_then(|m| split(m, spec.actual.reference_inputs()))
             .map_err(at("plant.actual", ""))?;
         let x0 = spec
             .initial_state
@@ -180,6 +229,14 @@ impl Scenario {
             .reference
             .build(spec.dt, window, nominal_model.n_outputs())
             .map_err(at("reference", ""))?;
+        let (loops, offsets) = match (nominal_r, actual_r) {
+            (Some(nominal_r), Some(actual_r)) => {
+                let (loops, offsets) =
+                    loop_offsets(&spec, &nominal_model, nominal_r, actual_r, &reference, &x0)?;
+                (Some(loops), Some(offsets))
+            }
+            _ => (None, None),
+        };
         let started = Instant::now();
         let m = nominal_model.n_inputs();
         let mut initial = match &spec.initial_input {
@@ -233,6 +290,14 @@ impl Scenario {
         let mut y = vec![0.0; y_ref.len()];
         let simulate = |model: &StateSpace, key: &str, y: &mut [f64]| {
             SimulatedPlant::new(model, n, &x0)
+                .and_then(|p| match &offsets {
+                    Some(o) => p.with_offset(if key == "plant.nominal" {
+                        o.nominal.clone()
+                    } else {
+                        o.actual.clone()
+                    }),
+                    None => Ok(p),
+                })
                 .map_err(PlantError::from)
                 .and_then(|mut p| p.run(&initial.u0, y))
                 .map_err(at(key, "simulating u_0"))
@@ -254,7 +319,45 @@ impl Scenario {
             nominal,
             reference,
             initial,
+            offsets,
+            loops,
         })
+    }
+
+    /// The scenario of a run whose learned signal enters at `signal`: None for the input
+    /// (this one, whose models are G_u), or one whose models are the loops' G_r for the
+    /// reference (d = G_r r is the same for both).
+    ///
+    /// # Errors
+    /// `signal = "reference"` without a loop (refused when the config is read), or a G_r
+    /// whose relative degree differs from G_u's.
+    pub fn for_signal(&self, signal: Signal) -> Result<Option<Scenario>, ScenarioError> {
+        if signal == Signal::Input {
+            return Ok(None);
+        }
+        let loops = self.loops.as_ref().ok_or_else(|| ScenarioError {
+            key: KeyPath::parse("plant").unwrap_or_default(),
+            message: "`signal = \"reference\"` needs a feedback plant".into(),
+        })?;
+        let nominal = Nominal::new(loops.nominal_r.clone(), self.spec.steps, self.x0.clone())
+            .map_err(at("plant.nominal", "lifting the nominal loop's G_r"))?;
+        if nominal.window() != self.nominal.window() {
+            return Err(ScenarioError {
+                key: KeyPath::parse("plant.nominal").unwrap_or_default(),
+                message: "G_r and G_u of the loop have different relative degrees".into(),
+            });
+        }
+        Ok(Some(Scenario {
+            spec: self.spec.clone(),
+            nominal_model: loops.nominal_r.clone(),
+            actual_model: loops.actual_r.clone(),
+            x0: self.x0.clone(),
+            nominal,
+            reference: self.reference.clone(),
+            initial: self.initial.clone(),
+            offsets: self.offsets.clone(),
+            loops: self.loops.clone(),
+        }))
     }
 
     /// Whether the dense lifted G (N·p × N·m) is small enough to build: at most
@@ -330,6 +433,71 @@ impl Scenario {
         }
         Ok(contraction(ga.matrix(), gn.matrix())?)
     }
+}
+
+/// r(0..N−1) of feedback loops (r(0) from the reference kind, else y(0) = C x_0; r(1..N−1)
+/// the target) and d = G_r r on both loops.
+fn loop_offsets(
+    spec: &ScenarioSpec,
+    nominal_model: &StateSpace,
+    nominal_r: StateSpace,
+    actual_r: StateSpace,
+    reference: &Reference,
+    x0: &[f64],
+) -> Result<(Loops, Offsets), ScenarioError> {
+    let n = spec.steps;
+    let p = nominal_model.n_outputs();
+    let window = reference.window();
+    if window.first_step() != 1 {
+        return Err(ScenarioError {
+            key: KeyPath::parse("plant.nominal").unwrap_or_default(),
+            message: format!(
+                "a feedback loop is supported with relative degree 1 (the reference feeds the loop at samples 0..N−1 and is the target at 1..N); this loop has {}",
+                window.first_step()
+            ),
+        });
+    }
+    let r0: Vec<f64> = match spec.reference.initial_sample() {
+        Some(r0) => r0.to_vec(),
+        None => (0..p)
+            .map(|i| {
+                (0..x0.len())
+                    .map(|j| nominal_model.c()[(i, j)] * x0[j])
+                    .sum()
+            })
+            .collect(),
+    };
+    let target = reference.lifted();
+    let mut r_in = r0;
+    r_in.extend_from_slice(&target[..(n - 1) * p]);
+    let zeros = vec![0.0; nominal_r.n_states()];
+    let respond = |g: &StateSpace, key: &str| -> Result<Vec<f64>, ScenarioError> {
+        let mut d = vec![0.0; n * p];
+        SimulatedPlant::new(g, n, &zeros)
+            .map_err(PlantError::from)
+            .and_then(|mut plant| {
+                if plant.window() != window {
+                    return Err(PlantError::trial(
+                        "G_r and G_u of the loop have different relative degrees",
+                    ));
+                }
+                plant.run(&r_in, &mut d)
+            })
+            .map_err(at(key, "the loop's response to the reference"))?;
+        Ok(d)
+    };
+    let offsets = Offsets {
+        nominal: respond(&nominal_r, "plant.nominal")?,
+        actual: respond(&actual_r, "plant.actual")?,
+    };
+    Ok((
+        Loops {
+            nominal_r,
+            actual_r,
+            reference_input: r_in,
+        },
+        offsets,
+    ))
 }
 
 /// The scalar g with `a = g·b` up to round-off (1e-12 of max |a|), if there is one.

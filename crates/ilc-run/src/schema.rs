@@ -7,7 +7,7 @@ use crate::methods::{self, Dims, RunSpec, COMMON_KEYS};
 use crate::overrides;
 use crate::plants;
 use crate::references::{self, Shape};
-use crate::scenario::{InitialInputSpec, ScenarioSpec};
+use crate::scenario::{InitialInputSpec, ScenarioSpec, Signal};
 use crate::source::{KeyPath, Source};
 use ilc_laws::StopRules;
 use ilc_model::Waypoint;
@@ -137,6 +137,7 @@ struct RunCommon {
     tolerance: Option<f64>,
     divergence_factor: Option<f64>,
     stall_window: Option<usize>,
+    signal: Option<Signal>,
 }
 
 /// `[sweep]`: axes of a grid.
@@ -413,6 +414,7 @@ fn run(
     raw: &toml::Table,
     defaults: &StopRules,
     dims: Dims,
+    feedback: bool,
 ) -> Result<RunSpec, ConfigError> {
     let path = KeyPath::root().key("run").index(i);
     let mut rest = raw.clone();
@@ -433,11 +435,22 @@ fn run(
         stall_window: c.stall_window,
     };
     apply_stop(ctx, &path, &mut stop, keys)?;
+    let signal = c.signal.unwrap_or_default();
+    if signal == Signal::Reference && !feedback {
+        return Err(ctx.err(
+            &path.key("signal"),
+            "`signal = \"reference\"` needs a feedback plant (`kind = \"feedback\"`): this plant has no loop whose reference the learned signal could enter",
+        ));
+    }
+    if signal == Signal::Reference && !method.learns() {
+        return Err(ctx.err(&path.key("signal"), "only for learning laws"));
+    }
     Ok(RunSpec {
         name: c.name,
         stop,
         trial_cap: None,
         method,
+        signal,
     })
 }
 
@@ -534,7 +547,18 @@ pub fn validate(raw: &RawConfig, source: &Source) -> Result<Config, ConfigError>
         ctx.len(&k, x0, n, "one per state")?;
         ctx.finite(&k, x0)?;
     }
-    let shape = Shape { steps, outputs: p };
+    let feedback = nominal.reference_inputs() > 0;
+    if feedback != (actual.reference_inputs() > 0) {
+        return Err(ctx.err(
+            &plant_path.key("actual"),
+            "the nominal model and the actual plant must both be feedback loops, or neither",
+        ));
+    }
+    let shape = Shape {
+        steps,
+        outputs: p,
+        feedback,
+    };
     let reference = references::parse(&ctx, &root.key("reference"), raw.reference.clone(), shape)?;
     let initial_input = initial_input(&ctx, &raw.initial_input, steps, (n, p))?;
     let stop = stop_rules(&ctx, &raw.stop)?;
@@ -545,7 +569,7 @@ pub fn validate(raw: &RawConfig, source: &Source) -> Result<Config, ConfigError>
     };
     let mut runs: Vec<RunSpec> = Vec::with_capacity(raw.runs.len());
     for (i, r) in raw.runs.iter().enumerate() {
-        let spec = run(&ctx, i, r, &stop, dims)?;
+        let spec = run(&ctx, i, r, &stop, dims, feedback)?;
         if runs.iter().any(|o| o.name == spec.name) {
             return Err(ctx.err(
                 &root.key("run").index(i).key("name"),

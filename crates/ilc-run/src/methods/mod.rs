@@ -8,7 +8,7 @@
 //! the traits is there; the runner, the report, the figures and `ilc check` ask the method.
 use crate::check::{lookup, ConfigError, Ctx};
 use crate::record::{RunResult, RunStatus, Stage, Trace};
-use crate::scenario::Scenario;
+use crate::scenario::{Scenario, Signal};
 use crate::source::KeyPath;
 use ilc_laws::{LawError, LearningLaw, Nominal, SimulatedPlant, StopRules, TrialLoop};
 use ilc_model::Contraction;
@@ -42,6 +42,7 @@ pub const COMMON_KEYS: &[&str] = &[
     "tolerance",
     "divergence_factor",
     "stall_window",
+    "signal",
 ];
 
 /// One validated `[[run]]`.
@@ -55,6 +56,8 @@ pub struct RunSpec {
     pub trial_cap: Option<usize>,
     /// The method and its parameters.
     pub method: Arc<dyn Method>,
+    /// Where the learned signal enters a feedback plant.
+    pub signal: Signal,
 }
 
 /// Plant dimensions and sampling, for validating a method's keys.
@@ -250,6 +253,10 @@ pub fn learn(
         setup,
     };
     let mut plant = SimulatedPlant::new(&scenario.actual_model, scenario.spec.steps, &scenario.x0)
+        .and_then(|p| match &scenario.offsets {
+            Some(o) => p.with_offset(o.actual.clone()),
+            None => Ok(p),
+        })
         .map_err(|e| trial(e.to_string()))?;
     let outcome = TrialLoop::new(*stop)
         .run_observed(

@@ -147,6 +147,13 @@ impl Method for MpcRun {
         observe: Observe<'_>,
     ) -> Result<Finished, Failure> {
         let started = Instant::now();
+        if s.loops.is_some() {
+            return Err(Failure {
+                stage: crate::record::Stage::Design,
+                reason: "design: MPC on a feedback plant is not supported (it would ignore the loop's reference)".into(),
+                setup: 0.0,
+            });
+        }
         let mut mpc = Mpc::new(&s.nominal_model, self.settings.clone()).map_err(|e| Failure {
             stage: Stage::Design,
             reason: e.to_string(),

@@ -49,4 +49,7 @@ impl PlantModel for DoubleIntegrator {
     fn discrete(&self, dt: f64) -> Result<StateSpace, ModelError> {
         StateSpace::double_integrator_2d(self.velocity_gain)?.discretize(dt, self.discretization)
     }
+    fn continuous(&self) -> Option<Result<StateSpace, ModelError>> {
+        Some(StateSpace::double_integrator_2d(self.velocity_gain))
+    }
 }

@@ -10,12 +10,16 @@ use std::fmt;
 use std::sync::Arc;
 
 pub mod double_integrator;
+pub mod feedback;
 pub mod state_space;
+pub mod transfer_function;
 
 /// Every plant kind.
 pub const REGISTRY: &[Entry] = &[
     entry::<double_integrator::DoubleIntegrator>(),
     entry::<state_space::StateSpaceKind>(),
+    entry::<transfer_function::TransferFunctionKind>(),
+    entry::<feedback::Feedback>(),
 ];
 
 /// A validated plant description.
@@ -29,6 +33,17 @@ pub trait PlantModel: fmt::Debug + Send + Sync {
     /// # Errors
     /// Inconsistent matrices or a failed discretization.
     fn discrete(&self, dt: f64) -> Result<StateSpace, ModelError>;
+    /// The continuous model, for kinds given in continuous time (a feedback loop closes in
+    /// continuous time when both its parts have one); None for discrete kinds.
+    fn continuous(&self) -> Option<Result<StateSpace, ModelError>> {
+        None
+    }
+    /// How many leading inputs of [`PlantModel::discrete`] are a feedback loop's reference
+    /// (0: not a loop). The inputs after them are the learned signal at the process input,
+    /// `dims().1` of them.
+    fn reference_inputs(&self) -> usize {
+        0
+    }
 }
 
 /// How a plant kind is read from TOML.

@@ -148,4 +148,15 @@ impl PlantModel for StateSpaceKind {
             }
         }
     }
+    fn continuous(&self) -> Option<Result<StateSpace, ModelError>> {
+        self.discretization.map(|_| {
+            StateSpace::from_rows(
+                &self.a,
+                &self.b,
+                &self.c,
+                self.d.as_deref(),
+                TimeDomain::Continuous,
+            )
+        })
+    }
 }

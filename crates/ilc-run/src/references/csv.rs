@@ -1,5 +1,7 @@
 //! `kind = "csv"`: samples read from a CSV file with a header row and one row per output
-//! step (N rows, one column per output).
+//! step (N rows, one column per output). For a feedback plant the file may have N + 1 rows
+//! r(0)..r(N): r(0)..r(N−1) feed the loop, r(1)..r(N) are the target; with N rows, r(0) is
+//! the loop's output at x_0.
 //!
 //! | key | default | range |
 //! |---|---|---|
@@ -19,8 +21,10 @@ pub struct CsvKind {
     pub path: PathBuf,
     /// Column names used.
     pub columns: Vec<String>,
-    /// Row-major values (steps × p).
+    /// Row-major values (steps × p): the target at steps 1..N.
     pub rows: Vec<Vec<f64>>,
+    /// r(0) of a feedback loop, from a file with N + 1 rows.
+    pub initial: Option<Vec<f64>>,
 }
 
 /// The keys of `kind = "csv"`.
@@ -52,14 +56,25 @@ impl ReferenceKind for CsvKind {
                 ),
             ));
         }
+        let mut rows = rows;
+        let initial = if shape.feedback && rows.len() == shape.steps + 1 {
+            Some(rows.remove(0))
+        } else {
+            None
+        };
         if rows.len() != shape.steps {
             return Err(ctx.err(
                 &key,
                 format!(
-                    "{}: {} data rows, expected time.steps = {}",
+                    "{}: {} data rows, expected time.steps = {}{}",
                     file.display(),
                     rows.len(),
-                    shape.steps
+                    shape.steps,
+                    if shape.feedback {
+                        " (or time.steps + 1 for a feedback loop: r(0) .. r(N))"
+                    } else {
+                        ""
+                    }
                 ),
             ));
         }
@@ -67,6 +82,7 @@ impl ReferenceKind for CsvKind {
             path: file,
             columns,
             rows,
+            initial,
         })
     }
 }
@@ -74,6 +90,9 @@ impl ReferenceKind for CsvKind {
 impl ReferenceModel for CsvKind {
     fn kind(&self) -> &'static str {
         Self::KIND
+    }
+    fn initial_sample(&self) -> Option<&[f64]> {
+        self.initial.as_deref()
     }
     fn build(&self, _: f64, window: OutputWindow, outputs: usize) -> Result<Reference, ModelError> {
         Reference::from_samples(

@@ -20,6 +20,8 @@ pub struct Shape {
     pub steps: usize,
     /// Outputs p.
     pub outputs: usize,
+    /// Whether the plant is a feedback loop (a CSV may then give r(0) as an extra first row).
+    pub feedback: bool,
 }
 
 /// A validated reference description.
@@ -32,6 +34,11 @@ pub trait ReferenceModel: fmt::Debug + Send + Sync {
     /// A reference that does not fit the window.
     fn build(&self, dt: f64, window: OutputWindow, outputs: usize)
         -> Result<Reference, ModelError>;
+    /// r(0), the reference fed to a feedback loop at sample 0 (before the first target
+    /// sample), when the kind gives it; None: the loop's output at x_0.
+    fn initial_sample(&self) -> Option<&[f64]> {
+        None
+    }
     /// The circle, for the figure of its angle and rate (None for other kinds).
     fn as_circle(&self) -> Option<&ilc_model::Circle> {
         None
