@@ -339,3 +339,59 @@ mod tests {
         assert_eq!(got, want);
     }
 }
+
+/// The model-based gradient law u⁺ = u + α G_nominalᵀ e, with Gᵀe computed matrix-free from
+/// the nominal state-space model (a reverse-time adjoint, O(N·n²)), no extra trial.
+///
+/// | key | default | range |
+/// |---|---|---|
+/// | `alpha` | — | > 0; monotone on an exact model for α < 2/σ_max(G)² |
+///
+/// ```
+/// use ilc_laws::{Design, NominalGradientParams, Nominal};
+/// use ilc_model::{StateSpace, TimeDomain};
+/// let sys = StateSpace::from_rows(&[vec![0.5]], &[vec![1.0]], &[vec![1.0]], None,
+///                                 TimeDomain::Discrete { dt: 0.1 })?;
+/// let law = NominalGradientParams { alpha: 0.5 }.design(&Nominal::new(sys, 10, vec![0.0])?)?;
+/// # let _ = law;
+/// # Ok::<(), ilc_laws::LawError>(())
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct NominalGradientParams {
+    /// The fixed step α.
+    pub alpha: f64,
+}
+
+/// [`NominalGradientParams`] designed for a nominal model.
+pub struct NominalGradientLaw {
+    lifted: ilc_model::StateSpaceLifted,
+    alpha: f64,
+    g: Vec<f64>,
+}
+
+impl Design for NominalGradientParams {
+    fn design(&self, nominal: &Nominal) -> Result<Box<dyn LearningLaw>, LawError> {
+        let alpha = positive("alpha", self.alpha)?;
+        let lifted =
+            ilc_model::StateSpaceLifted::new(nominal.model(), nominal.n_steps(), nominal.x0())?;
+        let g = vec![0.0; ilc_model::LiftedOperator::n_inputs(&lifted)];
+        Ok(Box::new(NominalGradientLaw { lifted, alpha, g }))
+    }
+}
+
+impl LearningLaw for NominalGradientLaw {
+    fn update(
+        &mut self,
+        trial: &TrialView<'_>,
+        _plant: &mut dyn Plant,
+        next: &mut [f64],
+    ) -> Result<UpdateInfo, LawError> {
+        use ilc_model::LiftedOperator;
+        trial.check_lengths(next, self.g.len(), self.lifted.n_outputs())?;
+        self.lifted.apply_transpose(trial.e, &mut self.g)?;
+        for ((n, u), g) in next.iter_mut().zip(trial.u).zip(&self.g) {
+            *n = u + self.alpha * g;
+        }
+        Ok(UpdateInfo::default())
+    }
+}

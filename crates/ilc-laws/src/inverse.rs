@@ -334,17 +334,29 @@ impl LearningLaw for InverseLaw {
 /// |---|---|---|
 /// | `q` | 1.0 | > 0 |
 /// | `r` | 1e-6 | > 0 |
+/// | `effort` | 0 | ρ ≥ 0 |
+///
+/// With an effort weight ρ the cost is J = q‖e_{k+1}‖² + r‖u_{k+1} − u_k‖² + ρ‖u_{k+1}‖²,
+/// Δu = (q GᵀG + (r + ρ) I)⁻¹ (q Gᵀ e_k − ρ u_k): for q = 1, r = λ Norrlöf's optimization
+/// ILC u⁺ = ((ρ + λ)I + GᵀG)⁻¹((λI + GᵀG)u + Gᵀe). It no longer drives e to 0.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct NormOptimalParams {
     /// Error weight q.
     pub q: f64,
     /// Input-change weight r.
     pub r: f64,
+    /// Input-size (effort) weight ρ.
+    #[serde(default)]
+    pub effort: f64,
 }
 
 impl Default for NormOptimalParams {
     fn default() -> Self {
-        Self { q: 1.0, r: 1e-6 }
+        Self {
+            q: 1.0,
+            r: 1e-6,
+            effort: 0.0,
+        }
     }
 }
 
@@ -354,6 +366,7 @@ pub struct NormOptimalLaw {
     g: Mat<f64>,
     llt: Llt<f64>,
     q: f64,
+    effort: f64,
 }
 
 pub(crate) fn positive(what: &'static str, value: f64) -> Result<f64, LawError> {
@@ -372,15 +385,23 @@ impl Design for NormOptimalParams {
     fn design(&self, nominal: &Nominal) -> Result<Box<dyn LearningLaw>, LawError> {
         let q = positive("q", self.q)?;
         let r = positive("r", self.r)?;
+        let effort = self.effort;
+        if !(effort.is_finite() && effort >= 0.0) {
+            return Err(LawError::InvalidParameter {
+                what: "effort",
+                expected: "finite and ≥ 0",
+                value: effort,
+            });
+        }
         let g = nominal.dense()?.matrix().to_owned();
         let mut h = Scale(q) * (g.transpose() * &g);
         for i in 0..h.nrows() {
-            h[(i, i)] += r;
+            h[(i, i)] += r + effort;
         }
         let llt = h
             .llt(Side::Lower)
             .map_err(|e| LawError::Factorization(format!("qGᵀG + rI: {e:?}")))?;
-        Ok(Box::new(NormOptimalLaw { g, llt, q }))
+        Ok(Box::new(NormOptimalLaw { g, llt, q, effort }))
     }
 }
 
@@ -394,6 +415,11 @@ impl LearningLaw for NormOptimalLaw {
         trial.check_lengths(next, self.g.ncols(), self.g.nrows())?;
         let e = MatRef::from_column_major_slice(trial.e, trial.e.len(), 1);
         let mut rhs = Scale(self.q) * (self.g.transpose() * e);
+        if self.effort > 0.0 {
+            for (i, u) in trial.u.iter().enumerate() {
+                rhs[(i, 0)] -= self.effort * u;
+            }
+        }
         self.llt.solve_in_place(&mut rhs);
         apply_step(next, trial.u, rhs.col_as_slice(0), false);
         Ok(UpdateInfo::default())

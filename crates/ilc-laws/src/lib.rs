@@ -35,7 +35,9 @@ pub mod trial;
 
 pub use error::LawError;
 pub use filter::{FilterLaw, FilterParams, FrequencyCheck, LearningFunction, QFilter};
-pub use gradient::{GradientLaw, GradientParams, StepRule};
+pub use gradient::{
+    GradientLaw, GradientParams, NominalGradientLaw, NominalGradientParams, StepRule,
+};
 #[cfg(feature = "noise")]
 pub use ilc_model::plant::NoisyPlant;
 pub use ilc_model::plant::{Plant, PlantError, SimulatedPlant};

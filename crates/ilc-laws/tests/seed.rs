@@ -82,7 +82,15 @@ fn ilc_qp_recursion_path_equals_lu_path() {
 #[test]
 fn norm_optimal_with_small_r_recovers_ilc_qp() {
     let qp = run(&InverseParams::default(), rules(100), 0.8);
-    let no = run(&NormOptimalParams { q: 1.0, r: 1e-12 }, rules(100), 0.8);
+    let no = run(
+        &NormOptimalParams {
+            q: 1.0,
+            r: 1e-12,
+            effort: 0.0,
+        },
+        rules(100),
+        0.8,
+    );
     assert_eq!(no.iterations, qp.iterations);
     for (a, b) in qp.history.error_2.iter().zip(&no.history.error_2) {
         assert_rel(*b, *a, 1e-3, "norm-optimal r→0 vs ILC-QP");
@@ -92,7 +100,7 @@ fn norm_optimal_with_small_r_recovers_ilc_qp() {
 #[test]
 fn norm_optimal_is_monotone_for_any_positive_weights() {
     for (q, r) in [(1.0, 1e-3), (10.0, 0.1), (1.0, 1.0)] {
-        let o = run(&NormOptimalParams { q, r }, rules(30), 0.8);
+        let o = run(&NormOptimalParams { q, r, effort: 0.0 }, rules(30), 0.8);
         let h = &o.history.error_2;
         assert!(
             h.windows(2).all(|w| w[1] <= w[0] * (1.0 + 1e-12)),

@@ -6,12 +6,13 @@
 //! | `step` | `barzilai_borwein` | `barzilai_borwein` (the seed's), `safeguarded` (monotone BB), `fixed` |
 //! | `fallback_step` | 0.01 | > 0, BB rules only: the first step and the step after a failed BB quotient |
 //! | `alpha` | — | > 0, required for `fixed` |
+//! | `model` | `none` | `none` (measured gradient, one extra trial), `nominal` (u⁺ = u + α G_nominalᵀ e from the model; `step = "fixed"` only) |
 use super::{learn, Claim, Dims, Failure, Finished, Info, Method, MethodKind, Observe};
 use crate::check::{ConfigError, Ctx};
 use crate::record::{RunResult, RunStatus};
 use crate::scenario::Scenario;
 use crate::source::KeyPath;
-use ilc_laws::{Design, GradientParams, Status, StepRule, StopRules};
+use ilc_laws::{Design, GradientParams, NominalGradientParams, Status, StepRule, StopRules};
 use ilc_model::Contraction;
 use serde::Deserialize;
 
@@ -19,6 +20,18 @@ use serde::Deserialize;
 #[derive(Debug, Clone, PartialEq)]
 pub struct Gradient {
     params: GradientParams,
+    /// `model = "nominal"`: the model's gradient instead of the measured one.
+    nominal: bool,
+}
+
+/// `model = "none" | "nominal"`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ModelName {
+    /// The measured gradient.
+    None,
+    /// G_nominalᵀ e.
+    Nominal,
 }
 
 /// The TOML spelling of a step rule (its parameters are separate keys).
@@ -40,6 +53,7 @@ pub struct Keys {
     step: Option<StepName>,
     fallback_step: Option<f64>,
     alpha: Option<f64>,
+    model: Option<ModelName>,
 }
 
 impl MethodKind for Gradient {
@@ -87,8 +101,16 @@ impl MethodKind for Gradient {
                 }
             }
         };
+        let nominal = k.model == Some(ModelName::Nominal);
+        if nominal && !matches!(step, StepRule::Fixed { .. }) {
+            return Err(ctx.err(
+                &path.key("model"),
+                "`model = \"nominal\"` needs `step = \"fixed\"` (with `alpha`)",
+            ));
+        }
         Ok(Self {
             params: GradientParams { step },
+            nominal,
         })
     }
 }
@@ -145,6 +167,14 @@ impl Method for Gradient {
         _: Option<usize>,
         observe: Observe<'_>,
     ) -> Result<Finished, Failure> {
-        learn(s, stop, |n| self.params.design(n), observe)
+        match (self.nominal, self.params.step) {
+            (true, StepRule::Fixed { alpha }) => learn(
+                s,
+                stop,
+                |n| NominalGradientParams { alpha }.design(n),
+                observe,
+            ),
+            _ => learn(s, stop, |n| self.params.design(n), observe),
+        }
     }
 }

@@ -4,6 +4,7 @@
 //! |---|---|---|
 //! | `q` | 1 | > 0 (a number: Q = q·I) |
 //! | `r` | 1e-6 | > 0 (R = r·I) |
+//! | `effort` | 0 | ρ ≥ 0: J adds ρ‖u_{k+1}‖² (Norrlöf's optimization ILC) |
 use super::{learn, scalar_weight, Dims, Failure, Finished, Info, Method, MethodKind, Observe};
 use crate::check::{ConfigError, Ctx};
 use crate::record::RunResult;
@@ -26,6 +27,7 @@ pub struct NormOptimal {
 pub struct Keys {
     q: Option<Weight>,
     r: Option<Weight>,
+    effort: Option<f64>,
 }
 
 impl MethodKind for NormOptimal {
@@ -44,6 +46,18 @@ impl MethodKind for NormOptimal {
             params: NormOptimalParams {
                 q: scalar_weight(ctx, &path.key("q"), k.q.as_ref(), d.q)?,
                 r: scalar_weight(ctx, &path.key("r"), k.r.as_ref(), d.r)?,
+                effort: match k.effort {
+                    None => 0.0,
+                    Some(v) => {
+                        let v = ctx.finite_scalar(&path.key("effort"), v)?;
+                        if v < 0.0 {
+                            return Err(
+                                ctx.err(&path.key("effort"), format!("must be ≥ 0, got {v}"))
+                            );
+                        }
+                        v
+                    }
+                },
             },
         })
     }
