@@ -52,12 +52,25 @@ pub enum LawError {
     /// The QP of the law did not solve (the solver's status). The trial loop turns this into
     /// [`Status::QpFailed`](crate::Status::QpFailed) and keeps the history so far.
     #[cfg(feature = "qp")]
-    #[error("the QP did not solve: status {status:?} after {iterations} iterations")]
+    #[error(
+        "the QP did not solve: status {status:?} after {iterations} iterations{}",
+        culprit.as_deref().map(|c| format!("; culprit: {c}")).unwrap_or_default()
+    )]
     QpNotSolved {
         /// The solver's final status.
         status: ilc_opt::QpStatus,
         /// Interior-point iterations taken.
         iterations: u32,
+        /// The constraint that makes it infeasible, when the law can name it.
+        culprit: Option<String>,
+    },
+    /// An input (e.g. the initial one) outside a bound of the constrained law.
+    #[error("the initial input violates {bound} at {samples}")]
+    OutsideBounds {
+        /// Which bound (`u_max`, `du_max`).
+        bound: &'static str,
+        /// The first violating samples, in words.
+        samples: String,
     },
     /// The plant could not run a trial ([`PlantError::Trial`]).
     #[error(transparent)]

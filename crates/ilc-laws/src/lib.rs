@@ -13,12 +13,14 @@
 //!
 //! | cargo feature | default | what it adds |
 //! |---|---|---|
-//! | `qp` | on | [`InverseSolver::Qp`] through clarabel (`ilc-opt`), `Status::QpFailed` |
+//! | `qp` | on | [`InverseSolver::Qp`] and the constrained law (`constrained`) through clarabel (`ilc-opt`), `Status::QpFailed` |
 //! | `noise` | on | `NoisyPlant` (forwards `ilc-model/noise`: rand, rand_chacha, rand_distr) |
 //!
 //! Without `qp`, `ilc-opt` and clarabel are not built, and designing an
 //! [`InverseSolver::Qp`] law is a [`LawError::Unsupported`] error.
 
+#[cfg(feature = "qp")]
+pub mod constrained;
 pub mod error;
 pub mod filter;
 pub mod gradient;
@@ -33,12 +35,14 @@ mod qp_path;
 pub mod riccati;
 pub mod trial;
 
+#[cfg(feature = "qp")]
+pub use constrained::{ConstrainedLaw, ConstrainedParams, PreviousInput, QpRecord};
 pub use error::LawError;
 pub use filter::{FilterLaw, FilterParams, FrequencyCheck, LearningFunction, QFilter};
 pub use gradient::{GradientLaw, GradientParams, StepRule};
 #[cfg(feature = "noise")]
 pub use ilc_model::plant::NoisyPlant;
-pub use ilc_model::plant::{Plant, PlantError, SimulatedPlant};
+pub use ilc_model::plant::{Plant, PlantError, Saturating, SimulatedPlant};
 pub use inverse::{InverseLaw, InverseParams, InverseSolver, NormOptimalLaw, NormOptimalParams};
 pub use law::{Design, LearningLaw, Nominal, TrialView, UpdateInfo};
 pub use lqr::{LqrLaw, LqrMethod, LqrParams};

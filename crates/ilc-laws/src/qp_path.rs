@@ -30,6 +30,7 @@ impl EqualityQp {
             return Err(LawError::QpNotSolved {
                 status: sol.status,
                 iterations: sol.iterations,
+                culprit: None,
             });
         }
         du.copy_from_slice(&sol.x);

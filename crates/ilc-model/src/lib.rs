@@ -30,7 +30,7 @@ pub use error::{check_len, DimensionError, ModelError};
 pub use lift::{markov_toeplitz, DenseLifted, LiftedOperator, OutputWindow, StateSpaceLifted};
 #[cfg(feature = "noise")]
 pub use plant::NoisyPlant;
-pub use plant::{Plant, PlantError, SimulatedPlant};
+pub use plant::{Plant, PlantError, Saturating, SimulatedPlant};
 pub use reference::{AngleProfile, Circle, Reference, Waypoint};
 pub use system::{mat_from_rows, Simulation, StateSpace, TimeDomain};
 
@@ -51,7 +51,7 @@ pub mod prelude {
     pub use crate::faer;
     #[cfg(feature = "noise")]
     pub use crate::plant::NoisyPlant;
-    pub use crate::plant::{Plant, PlantError, SimulatedPlant};
+    pub use crate::plant::{Plant, PlantError, Saturating, SimulatedPlant};
     pub use crate::{
         Circle, DenseLifted, Discretization, LiftedOperator, ModelError, OutputWindow, Reference,
         StateSpace, StateSpaceLifted, TimeDomain,

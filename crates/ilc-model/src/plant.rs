@@ -212,6 +212,103 @@ impl Plant for SimulatedPlant {
     }
 }
 
+/// A plant behind a saturating actuator: every input component is clamped to
+/// ±`limit` of its channel before it reaches the inner plant — the machine's actuator limit
+/// (`input_limit` of `ilc-run`'s plant tables). The laws still see only the measurement.
+///
+/// `limits` holds one bound per input channel (m entries, applied to sample t's block
+/// `u[t·m .. (t+1)·m]`), or one entry for every channel.
+///
+/// ```
+/// use ilc_model::plant::{Plant, Saturating, SimulatedPlant};
+/// use ilc_model::{Discretization, StateSpace};
+/// let sys = StateSpace::double_integrator_2d(1.0)?.discretize(0.05, Discretization::ZeroOrderHold)?;
+/// let inner = SimulatedPlant::new(&sys, 10, &[0.0; 4])?;
+/// let mut plant = Saturating::new(inner, &[2.0])?;
+/// let (mut y_big, mut y_two) = (vec![0.0; 20], vec![0.0; 20]);
+/// plant.run(&[50.0; 20], &mut y_big)?; // the actuator applies 2, not 50
+/// plant.run(&[2.0; 20], &mut y_two)?;
+/// assert_eq!(y_big, y_two);
+/// assert_eq!(plant.trials(), 2);
+/// # Ok::<(), ilc_model::plant::PlantError>(())
+/// ```
+#[derive(Debug, Clone)]
+pub struct Saturating<P> {
+    inner: P,
+    limits: Vec<f64>,
+    clamped: Vec<f64>,
+}
+
+impl<P: Plant> Saturating<P> {
+    /// Wraps `inner` with the per-channel limits `limits` (each finite and > 0; one entry,
+    /// or as many as the plant has input channels, which must divide `inner.n_inputs()`).
+    ///
+    /// # Errors
+    /// [`ModelError::InvalidParameter`] for a limit that is not finite and > 0,
+    /// [`ModelError::Dimension`] for an empty list or one whose length does not divide the
+    /// lifted input length.
+    pub fn new(inner: P, limits: &[f64]) -> Result<Self, ModelError> {
+        if let Some(&bad) = limits.iter().find(|l| !(l.is_finite() && **l > 0.0)) {
+            return Err(ModelError::InvalidParameter {
+                what: "input limit",
+                expected: "finite and > 0",
+                value: bad,
+            });
+        }
+        let n = inner.n_inputs();
+        if limits.is_empty() || n % limits.len() != 0 {
+            return Err(ModelError::Dimension {
+                what: "input limits",
+                rows: limits.len(),
+                cols: 1,
+                expected: format!("1 or one per input channel (dividing {n})"),
+            });
+        }
+        Ok(Self {
+            inner,
+            limits: limits.to_vec(),
+            clamped: vec![0.0; n],
+        })
+    }
+    /// The per-channel limits.
+    pub fn limits(&self) -> &[f64] {
+        &self.limits
+    }
+    /// The plant behind the actuator.
+    pub fn inner_mut(&mut self) -> &mut P {
+        &mut self.inner
+    }
+}
+
+impl<P: Plant> Plant for Saturating<P> {
+    fn n_inputs(&self) -> usize {
+        self.inner.n_inputs()
+    }
+    fn n_outputs(&self) -> usize {
+        self.inner.n_outputs()
+    }
+    fn run(&mut self, u: &[f64], y: &mut [f64]) -> Result<(), PlantError> {
+        crate::check_len("plant input", u, self.clamped.len()).map_err(|e| {
+            ModelError::Dimension {
+                what: e.what,
+                rows: e.found,
+                cols: 1,
+                expected: format!("length {}", e.expected),
+            }
+        })?;
+        let c = self.limits.len();
+        for (i, (v, ui)) in self.clamped.iter_mut().zip(u).enumerate() {
+            let l = self.limits[i % c];
+            // NaN passes through: the inner plant's output shows it, the loop judges it.
+            *v = if ui.is_nan() { *ui } else { ui.clamp(-l, l) };
+        }
+        self.inner.run(&self.clamped, y)
+    }
+    fn trials(&self) -> usize {
+        self.inner.trials()
+    }
+}
+
 #[cfg(feature = "noise")]
 pub use noisy::NoisyPlant;
 

@@ -1,0 +1,502 @@
+//! Constrained ILC (Liao-McPherson et al.; IterativeLearningControl2.jl's `ConstrainedILC`):
+//! every update solves a QP with the actuator's limits inside it.
+//!
+//! Per iteration, with the nominal lifted G and free response d,
+//!
+//! v = argmin (v − u)ᵀW(v − u) + α vᵀF,  W = q GᵀG + r I,  F = q Gᵀ(−e) + r u,
+//!
+//! subject to |v|∞ ≤ u_max (per channel), optionally |v_t − v_{t−1}| ≤ du_max and
+//! |G v + d| ≤ y_max on the *predicted* nominal output; then u ← v. With α = 2 the step
+//! minimizes q‖ê_{k+1}‖² + r‖v‖² (ê_{k+1} = e − G(v − u), the predicted next error)
+//! exactly; α = 1 is the package's default half step.
+//!
+//! The QP is built once at design (P = 2W, the constraint matrix, the bounds); an update
+//! only replaces its linear term q_lin = −q Gᵀ(2 G u + α e) + (α − 2) r u. Each solve's
+//! status, iterations and time are kept ([`ConstrainedLaw::qp_log`]); a solve without a
+//! solution ends the trial loop with `Status::QpFailed` and the history so far. Needs the
+//! cargo feature `qp` (on by default).
+//!
+//! When the bounds are inactive the law is norm-optimal ILC with step α/2 towards the
+//! one-step optimum; with G_actual = m·G_nominal its fixed point satisfies the optimality
+//! condition of min ‖r − G_actual v‖ over the box, so it reaches the best error any input
+//! within the limits can give.
+//!
+//! ```
+//! use ilc_laws::{ConstrainedParams, Nominal, Plant, Saturating, SimulatedPlant, Status, StopRules, TrialLoop};
+//! use ilc_model::{Circle, Discretization, Reference, StateSpace};
+//! let zoh = |m: f64| StateSpace::double_integrator_2d(m)?.discretize(0.05, Discretization::ZeroOrderHold);
+//! let nominal = Nominal::new(zoh(1.0)?, 40, vec![0.0; 4])?;
+//! let mut plant = Saturating::new(SimulatedPlant::new(&zoh(0.8)?, 40, &[0.0; 4])?, &[2.0])?;
+//! let reference = Reference::circle(&Circle::seed(), 0.05, nominal.window())?;
+//! let params = ConstrainedParams { u_max: vec![2.0], ..ConstrainedParams::default() };
+//! let mut law = params.design_constrained(&nominal)?;
+//! let stop = StopRules { max_iterations: 5, ..StopRules::default() };
+//! let outcome = TrialLoop::new(stop).run(&mut law, &mut plant, reference.lifted(), &vec![0.0; 80])?;
+//! // Every input the law produced respects the limit; every QP solved.
+//! let last = outcome.last().map(|s| s.u.clone()).unwrap_or_default();
+//! assert!(last.iter().all(|v| v.abs() <= 2.0 + 1e-6));
+//! assert!(law.qp_log().iter().all(|s| s.status.has_solution()));
+//! assert_eq!(law.qp_log().len(), outcome.iterations);
+//! # Ok::<(), ilc_laws::LawError>(())
+//! ```
+#![allow(non_snake_case)]
+use crate::inverse::positive;
+use crate::{Design, LawError, LearningLaw, Nominal, Plant, TrialView, UpdateInfo};
+use faer::{Mat, MatRef};
+use ilc_opt::{QpMatrix, QpProblem, QpSettings, QpSolver, QpStatus};
+use serde::{Deserialize, Serialize};
+
+/// The input before sample 0, for the rate limit of the first sample.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum PreviousInput {
+    /// No rate limit on v_0.
+    #[default]
+    Free,
+    /// |v_0 − u_{−1}| ≤ du_max with this u_{−1} (one value per channel, or one for all).
+    Value(Vec<f64>),
+}
+
+/// Parameters of the constrained law.
+///
+/// | key | default | range |
+/// |---|---|---|
+/// | `q` | 1 | > 0 |
+/// | `r` | 1e-6 | > 0 |
+/// | `alpha` | 2 | 0 < α ≤ 2 (2: one-step optimal, 1: half step) |
+/// | `u_max` | — (required) | > 0, one per input channel or one for all |
+/// | `du_max` | none | > 0, per channel or one; needs `previous_input` |
+/// | `previous_input` | `free` | the input before sample 0 (within `u_max`) |
+/// | `y_max` | none | > 0, per output channel or one; on the predicted nominal output |
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ConstrainedParams {
+    /// Error weight q.
+    pub q: f64,
+    /// Input weight r.
+    pub r: f64,
+    /// Step α.
+    pub alpha: f64,
+    /// |v|∞ bound per input channel (1 entry: every channel).
+    pub u_max: Vec<f64>,
+    /// Rate bound |v_t − v_{t−1}| per input channel, if any.
+    pub du_max: Option<Vec<f64>>,
+    /// The input before sample 0 for the rate bound.
+    pub previous_input: PreviousInput,
+    /// |G v + d| bound per output channel, if any.
+    pub y_max: Option<Vec<f64>>,
+}
+
+impl Default for ConstrainedParams {
+    fn default() -> Self {
+        Self {
+            q: 1.0,
+            r: 1e-6,
+            alpha: 2.0,
+            u_max: vec![f64::INFINITY],
+            du_max: None,
+            previous_input: PreviousInput::Free,
+            y_max: None,
+        }
+    }
+}
+
+/// One QP solve of an update: status, interior-point iterations, clarabel's time.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct QpRecord {
+    /// How the solve ended.
+    pub status: QpStatus,
+    /// Interior-point iterations.
+    pub iterations: u32,
+    /// Solve time, seconds.
+    pub seconds: f64,
+}
+
+/// Per-channel values (1 entry or `channels` entries), expanded to a lifted, time-major
+/// vector of `n_steps · channels` entries.
+fn lifted(
+    what: &'static str,
+    v: &[f64],
+    channels: usize,
+    n_steps: usize,
+) -> Result<Vec<f64>, LawError> {
+    if v.len() != 1 && v.len() != channels {
+        return Err(LawError::Length {
+            what,
+            found: v.len(),
+            expected: channels,
+        });
+    }
+    Ok((0..n_steps * channels).map(|i| v[i % v.len()]).collect())
+}
+
+fn all_positive(what: &'static str, v: &[f64]) -> Result<(), LawError> {
+    v.iter().try_for_each(|&x| {
+        if x > 0.0 && !x.is_nan() {
+            Ok(())
+        } else {
+            Err(LawError::InvalidParameter {
+                what,
+                expected: "> 0",
+                value: x,
+            })
+        }
+    })
+}
+
+/// Row layout of the QP's inequalities, for naming the culprit of an infeasible QP.
+#[derive(Debug, Clone, Copy)]
+struct Layout {
+    rate_rows: usize,
+    output_rows: usize,
+}
+
+/// The constrained law, designed: the QP built once, G for the linear term.
+pub struct ConstrainedLaw {
+    g: Mat<f64>,
+    solver: QpSolver,
+    q: f64,
+    r: f64,
+    alpha: f64,
+    upper: Vec<f64>,
+    rate: Option<(Vec<f64>, PreviousInput)>,
+    layout: Layout,
+    m: usize,
+    p: usize,
+    gu: Vec<f64>,
+    lin: Vec<f64>,
+    log: Vec<QpRecord>,
+}
+
+impl std::fmt::Debug for ConstrainedLaw {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ConstrainedLaw")
+            .field("q", &self.q)
+            .field("r", &self.r)
+            .field("alpha", &self.alpha)
+            .field("solver", &self.solver)
+            .finish_non_exhaustive()
+    }
+}
+
+impl ConstrainedParams {
+    /// Checks the parameters against the model's channel counts.
+    fn validate(&self, m: usize, p: usize) -> Result<(), LawError> {
+        positive("q", self.q)?;
+        positive("r", self.r)?;
+        if !(self.alpha > 0.0 && self.alpha <= 2.0) {
+            return Err(LawError::InvalidParameter {
+                what: "alpha",
+                expected: "in (0, 2]",
+                value: self.alpha,
+            });
+        }
+        all_positive("u_max", &self.u_max)?;
+        lifted("u_max", &self.u_max, m, 1)?;
+        if let Some(du) = &self.du_max {
+            all_positive("du_max", du)?;
+            if du.iter().any(|v| v.is_infinite()) {
+                return Err(LawError::InvalidParameter {
+                    what: "du_max",
+                    expected: "finite",
+                    value: f64::INFINITY,
+                });
+            }
+            lifted("du_max", du, m, 1)?;
+        }
+        if let PreviousInput::Value(prev) = &self.previous_input {
+            let prev_l = lifted("previous_input", prev, m, 1)?;
+            let umax = lifted("u_max", &self.u_max, m, 1)?;
+            if let Some((_, v)) = prev_l
+                .iter()
+                .enumerate()
+                .find(|(c, v)| v.abs().partial_cmp(&umax[*c]).is_none_or(|o| o.is_gt()))
+            {
+                return Err(LawError::InvalidParameter {
+                    what: "previous_input",
+                    expected: "within ±u_max",
+                    value: *v,
+                });
+            }
+        }
+        if let Some(y) = &self.y_max {
+            all_positive("y_max", y)?;
+            lifted("y_max", y, p, 1)?;
+        }
+        Ok(())
+    }
+
+    /// Designs the law with its concrete type (default clarabel settings).
+    ///
+    /// # Errors
+    /// [`LawError::InvalidParameter`] / [`LawError::Length`] for bad parameters,
+    /// [`LawError::Qp`] if the QP cannot be set up, [`LawError::Model`] if G cannot be built.
+    pub fn design_constrained(&self, nominal: &Nominal) -> Result<ConstrainedLaw, LawError> {
+        self.design_with_qp_settings(nominal, &QpSettings::default())
+    }
+
+    /// As [`ConstrainedParams::design_constrained`] with the given clarabel settings.
+    ///
+    /// # Errors
+    /// As [`ConstrainedParams::design_constrained`].
+    pub fn design_with_qp_settings(
+        &self,
+        nominal: &Nominal,
+        settings: &QpSettings,
+    ) -> Result<ConstrainedLaw, LawError> {
+        let (m, p) = (nominal.model().n_inputs(), nominal.model().n_outputs());
+        self.validate(m, p)?;
+        let n_steps = nominal.n_steps();
+        let dense = nominal.dense()?;
+        let g = dense.matrix().to_owned();
+        let d = dense.free_response().to_vec();
+        let (n_out, n_in) = (g.nrows(), g.ncols());
+        // P = 2W = 2(q GᵀG + r I).
+        let mut hess = faer::Scale(2.0 * self.q) * (g.transpose() * &g);
+        for i in 0..n_in {
+            hess[(i, i)] += 2.0 * self.r;
+        }
+        // Symmetrize exactly (the product's round-off is not symmetric to the bit).
+        for j in 0..n_in {
+            for i in 0..j {
+                let v = 0.5 * (hess[(i, j)] + hess[(j, i)]);
+                hess[(i, j)] = v;
+                hess[(j, i)] = v;
+            }
+        }
+        let upper = lifted("u_max", &self.u_max, m, n_steps)?;
+        let lower: Vec<f64> = upper.iter().map(|v| -v).collect();
+        let mut problem = QpProblem::new(QpMatrix::from_dense(hess.as_ref()), vec![0.0; n_in])
+            .with_bounds(lower, upper.clone());
+        let mut triplets = Vec::new();
+        let mut h = Vec::new();
+        let mut rate = None;
+        if let Some(du) = &self.du_max {
+            let du_l = lifted("du_max", du, m, n_steps)?;
+            let prev = match &self.previous_input {
+                PreviousInput::Free => None,
+                PreviousInput::Value(v) => Some(lifted("previous_input", v, m, 1)?),
+            };
+            for (i, du_i) in du_l.iter().enumerate() {
+                let (t, c) = (i / m, i % m);
+                // ±(v_i − v_{i−m}) ≤ du (+ ∓u_{−1} for t = 0).
+                let (prev_j, shift) = match (t, &prev) {
+                    (0, None) => continue,
+                    (0, Some(pv)) => (None, pv[c]),
+                    _ => (Some(i - m), 0.0),
+                };
+                for sign in [1.0, -1.0] {
+                    let row = h.len();
+                    triplets.push((row, i, sign));
+                    if let Some(j) = prev_j {
+                        triplets.push((row, j, -sign));
+                    }
+                    h.push(du_i + sign * shift);
+                }
+            }
+            rate = Some((du.clone(), self.previous_input.clone()));
+        }
+        let rate_rows = h.len();
+        if let Some(y) = &self.y_max {
+            let y_l = lifted("y_max", y, p, n_steps)?;
+            for sign in [1.0, -1.0] {
+                for i in 0..n_out {
+                    let row = h.len();
+                    for j in 0..n_in {
+                        let v = g[(i, j)];
+                        if v != 0.0 {
+                            triplets.push((row, j, sign * v));
+                        }
+                    }
+                    h.push(y_l[i] - sign * d[i]);
+                }
+            }
+        }
+        let layout = Layout {
+            rate_rows,
+            output_rows: h.len() - rate_rows,
+        };
+        if !h.is_empty() {
+            problem =
+                problem.with_inequalities(QpMatrix::from_triplets(h.len(), n_in, &triplets)?, h);
+        }
+        let solver = QpSolver::new(&problem, settings)?;
+        Ok(ConstrainedLaw {
+            g,
+            solver,
+            q: self.q,
+            r: self.r,
+            alpha: self.alpha,
+            upper,
+            rate,
+            layout,
+            m,
+            p,
+            gu: vec![0.0; n_out],
+            lin: vec![0.0; n_in],
+            log: Vec::new(),
+        })
+    }
+}
+
+impl Design for ConstrainedParams {
+    fn design(&self, nominal: &Nominal) -> Result<Box<dyn LearningLaw>, LawError> {
+        Ok(Box::new(self.design_constrained(nominal)?))
+    }
+}
+
+/// At most this many violating samples are named in a message.
+const NAMED: usize = 5;
+
+impl ConstrainedLaw {
+    /// Every QP solve so far, in order (one per update).
+    pub fn qp_log(&self) -> &[QpRecord] {
+        &self.log
+    }
+
+    /// Checks that an initial input respects `u_max` (and `du_max`): the law's iterates
+    /// always do, and a start outside the limits cannot be applied by the machine.
+    ///
+    /// # Errors
+    /// [`LawError::OutsideBounds`] naming the first violating samples (t, channel, value),
+    /// [`LawError::Length`] for a wrong length.
+    pub fn check_start(&self, u0: &[f64]) -> Result<(), LawError> {
+        let n = self.upper.len();
+        if u0.len() != n {
+            return Err(LawError::Length {
+                what: "initial input",
+                found: u0.len(),
+                expected: n,
+            });
+        }
+        let m = self.m;
+        let tol = |b: f64| 1e-9 * b.max(1.0);
+        let bad: Vec<String> = (0..n)
+            .filter(|&i| !within(u0[i], self.upper[i] + tol(self.upper[i])))
+            .map(|i| format!("t = {} channel {}: {}", i / m, i % m, u0[i]))
+            .collect();
+        if !bad.is_empty() {
+            return Err(outside("u_max", &bad));
+        }
+        if let Some((du, prev)) = &self.rate {
+            let du = |c: usize| du[c % du.len()];
+            let mut bad = Vec::new();
+            for i in 0..n {
+                let (t, c) = (i / m, i % m);
+                let before = match (t, prev) {
+                    (0, PreviousInput::Free) => continue,
+                    (0, PreviousInput::Value(v)) => v[c % v.len()],
+                    _ => u0[i - m],
+                };
+                let step = u0[i] - before;
+                if !within(step, du(c) + tol(du(c))) {
+                    bad.push(format!("t = {t} channel {c}: step {step}"));
+                }
+            }
+            if !bad.is_empty() {
+                return Err(outside("du_max", &bad));
+            }
+        }
+        Ok(())
+    }
+
+    /// Names the constraint an infeasibility certificate weighs most: an output bound
+    /// (sample, channel) or a rate bound.
+    fn culprit(&self) -> Option<String> {
+        let z = self.solver.duals();
+        let Layout {
+            rate_rows,
+            output_rows,
+        } = self.layout;
+        let best = |range: std::ops::Range<usize>| {
+            range
+                .filter_map(|r| z.get(r).map(|v| (r, *v)))
+                .filter(|(_, v)| v.is_finite() && *v > 0.0)
+                .max_by(|a, b| a.1.total_cmp(&b.1))
+        };
+        let out = best(rate_rows..rate_rows + output_rows);
+        let rate = best(0..rate_rows);
+        match (out, rate) {
+            (Some((row, zo)), r) if r.is_none_or(|(_, zr)| zo >= zr) => {
+                let i = (row - rate_rows) % (output_rows / 2).max(1);
+                Some(format!(
+                    "the output bound y_max at output sample {} channel {} (the largest entry of the infeasibility certificate)",
+                    i / self.p,
+                    i % self.p
+                ))
+            }
+            (_, Some(_)) => Some("the rate bound du_max with u_max".to_string()),
+            _ => None,
+        }
+    }
+}
+
+/// |x| ≤ bound (false for NaN).
+fn within(x: f64, bound: f64) -> bool {
+    x.abs() <= bound
+}
+
+fn outside(bound: &'static str, bad: &[String]) -> LawError {
+    let mut samples = bad[..bad.len().min(NAMED)].join(", ");
+    if bad.len() > NAMED {
+        samples.push_str(&format!(" and {} more", bad.len() - NAMED));
+    }
+    LawError::OutsideBounds { bound, samples }
+}
+
+impl LearningLaw for ConstrainedLaw {
+    fn update(
+        &mut self,
+        trial: &TrialView<'_>,
+        _plant: &mut dyn Plant,
+        next: &mut [f64],
+    ) -> Result<UpdateInfo, LawError> {
+        let (n_out, n_in) = (self.g.nrows(), self.g.ncols());
+        trial.check_lengths(next, n_in, n_out)?;
+        // q_lin = −q Gᵀ(2 G u + α e) + (α − 2) r u.
+        let u = MatRef::from_column_major_slice(trial.u, n_in, 1);
+        let gu = &self.g * u;
+        for ((w, a), e) in self.gu.iter_mut().zip(gu.col_as_slice(0)).zip(trial.e) {
+            *w = 2.0 * a + self.alpha * e;
+        }
+        let w = MatRef::from_column_major_slice(&self.gu, n_out, 1);
+        let gtw = self.g.transpose() * w;
+        let c = (self.alpha - 2.0) * self.r;
+        for ((l, a), ui) in self.lin.iter_mut().zip(gtw.col_as_slice(0)).zip(trial.u) {
+            *l = -self.q * a + c * ui;
+        }
+        if self.lin.iter().any(|v| !v.is_finite()) {
+            return Err(LawError::QpNotSolved {
+                status: QpStatus::UpdateRejected,
+                iterations: 0,
+                culprit: Some("non-finite linear term (from a non-finite error or input)".into()),
+            });
+        }
+        self.solver.update_q(&self.lin)?;
+        let info = self.solver.solve_in_place();
+        self.log.push(QpRecord {
+            status: info.status,
+            iterations: info.iterations,
+            seconds: info.solve_time,
+        });
+        if !info.status.has_solution() {
+            return Err(LawError::QpNotSolved {
+                status: info.status,
+                iterations: info.iterations,
+                culprit: if info.status.is_infeasible() {
+                    self.culprit()
+                } else {
+                    None
+                },
+            });
+        }
+        // The interior point is feasible to clarabel's tolerance; clip it onto the box so
+        // that the applied input never exceeds u_max by round-off.
+        for ((n, x), b) in next.iter_mut().zip(self.solver.x()).zip(&self.upper) {
+            *n = x.clamp(-b, *b);
+        }
+        Ok(UpdateInfo {
+            qp_iterations: Some(info.iterations),
+            ..UpdateInfo::default()
+        })
+    }
+}
