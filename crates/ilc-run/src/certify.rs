@@ -36,6 +36,27 @@ pub fn cmd_check(path: &Path) -> Result<i32> {
         ),
         Err(e) => println!("contraction: cannot be computed: {e:#}"),
     }
+    if let Some(limit) = scenario.input_limit() {
+        println!(
+            "actual plant: input_limit = {limit:?} (inputs clamped before the dynamics); u_0: max |u| = {:.4}{}",
+            scenario.initial.max_abs_input,
+            if scenario.initial.max_abs_input <= limit.iter().copied().fold(f64::INFINITY, f64::min) {
+                " (within)"
+            } else {
+                " (beyond the limit)"
+            }
+        );
+        for r in &c.runs {
+            let how = match r.method.input_bound() {
+                Some(b) if crate::results::report::respects(&b, &limit) => {
+                    "respects it: its inputs are bounded by u_max ≤ input_limit".to_string()
+                }
+                Some(b) => format!("bounds its inputs by {b:?}, beyond input_limit: the machine clamps them"),
+                None => "does not enforce it: its converged input may exceed the limit (the machine clamps it); see max_abs_input in summary.json".into(),
+            };
+            println!("  {} ({}): input_limit — {how}", r.name, r.method.kind());
+        }
+    }
     for r in &c.runs {
         for line in r
             .method

@@ -51,7 +51,8 @@ pub fn run_one(
         }
     }
     match method.run(scenario, &spec.stop, spec.trial_cap, observe) {
-        Ok(done) => {
+        Ok(mut done) => {
+            done.trace.input_channels = scenario.nominal_model.n_inputs();
             let total = started.elapsed().as_secs_f64();
             let steps = if method.learns() {
                 done.trace.iterations

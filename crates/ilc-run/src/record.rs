@@ -109,6 +109,9 @@ pub struct Trace {
     /// (u, y) at iterations 0, 1 and the last.
     #[serde(with = "snapshots_nan")]
     pub snapshots: Vec<Snapshot>,
+    /// Input channels m of the lifted inputs (0: unknown), for per-channel input sizes.
+    #[serde(default)]
+    pub input_channels: usize,
 }
 
 impl Trace {
@@ -130,6 +133,7 @@ impl Trace {
                 message,
                 history,
                 snapshots,
+                input_channels: 0,
             },
         )
     }
@@ -219,6 +223,24 @@ impl RunResult {
             _ => self.trace.message.as_deref(),
         }
     }
+    /// max |u| per input channel of the last input (None without a stored input).
+    pub fn max_abs_input(&self) -> Option<Vec<f64>> {
+        let u = &self.trace.snapshots.last()?.u;
+        let m = self.trace.input_channels;
+        if m == 0 || u.is_empty() || u.len() % m != 0 {
+            return None;
+        }
+        let mut max = vec![0.0_f64; m];
+        for (i, v) in u.iter().enumerate() {
+            // NaN shows as NaN (written as null).
+            max[i % m] = if v.is_nan() || max[i % m].is_nan() {
+                f64::NAN
+            } else {
+                max[i % m].max(v.abs())
+            };
+        }
+        Some(max)
+    }
     /// One of the method's extras, decoded.
     pub fn extra<T: serde::de::DeserializeOwned>(&self, key: &str) -> Option<T> {
         serde_json::from_value(self.extras.get(key)?.clone()).ok()
@@ -236,6 +258,8 @@ struct Entry<'a> {
     error_norms: &'a [f64],
     final_error: f64,
     max_abs_error: f64,
+    #[serde(serialize_with = "nan_vec_opt")]
+    max_abs_input: Option<Vec<f64>>,
     seconds: Seconds,
     #[serde(skip_serializing_if = "Option::is_none")]
     message: Option<&'a str>,
@@ -260,6 +284,7 @@ impl Serialize for RunResult {
             error_norms: self.error_norms(),
             final_error: self.final_error(),
             max_abs_error: self.max_abs_error(),
+            max_abs_input: self.max_abs_input(),
             seconds: self.seconds,
             message: self.message(),
             failed_stage: match &self.status {
@@ -276,6 +301,14 @@ impl Serialize for RunResult {
             extras: &self.extras,
         }
         .serialize(s)
+    }
+}
+
+/// An optional vector with NaN/∞ entries as `null`.
+fn nan_vec_opt<S: serde::Serializer>(v: &Option<Vec<f64>>, s: S) -> Result<S::Ok, S::Error> {
+    match v {
+        Some(v) => nan_vec::serialize(v, s),
+        None => s.serialize_none(),
     }
 }
 

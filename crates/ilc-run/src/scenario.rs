@@ -5,8 +5,10 @@ use crate::plants::PlantModel;
 use crate::references::ReferenceModel;
 use crate::source::KeyPath;
 use anyhow::Result;
-use ilc_laws::{Nominal, Plant, PlantError, SimulatedPlant};
-use ilc_model::{contraction, Contraction, DenseLifted, Reference, StateSpace, Waypoint};
+use ilc_laws::{Nominal, Plant, PlantError, Saturating, SimulatedPlant};
+use ilc_model::{
+    contraction, Contraction, DenseLifted, ModelError, Reference, StateSpace, Waypoint,
+};
 use ilc_opt::Collocation;
 use serde::Serialize;
 use std::fmt;
@@ -232,7 +234,12 @@ impl Scenario {
         let y_ref = reference.lifted();
         let mut y = vec![0.0; y_ref.len()];
         let simulate = |model: &StateSpace, key: &str, y: &mut [f64]| {
-            SimulatedPlant::new(model, n, &x0)
+            let limit = if key == "plant.actual" {
+                spec.actual.input_limit()
+            } else {
+                spec.nominal.input_limit()
+            };
+            plant(model, limit, n, &x0)
                 .map_err(PlantError::from)
                 .and_then(|mut p| p.run(&initial.u0, y))
                 .map_err(at(key, "simulating u_0"))
@@ -255,6 +262,27 @@ impl Scenario {
             reference,
             initial,
         })
+    }
+
+    /// The actual plant a trial runs on: the simulated actual model, behind its actuator's
+    /// `input_limit` if it has one.
+    ///
+    /// # Errors
+    /// If the model cannot be lifted or the limit does not fit its inputs.
+    pub fn actual_plant(&self) -> Result<Box<dyn Plant>, ModelError> {
+        plant(
+            &self.actual_model,
+            self.spec.actual.input_limit(),
+            self.spec.steps,
+            &self.x0,
+        )
+    }
+
+    /// The actual plant's `input_limit` per input channel (expanded to every channel).
+    pub fn input_limit(&self) -> Option<Vec<f64>> {
+        let l = self.spec.actual.input_limit()?;
+        let m = self.actual_model.n_inputs();
+        Some((0..m).map(|c| l[c % l.len()]).collect())
     }
 
     /// Whether the dense lifted G (N·p × N·m) is small enough to build: at most
@@ -330,6 +358,20 @@ impl Scenario {
         }
         Ok(contraction(ga.matrix(), gn.matrix())?)
     }
+}
+
+/// A simulated plant of `model`, behind `limit` (per channel) if given.
+fn plant(
+    model: &StateSpace,
+    limit: Option<&[f64]>,
+    n_steps: usize,
+    x0: &[f64],
+) -> Result<Box<dyn Plant>, ModelError> {
+    let sim = SimulatedPlant::new(model, n_steps, x0)?;
+    Ok(match limit {
+        Some(l) => Box::new(Saturating::new(sim, l)?),
+        None => Box::new(sim),
+    })
 }
 
 /// The scalar g with `a = g·b` up to round-off (1e-12 of max |a|), if there is one.

@@ -10,13 +10,14 @@ use crate::check::{lookup, ConfigError, Ctx};
 use crate::record::{RunResult, RunStatus, Stage, Trace};
 use crate::scenario::Scenario;
 use crate::source::KeyPath;
-use ilc_laws::{LawError, LearningLaw, Nominal, SimulatedPlant, StopRules, TrialLoop};
+use ilc_laws::{LawError, LearningLaw, Nominal, StopRules, TrialLoop};
 use ilc_model::Contraction;
 use serde::de::DeserializeOwned;
 use std::fmt;
 use std::sync::Arc;
 use std::time::Instant;
 
+pub mod constrained;
 pub mod filter;
 pub mod gradient;
 pub mod lqr;
@@ -31,6 +32,7 @@ pub const REGISTRY: &[Entry] = &[
     entry::<lqr::Lqr>(),
     entry::<gradient::Gradient>(),
     entry::<filter::Filter>(),
+    entry::<constrained::Constrained>(),
     entry::<mpc::MpcRun>(),
 ];
 
@@ -199,6 +201,11 @@ pub trait Method: fmt::Debug + Send + Sync {
         scenario: &Scenario,
         contraction: Option<&Contraction>,
     ) -> Vec<String>;
+    /// The bound per input channel the method keeps every input within (None: none, e.g.
+    /// the unconstrained laws), for `ilc check`'s `input_limit` line.
+    fn input_bound(&self) -> Option<Vec<f64>> {
+        None
+    }
     /// The report's sentence for a completed run (None: the report's generic one).
     fn verdict(&self, run: &RunResult, all: &[RunResult]) -> Option<String>;
     /// Runs it on the scenario's actual plant. `trial_cap` (from `--max-iterations`) caps
@@ -237,6 +244,20 @@ pub fn learn(
     design: impl FnOnce(&Nominal) -> Result<Box<dyn LearningLaw>, LawError>,
     observe: Observe<'_>,
 ) -> Result<Finished, Failure> {
+    learn_with(scenario, stop, design, observe).map(|(finished, _)| finished)
+}
+
+/// As [`learn`], with the law's concrete type, returned after the loop so that the method can
+/// read what the law recorded (e.g. its QP log).
+///
+/// # Errors
+/// As [`learn`].
+pub fn learn_with<L: LearningLaw>(
+    scenario: &Scenario,
+    stop: &StopRules,
+    design: impl FnOnce(&Nominal) -> Result<L, LawError>,
+    observe: Observe<'_>,
+) -> Result<(Finished, L), Failure> {
     let started = Instant::now();
     let mut law = design(&scenario.nominal).map_err(|e| Failure {
         stage: Stage::Design,
@@ -249,24 +270,26 @@ pub fn learn(
         reason: e,
         setup,
     };
-    let mut plant = SimulatedPlant::new(&scenario.actual_model, scenario.spec.steps, &scenario.x0)
-        .map_err(|e| trial(e.to_string()))?;
+    let mut plant = scenario.actual_plant().map_err(|e| trial(e.to_string()))?;
     let outcome = TrialLoop::new(*stop)
         .run_observed(
-            law.as_mut(),
-            &mut plant,
+            &mut law,
+            plant.as_mut(),
             scenario.reference.lifted(),
             &scenario.initial.u0,
             observe,
         )
         .map_err(|e| trial(e.to_string()))?;
     let (status, trace) = Trace::from_outcome(outcome);
-    Ok(Finished {
-        status: RunStatus::Law(status),
-        trace,
-        setup,
-        extras: serde_json::Map::new(),
-    })
+    Ok((
+        Finished {
+            status: RunStatus::Law(status),
+            trace,
+            setup,
+            extras: serde_json::Map::new(),
+        },
+        law,
+    ))
 }
 
 /// A weight that must be a multiple of I (a number > 0), or `default` when absent.

@@ -126,6 +126,9 @@ impl Method for MpcRun {
     fn certificate(&self, name: &str, _: &Scenario, _: Option<&Contraction>) -> Vec<String> {
         vec![format!("  {name} (mpc): no learning; no certificate")]
     }
+    fn input_bound(&self) -> Option<Vec<f64>> {
+        self.settings.u_max.map(|u| vec![u])
+    }
     fn verdict(&self, r: &RunResult, _: &[RunResult]) -> Option<String> {
         let e = r.error_norms();
         let same = e

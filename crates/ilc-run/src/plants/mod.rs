@@ -1,6 +1,12 @@
 //! Plant kinds (`[plant.nominal]`, `[plant.actual]`): one module per kind, each with its
 //! TOML keys and how it becomes a discrete model; [`REGISTRY`] is the only other place a
 //! kind is named.
+//!
+//! One key is common to every kind and handled here, in [`parse`]: `input_limit` (a number
+//! greater than 0, or one per input channel), the actuator's saturation. The plant's inputs are clamped
+//! to ±`input_limit` before its dynamics ([`ilc_model::plant::Saturating`]) wherever the
+//! plant is simulated (the laws' trials, the errors of u_0); the laws still design with the
+//! linear model.
 use crate::check::{lookup, ConfigError, Ctx};
 use crate::source::KeyPath;
 use ilc_model::{ModelError, StateSpace};
@@ -29,6 +35,65 @@ pub trait PlantModel: fmt::Debug + Send + Sync {
     /// # Errors
     /// Inconsistent matrices or a failed discretization.
     fn discrete(&self, dt: f64) -> Result<StateSpace, ModelError>;
+    /// The actuator's limit per input channel (`input_limit`), if the plant saturates.
+    fn input_limit(&self) -> Option<&[f64]> {
+        None
+    }
+}
+
+/// A plant kind with the common `input_limit` key.
+#[derive(Debug)]
+struct Limited {
+    inner: Arc<dyn PlantModel>,
+    limit: Vec<f64>,
+}
+
+impl PlantModel for Limited {
+    fn kind(&self) -> &'static str {
+        self.inner.kind()
+    }
+    fn dims(&self) -> (usize, usize, usize) {
+        self.inner.dims()
+    }
+    fn discrete(&self, dt: f64) -> Result<StateSpace, ModelError> {
+        self.inner.discrete(dt)
+    }
+    fn input_limit(&self) -> Option<&[f64]> {
+        Some(&self.limit)
+    }
+}
+
+/// The keys every plant kind has besides its own.
+pub const COMMON_KEYS: &[&str] = &["kind", "input_limit"];
+
+/// `input_limit`: a number > 0 or one per input channel (`inputs` of them).
+fn input_limit(
+    ctx: &Ctx<'_>,
+    path: &KeyPath,
+    value: toml::Value,
+    inputs: usize,
+) -> Result<Vec<f64>, ConfigError> {
+    let number = |v: &toml::Value, at: &KeyPath| match v {
+        toml::Value::Float(x) => ctx.positive(at, *x),
+        toml::Value::Integer(i) => ctx.positive(at, *i as f64),
+        _ => Err(ctx.err_value(at, "must be a number > 0")),
+    };
+    match &value {
+        toml::Value::Array(items) => {
+            let v = items
+                .iter()
+                .enumerate()
+                .map(|(i, x)| number(x, &path.index(i)))
+                .collect::<Result<Vec<_>, _>>()?;
+            ctx.len(path, &v, inputs, "one per input channel")?;
+            Ok(v)
+        }
+        toml::Value::Float(_) | toml::Value::Integer(_) => Ok(vec![number(&value, path)?]),
+        _ => Err(ctx.err_value(
+            path,
+            "must be a number > 0 or a list of one per input channel",
+        )),
+    }
 }
 
 /// How a plant kind is read from TOML.
@@ -63,7 +128,7 @@ fn parse_as<K: PlantKind>(
     path: &KeyPath,
     table: toml::Table,
 ) -> Result<Arc<dyn PlantModel>, ConfigError> {
-    let keys: K::Keys = ctx.kinded(path, table, K::KIND, &["kind"])?;
+    let keys: K::Keys = ctx.kinded(path, table, K::KIND, COMMON_KEYS)?;
     Ok(Arc::new(K::validate(keys, ctx, path)?))
 }
 
@@ -77,7 +142,18 @@ pub fn parse(
     mut table: toml::Table,
 ) -> Result<Arc<dyn PlantModel>, ConfigError> {
     let parse = lookup(ctx, path, &mut table, REGISTRY)?;
-    parse(ctx, path, table)
+    let limit = table.remove("input_limit");
+    let plant = parse(ctx, path, table)?;
+    match limit {
+        None => Ok(plant),
+        Some(value) => {
+            let limit = input_limit(ctx, &path.key("input_limit"), value, plant.dims().1)?;
+            Ok(Arc::new(Limited {
+                inner: plant,
+                limit,
+            }))
+        }
+    }
 }
 
 /// `discretization = "zoh" | "forward_euler"` of continuous models.

@@ -88,6 +88,39 @@ pub fn report_md(
             cc
         );
     }
+    if let Some(limit) = scenario.input_limit() {
+        let _ = writeln!(
+            s,
+            "\n## Input limits\n\nThe actual plant saturates at |u| ≤ {limit:?} (`input_limit`): the machine clamps every input component before its dynamics, so an input beyond it is not what the machine applied.\n"
+        );
+        let _ = writeln!(
+            s,
+            "| run | status | max \\|u\\| of the last input (per channel) | within `input_limit` |"
+        );
+        let _ = writeln!(s, "|---|---|---|---|");
+        for r in runs {
+            let (size, within) = match r.max_abs_input() {
+                Some(m) => (
+                    m.iter()
+                        .map(|v| format!("{v:.4}"))
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                    if respects(&m, &limit) {
+                        "yes"
+                    } else {
+                        "**no**"
+                    },
+                ),
+                None => ("—".into(), "—"),
+            };
+            let _ = writeln!(
+                s,
+                "| {} | {} | {size} | {within} |",
+                r.name,
+                r.status.as_str()
+            );
+        }
+    }
     let _ = writeln!(s, "\n## Row by row\n");
     for (spec, r) in specs.iter().zip(runs) {
         let _ = writeln!(
@@ -111,6 +144,13 @@ pub fn report_md(
         );
     }
     s
+}
+
+/// Whether per-channel input sizes `max` respect the per-channel `limit` (to 1e-6 relative).
+pub fn respects(max: &[f64], limit: &[f64]) -> bool {
+    max.iter()
+        .enumerate()
+        .all(|(c, m)| *m <= limit[c % limit.len().max(1)] * (1.0 + 1e-6))
 }
 
 /// The table printed on stdout.

@@ -1,0 +1,277 @@
+//! `kind = "constrained"`: constrained ILC (Liao-McPherson et al.), a QP per update with the
+//! actuator's limits inside: v = argmin (v − u)ᵀW(v − u) + α vᵀF, W = q GᵀG + r I,
+//! F = q Gᵀ(−e) + r u, s.t. |v| ≤ u_max, optionally |v_t − v_{t−1}| ≤ du_max and
+//! |G v + d| ≤ y_max; u ← v.
+//!
+//! | key | default | range |
+//! |---|---|---|
+//! | `q` | 1 | > 0 |
+//! | `r` | 1e-6 | > 0 |
+//! | `alpha` | 2 | 0 < α ≤ 2 (2: one-step optimal; 1: the half step of IterativeLearningControl2.jl) |
+//! | `u_max` | required | > 0: a number, or one per input channel |
+//! | `du_max` | none | > 0, number or per channel; needs `previous_input` |
+//! | `previous_input` | — | the input before sample 0 for `du_max`: `"free"` (no limit on sample 0), a number or one per channel (within `u_max`) |
+//! | `y_max` | none | > 0, number or one per output channel: bounds the predicted nominal output |
+//!
+//! `summary.json` gets `qp_solves` (per update: `status`, `iterations`, `seconds`).
+//!
+//! A u_0 outside `u_max` (or `du_max`) is refused at design, naming the samples; a QP that
+//! does not solve ends the run (`status` failed, `qp_status`) with the history so far.
+use super::{learn_with, Dims, Failure, Finished, Info, Method, MethodKind, Observe};
+use crate::check::{ConfigError, Ctx};
+use crate::record::{RunResult, RunStatus};
+use crate::scenario::Scenario;
+use crate::source::KeyPath;
+use ilc_laws::{ConstrainedParams, PreviousInput, Status, StopRules};
+use ilc_model::Contraction;
+use serde::Deserialize;
+
+/// Constrained ILC.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Constrained {
+    params: ConstrainedParams,
+}
+
+/// A number, or one per channel.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(untagged)]
+pub enum PerChannel {
+    /// The same for every channel.
+    Scalar(f64),
+    /// One per channel.
+    List(Vec<f64>),
+}
+
+impl PerChannel {
+    fn values(&self) -> Vec<f64> {
+        match self {
+            PerChannel::Scalar(v) => vec![*v],
+            PerChannel::List(v) => v.clone(),
+        }
+    }
+}
+
+/// `previous_input`: `"free"`, a number or one per channel.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(untagged)]
+pub enum PreviousKey {
+    /// `"free"`.
+    Name(String),
+    /// u_{−1}.
+    Value(PerChannel),
+}
+
+/// One QP solve as stored in `summary.json` (`qp_solves`).
+#[derive(Debug, Deserialize)]
+struct Solve {
+    iterations: u32,
+    seconds: f64,
+}
+
+/// The keys of `kind = "constrained"`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Keys {
+    q: Option<f64>,
+    r: Option<f64>,
+    alpha: Option<f64>,
+    u_max: PerChannel,
+    du_max: Option<PerChannel>,
+    previous_input: Option<PreviousKey>,
+    y_max: Option<PerChannel>,
+}
+
+/// Positive entries, one or `channels` of them (`what` names the channels).
+fn per_channel(
+    ctx: &Ctx<'_>,
+    path: &KeyPath,
+    v: &PerChannel,
+    channels: usize,
+    what: &str,
+) -> Result<Vec<f64>, ConfigError> {
+    let values = v.values();
+    if let PerChannel::List(list) = v {
+        if list.len() > channels {
+            return Err(ctx.err(
+                &path.index(channels),
+                format!(
+                    "channel {channels} does not exist: the plant has {channels} {what} channel{} (0..{channels})",
+                    if channels == 1 { "" } else { "s" }
+                ),
+            ));
+        }
+        ctx.len(path, list, channels, &format!("one per {what} channel"))?;
+        for (i, x) in list.iter().enumerate() {
+            ctx.positive(&path.index(i), *x)?;
+        }
+    } else {
+        ctx.positive(path, values[0])?;
+    }
+    Ok(values)
+}
+
+impl MethodKind for Constrained {
+    const INFO: Info = Info {
+        kind: "constrained",
+        label: "Constrained ILC",
+        legend: "ILC-CON",
+        model_required: "nominal lifted G + limits",
+        claim: None,
+        learns: true,
+    };
+    type Keys = Keys;
+    fn validate(k: Keys, ctx: &Ctx<'_>, path: &KeyPath, dims: Dims) -> Result<Self, ConfigError> {
+        let d = ConstrainedParams::default();
+        let q = ctx.positive(&path.key("q"), k.q.unwrap_or(d.q))?;
+        let r = ctx.positive(&path.key("r"), k.r.unwrap_or(d.r))?;
+        let alpha = k.alpha.unwrap_or(d.alpha);
+        if !(alpha > 0.0 && alpha <= 2.0) {
+            return Err(ctx.err(
+                &path.key("alpha"),
+                format!("must be in (0, 2] (2: one-step optimal, 1: half step), got {alpha}"),
+            ));
+        }
+        let u_max = per_channel(ctx, &path.key("u_max"), &k.u_max, dims.inputs, "input")?;
+        let du_max = k
+            .du_max
+            .as_ref()
+            .map(|v| per_channel(ctx, &path.key("du_max"), v, dims.inputs, "input"))
+            .transpose()?;
+        let prev_path = path.key("previous_input");
+        let previous_input = match (&du_max, &k.previous_input) {
+            (Some(_), None) => {
+                return Err(ctx.err(
+                    &path.key("du_max"),
+                    "needs `previous_input`, the input before sample 0 that the first rate bound refers to: \"free\" (no bound on sample 0) or a value such as 0 (starting from rest)",
+                ))
+            }
+            (None, Some(_)) => {
+                return Err(ctx.err(&prev_path, "only with `du_max`"));
+            }
+            (_, None) => PreviousInput::Free,
+            (_, Some(PreviousKey::Name(n))) if n == "free" => PreviousInput::Free,
+            (_, Some(PreviousKey::Name(n))) => {
+                return Err(ctx.err_value(
+                    &prev_path,
+                    format!("must be \"free\", a number or one per input channel, got \"{n}\""),
+                ))
+            }
+            (_, Some(PreviousKey::Value(v))) => {
+                let values = v.values();
+                if values.len() != 1 {
+                    ctx.len(&prev_path, &values, dims.inputs, "one per input channel")?;
+                }
+                ctx.finite(&prev_path, &values)?;
+                for (i, x) in values.iter().enumerate() {
+                    let bound = u_max[i % u_max.len()];
+                    if x.abs() > bound {
+                        return Err(ctx.err(
+                            &prev_path,
+                            format!("channel {i}: {x} is outside ±u_max = ±{bound}"),
+                        ));
+                    }
+                }
+                PreviousInput::Value(values)
+            }
+        };
+        let y_max = k
+            .y_max
+            .as_ref()
+            .map(|v| per_channel(ctx, &path.key("y_max"), v, dims.outputs, "output"))
+            .transpose()?;
+        Ok(Self {
+            params: ConstrainedParams {
+                q,
+                r,
+                alpha,
+                u_max,
+                du_max,
+                previous_input,
+                y_max,
+            },
+        })
+    }
+}
+
+impl Method for Constrained {
+    fn info(&self) -> &'static Info {
+        &Self::INFO
+    }
+    fn needs_dense(&self) -> bool {
+        true
+    }
+    fn cost_hint(&self, stop: &StopRules) -> usize {
+        // A QP per update: the most expensive law per iteration.
+        stop.max_iterations.min(50) * 10
+    }
+    fn certificate(&self, name: &str, s: &Scenario, _: Option<&Contraction>) -> Vec<String> {
+        let p = &self.params;
+        let mut line = format!(
+            "  {name} (constrained): QP per update with |u| ≤ {:?}{}{}; α = {}",
+            p.u_max,
+            p.du_max
+                .as_ref()
+                .map(|d| format!(", |Δu| ≤ {d:?}"))
+                .unwrap_or_default(),
+            p.y_max
+                .as_ref()
+                .map(|y| format!(", |ŷ| ≤ {y:?}"))
+                .unwrap_or_default(),
+            p.alpha
+        );
+        if let Some(g) = s.proportional_gain() {
+            line.push_str(&format!(
+                "; G_a = {g:.6}·G_n: the fixed point solves min ({:.4}/{g:.4})‖r − G_a v‖² + {}‖v‖² over the limits (the best feasible input, up to r)",
+                p.q, p.r
+            ));
+        }
+        vec![line]
+    }
+    fn input_bound(&self) -> Option<Vec<f64>> {
+        Some(self.params.u_max.clone())
+    }
+    fn verdict(&self, r: &RunResult, _: &[RunResult]) -> Option<String> {
+        let qp: Vec<Solve> = r.extra("qp_solves").unwrap_or_default();
+        let iters: u32 = qp.iter().map(|q| q.iterations).sum();
+        let seconds: f64 = qp.iter().map(|q| q.seconds).sum();
+        let what = match &r.status {
+            RunStatus::Law(Status::QpFailed { status }) => format!(
+                "a QP did not solve ({status:?}) after {} updates",
+                r.iterations()
+            ),
+            RunStatus::Law(s) => format!(
+                "{} after {} updates at ‖e‖₂ = {:.5}",
+                s.as_str().replace('_', " "),
+                r.iterations(),
+                r.final_error()
+            ),
+            _ => return None,
+        };
+        Some(format!(
+            "Not in Table 1 (the presentation's first open point): {what}, every iterate within u_max = {:?}; {} QPs, {iters} interior-point iterations, {seconds:.3} s in clarabel.",
+            self.params.u_max,
+            qp.len()
+        ))
+    }
+    fn run(
+        &self,
+        s: &Scenario,
+        stop: &StopRules,
+        _: Option<usize>,
+        observe: Observe<'_>,
+    ) -> Result<Finished, Failure> {
+        let (mut finished, law) = learn_with(
+            s,
+            stop,
+            |n| {
+                let law = self.params.design_constrained(n)?;
+                law.check_start(&s.initial.u0)?;
+                Ok(law)
+            },
+            observe,
+        )?;
+        let log = serde_json::to_value(law.qp_log()).unwrap_or_default();
+        finished.extras.insert("qp_solves".into(), log);
+        Ok(finished)
+    }
+}
