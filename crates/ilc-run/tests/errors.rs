@@ -325,6 +325,48 @@ fn cases() -> Vec<Case> {
             "name = \"demo\"",
             "name = \"my demo\"",
         ),
+        case(
+            "`input_limit` ≤ 0",
+            "`input_limit = 0.0` on the actual plant",
+            "velocity_gain = 0.8",
+            "velocity_gain = 0.8\ninput_limit = 0.0",
+        ),
+        case(
+            "`input_limit` per channel",
+            "`input_limit = [2.0, 2.0, 2.0]` (2 inputs)",
+            "velocity_gain = 0.8",
+            "velocity_gain = 0.8\ninput_limit = [2.0, 2.0, 2.0]",
+        ),
+        case(
+            "constrained: `u_max` ≤ 0",
+            "`u_max = 0.0`",
+            "name = \"ilc-qp\"\nkind = \"qp\"",
+            "name = \"con\"\nkind = \"constrained\"\nu_max = 0.0",
+        ),
+        case(
+            "constrained: no `u_max`",
+            "`kind = \"constrained\"` alone",
+            "name = \"ilc-qp\"\nkind = \"qp\"",
+            "name = \"con\"\nkind = \"constrained\"",
+        ),
+        case(
+            "constrained: `du_max` without a previous sample",
+            "`du_max = 0.5`, no `previous_input`",
+            "name = \"ilc-qp\"\nkind = \"qp\"",
+            "name = \"con\"\nkind = \"constrained\"\nu_max = 2.0\ndu_max = 0.5",
+        ),
+        case(
+            "constrained: `y_max` on a channel that does not exist",
+            "`y_max = [1.5, 1.5, 1.5]` (2 outputs)",
+            "name = \"ilc-qp\"\nkind = \"qp\"",
+            "name = \"con\"\nkind = \"constrained\"\nu_max = 2.0\ny_max = [1.5, 1.5, 1.5]",
+        ),
+        case(
+            "constrained: `alpha` outside (0, 2]",
+            "`alpha = 3.0`",
+            "name = \"ilc-qp\"\nkind = \"qp\"",
+            "name = \"con\"\nkind = \"constrained\"\nu_max = 2.0\nalpha = 3.0",
+        ),
         state(
             "matrix: A not square",
             "`a` of 2 rows × 3 columns",

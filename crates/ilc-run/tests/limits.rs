@@ -108,3 +108,29 @@ fn check_says_which_runs_respect_the_input_limit() {
         "{text}"
     );
 }
+
+/// A u_0 outside the constrained law's `u_max` is refused at design, naming the samples; the
+/// other runs complete.
+#[test]
+fn a_start_outside_u_max_fails_the_run_naming_the_samples() {
+    let text = std::fs::read_to_string(common::workspace().join("configs/seed-limits.toml"))
+        .unwrap_or_default()
+        .replace("u_max = 2.0\n", "u_max = 0.5\n")
+        .replace("max_iterations = 30", "max_iterations = 2");
+    // The collocation u_0 keeps its own `u_max = 2.0` (the first occurrence).
+    let text = text.replacen("u_max = 0.5\n", "u_max = 2.0\n", 1);
+    let dir = common::folder_with(&[("limits.toml", &text)]);
+    let out = dir.path().join("out");
+    let o = common::ilc(
+        dir.path(),
+        &["run", "limits.toml", "--no-plots", "--out", arg(&out)],
+    );
+    assert_exit(&o, 1);
+    let s = read_json(&out.join("summary.json"));
+    let con = run_named(&s, "constrained");
+    assert_eq!(con["status"], "failed");
+    assert_eq!(con["failed_stage"], "design");
+    let msg = con["message"].as_str().unwrap_or("");
+    assert!(msg.contains("violates u_max at t = "), "{msg}");
+    assert_eq!(run_named(&s, "ilc-qp")["status"], "max_iterations");
+}
