@@ -5,7 +5,7 @@ use crate::plants::PlantModel;
 use crate::references::ReferenceModel;
 use crate::source::KeyPath;
 use anyhow::Result;
-use ilc_laws::{Nominal, Plant, PlantError, SimulatedPlant};
+use ilc_laws::{Nominal, Plant, PlantError, Saturating, SimulatedPlant};
 use ilc_model::{
     contraction, Contraction, DenseLifted, ModelError, Reference, StateSpace, Waypoint,
 };
@@ -289,15 +289,18 @@ impl Scenario {
         let y_ref = reference.lifted();
         let mut y = vec![0.0; y_ref.len()];
         let simulate = |model: &StateSpace, key: &str, y: &mut [f64]| {
-            SimulatedPlant::new(model, n, &x0)
-                .and_then(|p| match &offsets {
-                    Some(o) => p.with_offset(if key == "plant.nominal" {
-                        o.nominal.clone()
-                    } else {
-                        o.actual.clone()
-                    }),
-                    None => Ok(p),
-                })
+            let (limit, offset) = if key == "plant.actual" {
+                (
+                    spec.actual.input_limit(),
+                    offsets.as_ref().map(|o| o.actual.clone()),
+                )
+            } else {
+                (
+                    spec.nominal.input_limit(),
+                    offsets.as_ref().map(|o| o.nominal.clone()),
+                )
+            };
+            plant(model, limit, offset, n, &x0)
                 .map_err(PlantError::from)
                 .and_then(|mut p| p.run(&initial.u0, y))
                 .map_err(at(key, "simulating u_0"))
@@ -358,6 +361,28 @@ impl Scenario {
             offsets: self.offsets.clone(),
             loops: self.loops.clone(),
         }))
+    }
+
+    /// The actual plant a trial runs on: the simulated actual model (with a loop's response to
+    /// the reference added), behind its actuator's `input_limit` if it has one.
+    ///
+    /// # Errors
+    /// If the model cannot be lifted or the limit does not fit its inputs.
+    pub fn actual_plant(&self) -> Result<Box<dyn Plant>, ModelError> {
+        plant(
+            &self.actual_model,
+            self.spec.actual.input_limit(),
+            self.offsets.as_ref().map(|o| o.actual.clone()),
+            self.spec.steps,
+            &self.x0,
+        )
+    }
+
+    /// The actual plant's `input_limit` per input channel (expanded to every channel).
+    pub fn input_limit(&self) -> Option<Vec<f64>> {
+        let l = self.spec.actual.input_limit()?;
+        let m = self.actual_model.n_inputs();
+        Some((0..m).map(|c| l[c % l.len()]).collect())
     }
 
     /// Whether the dense lifted G (N·p × N·m) is small enough to build: at most
@@ -498,6 +523,24 @@ fn loop_offsets(
         },
         offsets,
     ))
+}
+
+/// A simulated plant of `model`, behind `limit` (per channel) if given.
+fn plant(
+    model: &StateSpace,
+    limit: Option<&[f64]>,
+    offset: Option<Vec<f64>>,
+    n_steps: usize,
+    x0: &[f64],
+) -> Result<Box<dyn Plant>, ModelError> {
+    let mut sim = SimulatedPlant::new(model, n_steps, x0)?;
+    if let Some(d) = offset {
+        sim = sim.with_offset(d)?;
+    }
+    Ok(match limit {
+        Some(l) => Box::new(Saturating::new(sim, l)?),
+        None => Box::new(sim),
+    })
 }
 
 /// The scalar g with `a = g·b` up to round-off (1e-12 of max |a|), if there is one.
