@@ -3,7 +3,7 @@
 use super::ContractionSummary;
 use crate::methods::RunSpec;
 use crate::record::{RunResult, RunStatus};
-use crate::scenario::Scenario;
+use crate::scenario::{InitialInputSpec, Scenario};
 use std::fmt::Write as _;
 
 fn iterations_text(r: &RunResult) -> String {
@@ -17,6 +17,43 @@ fn iterations_text(r: &RunResult) -> String {
             other.as_str().replace('_', " ")
         ),
     }
+}
+
+/// max |u| per channel of the run's last input, e.g. `31.2, 0.808`.
+fn max_input_text(r: &RunResult) -> String {
+    r.max_abs_input().map_or_else(
+        || "—".into(),
+        |v| {
+            v.iter()
+                .map(|x| format!("{x:.3}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        },
+    )
+}
+
+/// The runs whose last input exceeds the bound the study gave u₀ (collocation's `u_max`): an
+/// input that "converges" by commanding more than the machine's actuator can give.
+fn over_bound(scenario: &Scenario, runs: &[RunResult]) -> Option<String> {
+    let InitialInputSpec::Collocation {
+        u_max: Some(bound), ..
+    } = scenario.spec.initial_input
+    else {
+        return None;
+    };
+    let over: Vec<String> = runs
+        .iter()
+        .filter_map(|r| {
+            let peak = r.max_abs_input()?.into_iter().fold(0.0_f64, f64::max);
+            (peak > bound).then(|| format!("`{}` ({peak:.3})", r.name))
+        })
+        .collect();
+    (!over.is_empty()).then(|| {
+        format!(
+            "Last inputs beyond the study's actuator bound |u| ≤ {bound} (the bound of u₀'s collocation, not enforced on these laws): {}. See `configs/seed-limits.toml` for the same laws on a machine that saturates there.",
+            over.join(", ")
+        )
+    })
 }
 
 /// One sentence per row on whether it matches the presentation, and why not.
@@ -66,9 +103,9 @@ pub fn report_md(
     let _ = writeln!(s, "\n## Table 1, recomputed\n");
     let _ = writeln!(
         s,
-        "| controller | run | model required | iterations to ‖e‖₂ ≤ tol | final ‖e‖₂ | trials | time [s] | presentation: model | presentation: convergence |"
+        "| controller | run | model required | iterations to ‖e‖₂ ≤ tol | final ‖e‖₂ | max \\|u\\| (last input, per channel) | trials | time [s] | presentation: model | presentation: convergence |"
     );
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|");
     for (spec, r) in specs.iter().zip(runs) {
         let m = &spec.method;
         let (cm, cc) = m.info().claim.map_or(("—", "— (not in Table 1)"), |c| {
@@ -76,12 +113,13 @@ pub fn report_md(
         });
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {:.4e} | {} | {:.4} | {} | {} |",
+            "| {} | {} | {} | {} | {:.4e} | {} | {} | {:.4} | {} | {} |",
             m.info().label,
             r.name,
             m.info().model_required,
             iterations_text(r),
             r.final_error(),
+            max_input_text(r),
             r.trials(),
             r.seconds.total,
             cm,
@@ -120,6 +158,9 @@ pub fn report_md(
                 r.status.as_str()
             );
         }
+    }
+    if let Some(line) = over_bound(scenario, runs) {
+        let _ = writeln!(s, "\n{line}");
     }
     let _ = writeln!(s, "\n## Row by row\n");
     for (spec, r) in specs.iter().zip(runs) {
