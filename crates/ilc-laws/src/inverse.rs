@@ -30,8 +30,9 @@ use crate::law::{apply_step, require_square};
 use crate::{Design, LawError, LearningLaw, Nominal, Plant, TrialView, UpdateInfo};
 use faer::linalg::solvers::{Llt, PartialPivLu};
 use faer::prelude::*;
-use faer::{Mat, MatRef, Side};
+use faer::{c64, Mat, MatRef, Side};
 use ilc_model::kernel::{dot_onto, row_major};
+use ilc_model::StateSpace;
 use serde::{Deserialize, Serialize};
 
 /// How ILC-QP solves G_nominal Δu = e_k.
@@ -100,7 +101,7 @@ enum InversePath {
 ///
 /// The small matrices are stored row-major in flat vectors and the state lives in a scratch
 /// buffer, so a solve allocates nothing: O(N·(n² + n·m + m²)) flops in tight loops.
-struct Recursion {
+pub(crate) struct Recursion {
     /// A, row-major n×n.
     a: Vec<f64>,
     /// B_r, row-major n×m.
@@ -118,7 +119,7 @@ struct Recursion {
 }
 
 impl Recursion {
-    fn new(nominal: &Nominal) -> Result<Self, LawError> {
+    pub(crate) fn new(nominal: &Nominal) -> Result<Self, LawError> {
         let sys = nominal.model();
         let r = nominal.window().relative_degree;
         if r == 0 {
@@ -151,7 +152,7 @@ impl Recursion {
     }
 
     /// du = G⁻¹ e by the recursion; `e` and `du` have N·m entries.
-    fn solve(&mut self, e: &[f64], du: &mut [f64]) {
+    pub(crate) fn solve(&mut self, e: &[f64], du: &mut [f64]) {
         let (n, m) = self.dims;
         self.w.fill(0.0);
         let steps = e
@@ -176,6 +177,54 @@ impl Recursion {
             std::mem::swap(&mut self.w, &mut self.w_next);
         }
     }
+}
+
+/// The poles of the plant-inversion recursion, i.e. of G⁻¹ computed sample by sample: the
+/// eigenvalues of A − B_r (C B_r)⁻¹ C A, sorted by decreasing modulus. For a discrete model of
+/// relative degree 1 they are its n − m transmission zeros and m zeros at the origin. A value
+/// outside the unit circle (a non-minimum-phase G) makes every exact inverse of G grow like
+/// |z|^N over the trial; one on the circle (an integrator zero at z = 1 of a PID loop's input
+/// path, the sampling zero at z = −1 of a ZOH double integrator) keeps it bounded but
+/// undamped.
+///
+/// ```
+/// use ilc_laws::inverse::inversion_poles;
+/// use ilc_model::{StateSpace, TimeDomain};
+/// // G(z) = (z − 0.5)/((z − 0.2)(z − 0.3)) in controllable form: one zero at 0.5.
+/// let g = StateSpace::from_rows(
+///     &[vec![0.5, -0.06], vec![1.0, 0.0]], &[vec![1.0], vec![0.0]],
+///     &[vec![1.0, -0.5]], None, TimeDomain::Discrete { dt: 1.0 })?;
+/// let poles = inversion_poles(&g)?;
+/// assert!((poles[0].re - 0.5).abs() < 1e-12 && poles[1].norm() < 1e-12);
+/// # Ok::<(), ilc_laws::LawError>(())
+/// ```
+///
+/// # Errors
+/// [`LawError`] for a model with D ≠ 0, m ≠ p, a singular C·A^{r−1}·B, or an eigenvalue
+/// solver failure.
+pub fn inversion_poles(model: &StateSpace) -> Result<Vec<c64>, LawError> {
+    let r = model.relative_degree()?;
+    if r == 0 {
+        return Err(LawError::Unsupported(
+            "the plant-inversion recursion needs a strictly proper model (D = 0)".into(),
+        ));
+    }
+    require_square("G⁻¹ (a square G)", model.n_inputs(), model.n_outputs())?;
+    let mut b_r = model.b().to_owned();
+    for _ in 1..r {
+        b_r = model.a() * &b_r;
+    }
+    let cb = model.c() * &b_r;
+    check_invertible(cb.as_ref(), "the first Markov parameter C·A^{r−1}·B")?;
+    let m = cb.nrows();
+    let gain = cb.partial_piv_lu().solve(Mat::<f64>::identity(m, m));
+    let ca = model.c() * model.a();
+    let closed = model.a() - &b_r * (&gain * &ca);
+    let mut poles = closed
+        .eigenvalues()
+        .map_err(|_| LawError::Factorization("eigenvalues of the inversion recursion".into()))?;
+    poles.sort_by(|a, b| b.norm().total_cmp(&a.norm()));
+    Ok(poles)
 }
 
 fn check_invertible(m: MatRef<'_, f64>, what: &str) -> Result<(), LawError> {

@@ -160,7 +160,8 @@ fn pd_certificates_are_reported() {
     assert_rel(f.sup, 1.0, 1e-6, "sup (reached at Nyquist)");
     assert_rel(f.theta_at_sup, std::f64::consts::PI, 1e-9, "θ at sup");
     let g = ilc_model::DenseLifted::new(&zoh(0.8), 50, &[0.0; 4]).unwrap();
-    let (q_i_lg, i_gl) = p.lifted_criterion(&g, DT).unwrap();
+    let nominal = ilc_laws::Nominal::new(zoh(1.0), 50, vec![0.0; 4]).unwrap();
+    let (q_i_lg, i_gl) = p.lifted_criterion(&nominal, &g).unwrap();
     assert!(i_gl < 1.0 && i_gl > 0.9, "‖I − GL‖ = {i_gl}");
     assert!(q_i_lg < 1.0 + 1e-9, "‖Q(I − LG)‖ = {q_i_lg}");
 }

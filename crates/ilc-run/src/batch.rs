@@ -172,6 +172,9 @@ fn run_config(path: &Path, loaded: &Loaded, dir: &Path, o: &RunOptions<'_>) -> R
     std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
     remove_leftovers(&work);
     let config = &loaded.config;
+    for w in &config.warnings {
+        eprintln!("warning: {w}");
+    }
     let scenario = match build_scenario(loaded) {
         Ok(s) => s,
         Err(e) => {
@@ -193,6 +196,7 @@ fn run_config(path: &Path, loaded: &Loaded, dir: &Path, o: &RunOptions<'_>) -> R
                 runs: &results,
                 failed_runs: results.iter().map(|r| r.name.as_str()).collect(),
                 resumed_runs: Vec::new(),
+                warnings: &config.warnings,
                 wall_seconds: started.elapsed().as_secs_f64(),
             };
             finish(&work, dir, replacing, &summary)?;
@@ -329,6 +333,7 @@ fn run_config(path: &Path, loaded: &Loaded, dir: &Path, o: &RunOptions<'_>) -> R
             .map(|r| r.name.as_str())
             .collect(),
         resumed_runs: resumed.iter().map(|&i| runs[i].name.as_str()).collect(),
+        warnings: &config.warnings,
         wall_seconds: started.elapsed().as_secs_f64(),
     };
     finish(&work, dir, replacing, &summary)?;

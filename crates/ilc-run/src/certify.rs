@@ -24,6 +24,9 @@ pub fn cmd_check(path: &Path) -> Result<i32> {
         "initial input: {} — ‖e‖₂ {:.4} on the nominal model, {:.4} on the actual plant",
         scenario.initial.kind, scenario.initial.error_nominal, scenario.initial.error_actual
     );
+    for w in &c.warnings {
+        println!("warning: {w}");
+    }
     let contraction = scenario.contraction();
     match &contraction {
         Ok(k) => println!(

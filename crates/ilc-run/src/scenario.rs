@@ -182,7 +182,10 @@ pub struct Scenario {
 }
 
 /// Splits a discrete model with `k` leading reference inputs into (G_u, G_r).
-fn split(full: StateSpace, k: usize) -> Result<(StateSpace, Option<StateSpace>), ModelError> {
+pub(crate) fn split(
+    full: StateSpace,
+    k: usize,
+) -> Result<(StateSpace, Option<StateSpace>), ModelError> {
     if k == 0 {
         return Ok((full, None));
     }

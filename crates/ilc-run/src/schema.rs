@@ -5,7 +5,7 @@
 use crate::check::{toml_error, ConfigError, Ctx};
 use crate::methods::{self, Dims, RunSpec, COMMON_KEYS};
 use crate::overrides;
-use crate::plants;
+use crate::plants::{self, PlantModel};
 use crate::references::{self, Shape};
 use crate::scenario::{InitialInputSpec, ScenarioSpec, Signal};
 use crate::source::{KeyPath, Source};
@@ -190,6 +190,8 @@ pub struct Config {
     pub runs: Vec<RunSpec>,
     /// Sweep axes from `[sweep]`.
     pub sweep: Vec<SweepAxis>,
+    /// What the methods found questionable about their models (located; not errors).
+    pub warnings: Vec<String>,
 }
 
 /// A loaded config with its source (for locating errors found later).
@@ -581,6 +583,7 @@ pub fn validate(raw: &RawConfig, source: &Source) -> Result<Config, ConfigError>
     if runs.is_empty() {
         return Err(ctx.err(&root, "no `[[run]]` entries: nothing to run"));
     }
+    let warnings = check_models(&ctx, &runs, nominal.as_ref(), dt)?;
     let sweep = raw
         .sweep
         .as_ref()
@@ -601,7 +604,44 @@ pub fn validate(raw: &RawConfig, source: &Source) -> Result<Config, ConfigError>
         stop,
         runs,
         sweep,
+        warnings,
     })
+}
+
+/// Each run's [`methods::Method::check_model`] on the discrete nominal model seen from its
+/// signal. A model that cannot be discretized is left to the scenario, which reports it.
+fn check_models(
+    ctx: &Ctx<'_>,
+    runs: &[RunSpec],
+    nominal: &dyn PlantModel,
+    dt: f64,
+) -> Result<Vec<String>, ConfigError> {
+    let Ok((g_u, g_r)) = nominal
+        .discrete(dt)
+        .and_then(|m| crate::scenario::split(m, nominal.reference_inputs()))
+    else {
+        return Ok(Vec::new());
+    };
+    let mut warnings = Vec::new();
+    for (i, r) in runs.iter().enumerate() {
+        let model = match r.signal {
+            Signal::Input => &g_u,
+            Signal::Reference => match &g_r {
+                Some(g) => g,
+                None => continue,
+            },
+        };
+        let path = KeyPath::root().key("run").index(i);
+        match r.method.check_model(model) {
+            Ok(found) => warnings.extend(
+                found
+                    .into_iter()
+                    .map(|w| ctx.err(&path, format!("(`{}`) {w}", r.name)).to_string()),
+            ),
+            Err(refusal) => return Err(ctx.err(&path.key(refusal.key), refusal.message)),
+        }
+    }
+    Ok(warnings)
 }
 
 #[cfg(test)]

@@ -83,6 +83,56 @@ kind = "qp"
 
 const CSV: &str = "y\n0.1\n0.2\n0.3\n";
 
+/// A first-order process under a PI controller (a feedback plant), ILC at the reference.
+const LOOP: &str = r#"name = "loop"
+
+[time]
+dt = 0.1
+steps = 3
+
+[plant.nominal]
+kind = "feedback"
+[plant.nominal.process]
+kind = "transfer_function"
+num = [1.0]
+den = [1.0, 1.0]
+[plant.nominal.controller]
+kind = "pid"
+kp = 1.0
+ki = 1.0
+
+[plant.actual]
+kind = "feedback"
+[plant.actual.process]
+kind = "transfer_function"
+num = [1.2]
+den = [1.0, 1.0]
+[plant.actual.controller]
+kind = "pid"
+kp = 1.0
+ki = 1.0
+
+[reference]
+kind = "csv"
+path = "ref.csv"
+
+[[run]]
+name = "h-ref"
+kind = "filter"
+signal = "reference"
+learning = "inverse"
+q_filter = "first_order"
+time_constant = 0.1
+"#;
+
+fn feedback(class: &'static str, input: &'static str, from: &str, to: &str) -> Case {
+    Case {
+        config: edit(LOOP, from, to),
+        csv: Some(CSV.into()),
+        ..case(class, input, "", "")
+    }
+}
+
 struct Case {
     class: &'static str,
     input: &'static str,
@@ -437,6 +487,54 @@ fn cases() -> Vec<Case> {
         Case {
             csv: None,
             ..state("reference CSV: missing file", "no `ref.csv`", "", "")
+        },
+        feedback(
+            "loop: improper controller",
+            "controller `num = [1.0, 0.0, 0.0]`, `den = [1.0, 1.0]`",
+            "[plant.nominal.controller]\nkind = \"pid\"\nkp = 1.0\nki = 1.0",
+            "[plant.nominal.controller]\nkind = \"transfer_function\"\nnum = [1.0, 0.0, 0.0]\nden = [1.0, 1.0]",
+        ),
+        feedback(
+            "loop: improper process",
+            "process `num = [1.0, 0.0]`, `den = [1.0]`",
+            "num = [1.0]\nden = [1.0, 1.0]",
+            "num = [1.0, 0.0]\nden = [1.0]",
+        ),
+        feedback(
+            "loop: zero leading denominator",
+            "process `den = [0.0, 1.0, 1.0]`",
+            "num = [1.0]\nden = [1.0, 1.0]",
+            "num = [1.0]\nden = [0.0, 1.0, 1.0]",
+        ),
+        feedback(
+            "loop: unstable in closed loop",
+            "actual controller `kp = -5.0`",
+            "[plant.actual.controller]\nkind = \"pid\"\nkp = 1.0",
+            "[plant.actual.controller]\nkind = \"pid\"\nkp = -5.0",
+        ),
+        case(
+            "`signal = \"reference\"` without a loop",
+            "`signal = \"reference\"` on a double integrator",
+            "name = \"ilc-qp\"\nkind = \"qp\"",
+            "name = \"ilc-qp\"\nkind = \"qp\"\nsignal = \"reference\"",
+        ),
+        Case {
+            config: edit(
+                &edit(
+                    &edit(LOOP, "num = [1.0]\nden = [1.0, 1.0]", "num = [-1.0, 1.0]\nden = [1.0, 3.0, 2.0]"),
+                    "num = [1.2]\nden = [1.0, 1.0]",
+                    "num = [-1.2, 1.2]\nden = [1.0, 3.0, 2.0]",
+                ),
+                "kp = 1.0\nki = 1.0",
+                "kp = 0.2\nki = 0.2",
+            ),
+            csv: Some(CSV.into()),
+            ..case(
+                "inverse of a non-minimum-phase G",
+                "`learning = \"inverse\"`, process (1 − s)/((s + 1)(s + 2)) under a PI",
+                "",
+                "",
+            )
         },
         Case {
             config: sweep("values = []\n"),

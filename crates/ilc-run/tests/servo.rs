@@ -25,6 +25,13 @@ fn servo_reproduces_the_packages_figures() {
         ("opt", 0.5615131022, 1e-2, 0.561513),
         ("grad", 0.8851911873, 1e-2, 0.885191),
         ("mf", 0.9347317370, 1e-2, 0.934732),
+        ("h-ref", 0.6358364794, 1e-2, 0.640537),
+        ("h-in", 1.4163929798, 1e-2, 1.410678),
+    ];
+    // The spec's per-trial figures of the two heuristic cases (4 decimals).
+    let histories = [
+        ("h-ref", [2.6334, 1.4956, 0.9749, 0.7450, 0.6405]),
+        ("h-in", [2.6334, 1.7990, 1.5204, 1.4370, 1.4107]),
     ];
     for (name, package, tol, independent) in figures {
         let r = runs
@@ -52,5 +59,22 @@ fn servo_reproduces_the_packages_figures() {
             e.windows(2).all(|w| w[1] < w[0]),
             "{name}: not strictly decreasing: {e:?}"
         );
+        if let Some((_, h)) = histories.iter().find(|(n, _)| *n == name) {
+            assert_eq!(e.len(), h.len(), "{name}: trials");
+            for (k, (got, want)) in e.iter().zip(h).enumerate() {
+                assert!(
+                    (got - want).abs() < 5e-5,
+                    "{name}: trial {k}: {got} vs {want}"
+                );
+            }
+        }
     }
+    // G_u of the PI loop has the integrator's zero at z = 1: inverting it is warned about.
+    let warnings = v["warnings"].as_array().expect("warnings");
+    assert_eq!(warnings.len(), 1, "{warnings:?}");
+    let w = warnings[0].as_str().unwrap_or("");
+    assert!(
+        w.contains("h-in") && w.contains("on the unit circle at z = 1.000000"),
+        "{w}"
+    );
 }

@@ -3,13 +3,18 @@
 //!
 //! | key | default | range |
 //! |---|---|---|
-//! | `learning` | `d2` | `d2` (γ(q − 2 + q⁻¹)/dt²), `p`, `pd`, `taps` |
-//! | `gamma` | 1 | > 0, `d2` only |
+//! | `learning` | `d2` | `d2` (γ(q − 2 + q⁻¹)/dt²), `p`, `pd`, `taps`, `inverse` (γ G_nominal⁻¹) |
+//! | `gamma` | 1 | > 0, `d2` and `inverse` |
 //! | `kp`, `kd` | — | finite; `p` needs `kp`, `pd` needs both |
 //! | `taps`, `start` | —, 0 | `taps`: non-empty finite list, tap j acts on e(t + r + start + j) |
-//! | `q_filter` | `none` | `none`, `butterworth` |
+//! | `q_filter` | `none` | `none`, `butterworth`, `first_order` |
 //! | `order`, `cutoff_hz` | 2, — | `butterworth`: order 1..=8, cutoff > 0 Hz (required) |
-use super::{learn, Dims, Failure, Finished, Info, Method, MethodKind, Observe};
+//! | `time_constant` | — | `first_order`: τ > 0 s (required); Q = ZOH{1/(τ s + 1)}, backward pass first |
+//!
+//! `learning = "inverse"` is refused when the nominal model (the loop, for a feedback plant)
+//! has a zero outside the unit circle: its exact inverse grows like |z|^N over the trial. A
+//! zero on the circle (a PID loop's integrator zero at z = 1 on the input path) is a warning.
+use super::{learn, Dims, Failure, Finished, Info, Method, MethodKind, ModelRefusal, Observe};
 use crate::check::{ConfigError, Ctx};
 use crate::record::{RunResult, RunStatus};
 use crate::scenario::Scenario;
@@ -36,6 +41,8 @@ pub enum LearningName {
     D2,
     /// [`LearningFunction::Taps`].
     Taps,
+    /// [`LearningFunction::Inverse`].
+    Inverse,
 }
 
 impl LearningName {
@@ -45,6 +52,7 @@ impl LearningName {
             LearningName::Pd => "pd",
             LearningName::D2 => "d2",
             LearningName::Taps => "taps",
+            LearningName::Inverse => "inverse",
         }
     }
 }
@@ -57,6 +65,8 @@ pub enum QFilterName {
     None,
     /// [`QFilter::Butterworth`].
     Butterworth,
+    /// [`QFilter::FirstOrder`].
+    FirstOrder,
 }
 
 /// The keys of `kind = "filter"`.
@@ -72,6 +82,7 @@ pub struct Keys {
     q_filter: Option<QFilterName>,
     order: Option<usize>,
     cutoff_hz: Option<f64>,
+    time_constant: Option<f64>,
 }
 
 fn learning(k: &Keys, ctx: &Ctx<'_>, path: &KeyPath) -> Result<LearningFunction, ConfigError> {
@@ -119,6 +130,13 @@ fn learning(k: &Keys, ctx: &Ctx<'_>, path: &KeyPath) -> Result<LearningFunction,
                 kd: need("kd", k.kd)?,
             }
         }
+        LearningName::Inverse => {
+            let others = [("kp", kp), ("kd", kd), ("taps", taps), ("start", start)];
+            ctx.reject(path, &others, &unused)?;
+            LearningFunction::Inverse {
+                gamma: ctx.positive(&path.key("gamma"), k.gamma.unwrap_or(1.0))?,
+            }
+        }
         LearningName::Taps => {
             ctx.reject(path, &[("gamma", gamma), ("kp", kp), ("kd", kd)], &unused)?;
             let key = path.key("taps");
@@ -146,9 +164,27 @@ fn q_filter(k: &Keys, ctx: &Ctx<'_>, path: &KeyPath) -> Result<QFilter, ConfigEr
                 ("cutoff_hz", k.cutoff_hz.is_some()),
             ];
             ctx.reject(path, &keys, "only for `q_filter = \"butterworth\"`")?;
+            let keys = [("time_constant", k.time_constant.is_some())];
+            ctx.reject(path, &keys, "only for `q_filter = \"first_order\"`")?;
             QFilter::Identity
         }
+        QFilterName::FirstOrder => {
+            let keys = [
+                ("order", k.order.is_some()),
+                ("cutoff_hz", k.cutoff_hz.is_some()),
+            ];
+            ctx.reject(path, &keys, "only for `q_filter = \"butterworth\"`")?;
+            let key = path.key("time_constant");
+            let tau = k.time_constant.ok_or_else(|| {
+                ctx.err(&key, "missing: required for `q_filter = \"first_order\"`")
+            })?;
+            QFilter::FirstOrder {
+                time_constant: ctx.positive(&key, tau)?,
+            }
+        }
         QFilterName::Butterworth => {
+            let keys = [("time_constant", k.time_constant.is_some())];
+            ctx.reject(path, &keys, "only for `q_filter = \"first_order\"`")?;
             let order = k.order.unwrap_or(2);
             if !(1..=8).contains(&order) {
                 return Err(ctx.err(&path.key("order"), format!("must be in 1..=8, got {order}")));
@@ -185,18 +221,64 @@ impl MethodKind for Filter {
     }
 }
 
+/// Distance from the unit circle within which a zero counts as on it: the integrator zero of
+/// a PID loop's input path comes out of the ZOH at |z| = 1 to round-off.
+const ON_CIRCLE: f64 = 1e-6;
+
 impl Method for Filter {
     fn needs_dense(&self) -> bool {
         false
+    }
+    fn check_model(&self, model: &ilc_model::StateSpace) -> Result<Vec<String>, ModelRefusal> {
+        if !matches!(self.params.learning, LearningFunction::Inverse { .. }) {
+            return Ok(Vec::new());
+        }
+        let refuse = |message: String| ModelRefusal {
+            key: "learning",
+            message,
+        };
+        let poles = ilc_laws::inverse::inversion_poles(model)
+            .map_err(|e| refuse(format!("`inverse` needs an invertible G_nominal: {e}")))?;
+        let show = |z: &faer::c64| {
+            if z.im.abs() < 1e-12 {
+                format!("z = {:.6}", z.re)
+            } else {
+                format!(
+                    "z = {:.6} {} {:.6}i",
+                    z.re,
+                    if z.im < 0.0 { "−" } else { "+" },
+                    z.im.abs()
+                )
+            }
+        };
+        if let Some(z) = poles.iter().find(|z| z.norm() > 1.0 + ON_CIRCLE) {
+            return Err(refuse(format!(
+                "`inverse`: G_nominal has a zero outside the unit circle at {} (|z| = {:.6}): it is non-minimum-phase, so its exact inverse grows like |z|^N over the trial; use a tap learning function (`p`, `pd`, `taps`) or `kind = \"norm_optimal\"`",
+                show(z),
+                z.norm()
+            )));
+        }
+        Ok(poles
+            .iter()
+            .filter(|z| (z.norm() - 1.0).abs() <= ON_CIRCLE)
+            .map(|z| {
+                format!(
+                    "`inverse`: G_nominal has a zero on the unit circle at {} (|z| − 1 = {:.1e}): its inverse does not decay there, only the Q-filter keeps that mode from building up",
+                    show(z),
+                    z.norm() - 1.0
+                )
+            })
+            .collect())
     }
     fn cost_hint(&self, stop: &StopRules) -> usize {
         stop.max_iterations.min(50)
     }
     fn certificate(&self, name: &str, s: &Scenario, _: Option<&Contraction>) -> Vec<String> {
         let p = &self.params;
-        let mut lines = vec![match p.frequency_criterion(&s.actual_model, 2001) {
+        let mut lines = vec![match p.frequency_criterion_on(&s.nominal_model, &s.actual_model, 2001) {
             Ok(f) => format!(
-                "  {name} (filter): frequency criterion sup_θ |Q(1 − L P)| = {:.6} at θ = {:.4} (at θ = 0: {:.6}){}",
+                "  {name} (filter): frequency criterion sup_θ |Q(z)Q(z⁻¹)|·|1 − {}| = {:.6} at θ = {:.4} (at θ = 0: {:.6}){}",
+                if matches!(p.learning, LearningFunction::Inverse { .. }) { "γ P_actual/P_nominal" } else { "L P_actual" },
                 f.sup,
                 f.theta_at_sup,
                 f.at_zero,
@@ -205,7 +287,7 @@ impl Method for Filter {
             Err(e) => format!("  {name} (filter): frequency criterion: {e}"),
         }];
         if let Ok(ga) = s.actual_dense() {
-            lines.push(match p.lifted_criterion(&ga, s.spec.dt) {
+            lines.push(match p.lifted_criterion(&s.nominal, &ga) {
                 Ok((a, b)) => format!(
                     "  {name} (filter): lifted criterion ‖Q(I − L G)‖₂ = {a:.6}, ‖I − G L‖₂ = {b:.6}"
                 ),

@@ -122,7 +122,12 @@ impl Method for Gradient {
     fn cost_hint(&self, stop: &StopRules) -> usize {
         2 * stop.max_iterations
     }
-    fn certificate(&self, name: &str, _: &Scenario, _: Option<&Contraction>) -> Vec<String> {
+    fn certificate(&self, name: &str, s: &Scenario, _: Option<&Contraction>) -> Vec<String> {
+        if let StepRule::Fixed { alpha } = self.params.step {
+            if let Some(line) = fixed_step_certificate(name, s, alpha, self.nominal) {
+                return vec![line];
+            }
+        }
         let why = match self.params.step {
             StepRule::Safeguarded { .. } => "monotone by its safeguard, but no rate",
             StepRule::Fixed { .. } => "monotone when α < 2/σ_max(G)², which needs a model",
@@ -174,4 +179,35 @@ impl Method for Gradient {
             _ => learn(s, stop, |n| self.params.design(n), observe),
         }
     }
+}
+
+/// A fixed step's error iteration e⁺ = (I − α G_actual Mᵀ) e, M the gradient's matrix
+/// (G_nominal for `model = "nominal"`, the measured G_actual otherwise): its 2-norm, dense,
+/// where the dense G is allowed; None otherwise.
+fn fixed_step_certificate(name: &str, s: &Scenario, alpha: f64, nominal: bool) -> Option<String> {
+    use faer::prelude::*;
+    let ga = s.actual_dense().ok()?;
+    let ga = ga.matrix();
+    let (m, whose) = if nominal {
+        (s.nominal.dense().ok()?.matrix().to_owned(), "G_nominal")
+    } else {
+        (ga.to_owned(), "G_actual, measured")
+    };
+    let mut step = Scale(-alpha) * (ga * m.transpose());
+    for i in 0..step.nrows().min(step.ncols()) {
+        step[(i, i)] += 1.0;
+    }
+    let norm = step.singular_values().ok()?.first().copied()?;
+    let sigma = m.singular_values().ok()?.first().copied()?;
+    Some(format!(
+        "  {name} (gradient): fixed step α = {alpha}: ‖I − α G_actual Mᵀ‖₂ = {norm:.6} with M = {whose}{}; α σ_max(M)² = {:.4} (< 2 needed on M itself)",
+        if norm < 1.0 - 1e-6 {
+            " (monotone error decrease certified)".to_string()
+        } else if norm < 1.0 {
+            format!(" (< 1 by only {:.1e}: monotone, but the slowest directions of G barely decay)", 1.0 - norm)
+        } else {
+            " — not < 1: no certificate".to_string()
+        },
+        alpha * sigma * sigma
+    ))
 }

@@ -180,6 +180,16 @@ pub struct Failure {
     pub setup: f64,
 }
 
+/// Why a method cannot learn on the nominal model it was given (found when the config is
+/// read, reported at the run's key `key`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ModelRefusal {
+    /// The run's key at fault, e.g. `learning`.
+    pub key: &'static str,
+    /// What is wrong, with the numbers.
+    pub message: String,
+}
+
 /// Progress callback: (iteration or trial, ‖e‖₂).
 pub type Observe<'a> = &'a mut dyn FnMut(usize, f64);
 
@@ -214,6 +224,17 @@ pub trait Method: Described + fmt::Debug + Send + Sync {
         scenario: &Scenario,
         contraction: Option<&Contraction>,
     ) -> Vec<String>;
+    /// Checks the method against the discrete nominal model it will learn on (for a feedback
+    /// plant: the loop seen from the run's `signal`) when the config is read. `Ok` carries
+    /// warnings (printed, and kept in `summary.json`); most methods have nothing to say.
+    ///
+    /// # Errors
+    /// A [`ModelRefusal`] when the method cannot work on this model, e.g. the exact inverse
+    /// of a non-minimum-phase G.
+    fn check_model(&self, model: &ilc_model::StateSpace) -> Result<Vec<String>, ModelRefusal> {
+        let _ = model;
+        Ok(Vec::new())
+    }
     /// The bound per input channel the method keeps every input within (None: none, e.g.
     /// the unconstrained laws), for `ilc check`'s `input_limit` line.
     fn input_bound(&self) -> Option<Vec<f64>> {

@@ -94,6 +94,10 @@ pub struct Summary<'a> {
     /// (`--resume`).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub resumed_runs: Vec<&'a str>,
+    /// What the methods found questionable about their models when the config was read
+    /// (e.g. a zero of G on the unit circle under an inverse learning function).
+    #[serde(skip_serializing_if = "<[String]>::is_empty")]
+    pub warnings: &'a [String],
     /// Seconds for the whole command up to writing the summary.
     pub wall_seconds: f64,
 }
