@@ -10,8 +10,12 @@
 //! minimizes q‖ê_{k+1}‖² + r‖v‖² (ê_{k+1} = e − G(v − u), the predicted next error)
 //! exactly; α = 1 is the package's default half step.
 //!
-//! The QP is built once at design (P = 2W, the constraint matrix, the bounds); an update
-//! only replaces its linear term q_lin = −q Gᵀ(2 G u + α e) + (α − 2) r u. Each solve's
+//! The QP is built once at design and is sparse: besides v its variables are the nominal
+//! model's states along the trial (the dynamics as equality constraints), so y = G v is a
+//! sparse row per output and clarabel factors a banded KKT system in O(N) — where the dense
+//! Hessian 2(q GᵀG + r I) would cost O(N³) per interior-point iteration (≈ 5 s per update at
+//! N = 1000 on the seed). An update only replaces the linear term, whose G u is one
+//! simulation of the nominal model: the law never builds the dense G. Each solve's
 //! status, iterations and time are kept ([`ConstrainedLaw::qp_log`]); a solve without a
 //! solution ends the trial loop with `Status::QpFailed` and the history so far. Needs the
 //! cargo feature `qp` (on by default).
@@ -42,7 +46,7 @@
 #![allow(non_snake_case)]
 use crate::inverse::positive;
 use crate::{Design, LawError, LearningLaw, Nominal, Plant, TrialView, UpdateInfo};
-use faer::{Mat, MatRef};
+use ilc_model::{LiftedOperator, StateSpaceLifted};
 use ilc_opt::{QpMatrix, QpProblem, QpSettings, QpSolver, QpStatus};
 use serde::{Deserialize, Serialize};
 
@@ -146,13 +150,20 @@ fn all_positive(what: &'static str, v: &[f64]) -> Result<(), LawError> {
 /// Row layout of the QP's inequalities, for naming the culprit of an infeasible QP.
 #[derive(Debug, Clone, Copy)]
 struct Layout {
+    /// The dynamics' equality rows, first in the QP's row order.
+    eq_rows: usize,
     rate_rows: usize,
     output_rows: usize,
 }
 
-/// The constrained law, designed: the QP built once, G for the linear term.
+/// The constrained law, designed: the QP built once (sparse, with the model's states as
+/// variables), the matrix-free G for the linear term.
 pub struct ConstrainedLaw {
-    g: Mat<f64>,
+    lifted_g: StateSpaceLifted,
+    /// y = H z over the QP's variables, as (row, column, coefficient) sorted by row.
+    h_rows: Vec<(usize, usize, f64)>,
+    n_in: usize,
+    n_out: usize,
     solver: QpSolver,
     q: f64,
     r: f64,
@@ -231,10 +242,24 @@ impl ConstrainedParams {
     /// [`LawError::InvalidParameter`] / [`LawError::Length`] for bad parameters,
     /// [`LawError::Qp`] if the QP cannot be set up, [`LawError::Model`] if G cannot be built.
     pub fn design_constrained(&self, nominal: &Nominal) -> Result<ConstrainedLaw, LawError> {
-        self.design_with_qp_settings(nominal, &QpSettings::default())
+        self.design_with_qp_settings(nominal, &Self::qp_settings())
     }
 
-    /// As [`ConstrainedParams::design_constrained`] with the given clarabel settings.
+    /// The clarabel settings the law uses by default: clarabel's, with the static KKT
+    /// regularization lowered from 1e-8 to 1e-10. In the sparse QP the input block of the
+    /// Hessian is only 2r (2e-3 in the servo case, against 2q = 2000 on the outputs), and a
+    /// regularization of 1e-8 moves the solution: the servo's CON case ends at 4.454417
+    /// instead of 4.454408 (the dense formulation's and the spec's), with 1e-10 at 4.454408
+    /// in 13 interior-point iterations per update instead of 20.
+    pub fn qp_settings() -> QpSettings {
+        QpSettings {
+            static_regularization_constant: 1e-10,
+            ..QpSettings::default()
+        }
+    }
+
+    /// As [`ConstrainedParams::design_constrained`] with the given clarabel settings (start
+    /// from [`ConstrainedParams::qp_settings`]).
     ///
     /// # Errors
     /// As [`ConstrainedParams::design_constrained`].
@@ -243,30 +268,127 @@ impl ConstrainedParams {
         nominal: &Nominal,
         settings: &QpSettings,
     ) -> Result<ConstrainedLaw, LawError> {
-        let (m, p) = (nominal.model().n_inputs(), nominal.model().n_outputs());
+        self.design_with_offset(nominal, None, settings)
+    }
+
+    /// As [`ConstrainedParams::design_with_qp_settings`] for a nominal output
+    /// y = G v + d + `offset`: a known response added to the model's own (e.g. a feedback
+    /// loop's response to its reference, G_r r), which the output bounds `y_max` must see.
+    ///
+    /// # Errors
+    /// As [`ConstrainedParams::design_constrained`]; [`LawError::Length`] for an offset that
+    /// is not N·p long.
+    pub fn design_with_offset(
+        &self,
+        nominal: &Nominal,
+        offset: Option<&[f64]>,
+        settings: &QpSettings,
+    ) -> Result<ConstrainedLaw, LawError> {
+        let sys = nominal.model();
+        let (n, m, p) = (sys.n_states(), sys.n_inputs(), sys.n_outputs());
         self.validate(m, p)?;
         let n_steps = nominal.n_steps();
-        let dense = nominal.dense()?;
-        let g = dense.matrix().to_owned();
-        let d = dense.free_response().to_vec();
-        let (n_out, n_in) = (g.nrows(), g.ncols());
-        // P = 2W = 2(q GᵀG + r I).
-        let mut hess = faer::Scale(2.0 * self.q) * (g.transpose() * &g);
-        for i in 0..n_in {
-            hess[(i, i)] += 2.0 * self.r;
+        let r_deg = nominal.window().relative_degree;
+        // G u by simulation from the zero state; d (x_0's response) from the same lifting.
+        let lifted_g = StateSpaceLifted::new(sys, n_steps, &vec![0.0; n])?;
+        let mut d = StateSpaceLifted::new(sys, n_steps, nominal.x0())?
+            .free_response()
+            .to_vec();
+        if let Some(off) = offset {
+            if off.len() != d.len() {
+                return Err(LawError::Length {
+                    what: "output offset",
+                    found: off.len(),
+                    expected: d.len(),
+                });
+            }
+            d.iter_mut().zip(off).for_each(|(d, o)| *d += o);
         }
-        // Symmetrize exactly (the product's round-off is not symmetric to the bit).
-        for j in 0..n_in {
-            for i in 0..j {
-                let v = 0.5 * (hess[(i, j)] + hess[(j, i)]);
-                hess[(i, j)] = v;
-                hess[(j, i)] = v;
+        let (n_in, n_out) = (n_steps * m, n_steps * p);
+        // Variables z = [v (N·m); w_1..w_N (N·n)]: the input and the states of the lifting's
+        // recursion w_{t+1} = A w_t + B_r v_t (w_0 = 0, B_r = A^{r−1}B), whose output is
+        // y_t = C w_{t+1} (r ≥ 1) or C w_t + D v_t (r = 0). The QP is sparse and banded,
+        // O(N) to factor, instead of the dense N·m × N·m Hessian of G.
+        let n_z = n_in + n_steps * n;
+        let w_col = |t: usize, i: usize| n_in + t * n + i; // w_{t+1}
+        let mut b_r = sys.b().to_owned();
+        for _ in 1..r_deg.max(1) {
+            b_r = sys.a() * &b_r;
+        }
+        let (a, c, dm) = (sys.a(), sys.c(), sys.d());
+        // Output rows as triplets (row, column, coefficient): y = H z.
+        let mut h_rows: Vec<(usize, usize, f64)> = Vec::new();
+        for t in 0..n_steps {
+            for i in 0..p {
+                let row = t * p + i;
+                let state = if r_deg >= 1 {
+                    Some(t)
+                } else {
+                    t.checked_sub(1)
+                };
+                if let Some(s) = state {
+                    for k in 0..n {
+                        if c[(i, k)] != 0.0 {
+                            h_rows.push((row, w_col(s, k), c[(i, k)]));
+                        }
+                    }
+                }
+                if r_deg == 0 {
+                    for j in 0..m {
+                        if dm[(i, j)] != 0.0 {
+                            h_rows.push((row, t * m + j, dm[(i, j)]));
+                        }
+                    }
+                }
             }
         }
+        // P = 2(q HᵀH + r I_v), both triangles (the QP layer wants a symmetric P).
+        let mut p_trip: Vec<(usize, usize, f64)> =
+            (0..n_in).map(|i| (i, i, 2.0 * self.r)).collect();
+        let mut start = 0;
+        while start < h_rows.len() {
+            let row = h_rows[start].0;
+            let end = start + h_rows[start..].iter().take_while(|e| e.0 == row).count();
+            for &(_, ci, vi) in &h_rows[start..end] {
+                for &(_, cj, vj) in &h_rows[start..end] {
+                    p_trip.push((ci, cj, 2.0 * self.q * vi * vj));
+                }
+            }
+            start = end;
+        }
+        let hess = QpMatrix::from_triplets(n_z, n_z, &p_trip)?;
+        // Dynamics: w_{t+1} − A w_t − B_r v_t = 0.
+        let mut eq = Vec::new();
+        for t in 0..n_steps {
+            for i in 0..n {
+                let row = t * n + i;
+                eq.push((row, w_col(t, i), 1.0));
+                if t > 0 {
+                    for k in 0..n {
+                        if a[(i, k)] != 0.0 {
+                            eq.push((row, w_col(t - 1, k), -a[(i, k)]));
+                        }
+                    }
+                }
+                for j in 0..m {
+                    if b_r[(i, j)] != 0.0 {
+                        eq.push((row, t * m + j, -b_r[(i, j)]));
+                    }
+                }
+            }
+        }
+        let eq_rows = n_steps * n;
         let upper = lifted("u_max", &self.u_max, m, n_steps)?;
-        let lower: Vec<f64> = upper.iter().map(|v| -v).collect();
-        let mut problem = QpProblem::new(QpMatrix::from_dense(hess.as_ref()), vec![0.0; n_in])
-            .with_bounds(lower, upper.clone());
+        let (mut lo, mut hi) = (vec![f64::NEG_INFINITY; n_z], vec![f64::INFINITY; n_z]);
+        for (i, u) in upper.iter().enumerate() {
+            (lo[i], hi[i]) = (-u, *u);
+        }
+        let mut problem = QpProblem::new(hess, vec![0.0; n_z])
+            .with_equalities(
+                QpMatrix::from_triplets(eq_rows, n_z, &eq)?,
+                vec![0.0; eq_rows],
+            )
+            .with_bounds(lo, hi);
         let mut triplets = Vec::new();
         let mut h = Vec::new();
         let mut rate = None;
@@ -299,29 +421,30 @@ impl ConstrainedParams {
         if let Some(y) = &self.y_max {
             let y_l = lifted("y_max", y, p, n_steps)?;
             for sign in [1.0, -1.0] {
+                let base = h.len();
+                for &(row, col, v) in &h_rows {
+                    triplets.push((base + row, col, sign * v));
+                }
                 for i in 0..n_out {
-                    let row = h.len();
-                    for j in 0..n_in {
-                        let v = g[(i, j)];
-                        if v != 0.0 {
-                            triplets.push((row, j, sign * v));
-                        }
-                    }
                     h.push(y_l[i] - sign * d[i]);
                 }
             }
         }
         let layout = Layout {
+            eq_rows,
             rate_rows,
             output_rows: h.len() - rate_rows,
         };
         if !h.is_empty() {
             problem =
-                problem.with_inequalities(QpMatrix::from_triplets(h.len(), n_in, &triplets)?, h);
+                problem.with_inequalities(QpMatrix::from_triplets(h.len(), n_z, &triplets)?, h);
         }
         let solver = QpSolver::new(&problem, settings)?;
         Ok(ConstrainedLaw {
-            g,
+            lifted_g,
+            h_rows,
+            n_in,
+            n_out,
             solver,
             q: self.q,
             r: self.r,
@@ -332,7 +455,7 @@ impl ConstrainedParams {
             m,
             p,
             gu: vec![0.0; n_out],
-            lin: vec![0.0; n_in],
+            lin: vec![0.0; n_z],
             log: Vec::new(),
         })
     }
@@ -404,9 +527,11 @@ impl ConstrainedLaw {
     fn culprit(&self) -> Option<String> {
         let z = self.solver.duals();
         let Layout {
+            eq_rows,
             rate_rows,
             output_rows,
         } = self.layout;
+        let z = &z[eq_rows.min(z.len())..];
         let best = |range: std::ops::Range<usize>| {
             range
                 .filter_map(|r| z.get(r).map(|v| (r, *v)))
@@ -450,19 +575,20 @@ impl LearningLaw for ConstrainedLaw {
         _plant: &mut dyn Plant,
         next: &mut [f64],
     ) -> Result<UpdateInfo, LawError> {
-        let (n_out, n_in) = (self.g.nrows(), self.g.ncols());
+        let (n_out, n_in) = (self.n_out, self.n_in);
         trial.check_lengths(next, n_in, n_out)?;
-        // q_lin = −q Gᵀ(2 G u + α e) + (α − 2) r u.
-        let u = MatRef::from_column_major_slice(trial.u, n_in, 1);
-        let gu = &self.g * u;
-        for ((w, a), e) in self.gu.iter_mut().zip(gu.col_as_slice(0)).zip(trial.e) {
-            *w = 2.0 * a + self.alpha * e;
+        // Over z = [v; w]: q_lin = −q Hᵀ(2 G u + α e) on the states, (α − 2) r u on v.
+        self.lifted_g.apply(trial.u, &mut self.gu)?;
+        for (w, e) in self.gu.iter_mut().zip(trial.e) {
+            *w = 2.0 * *w + self.alpha * e;
         }
-        let w = MatRef::from_column_major_slice(&self.gu, n_out, 1);
-        let gtw = self.g.transpose() * w;
         let c = (self.alpha - 2.0) * self.r;
-        for ((l, a), ui) in self.lin.iter_mut().zip(gtw.col_as_slice(0)).zip(trial.u) {
-            *l = -self.q * a + c * ui;
+        self.lin.fill(0.0);
+        for (l, ui) in self.lin.iter_mut().zip(trial.u) {
+            *l = c * ui;
+        }
+        for &(row, col, v) in &self.h_rows {
+            self.lin[col] -= self.q * v * self.gu[row];
         }
         if self.lin.iter().any(|v| !v.is_finite()) {
             return Err(LawError::QpNotSolved {

@@ -78,3 +78,72 @@ fn servo_reproduces_the_packages_figures() {
         "{w}"
     );
 }
+
+/// The little-endian f64 data of a `.npy` file written by `ilc run` (format 1.0).
+fn npy_f64(path: &std::path::Path) -> Vec<f64> {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert!(
+        bytes.starts_with(b"\x93NUMPY\x01\x00"),
+        "{}",
+        path.display()
+    );
+    let header = u16::from_le_bytes([bytes[8], bytes[9]]) as usize;
+    let text = String::from_utf8_lossy(&bytes[10..10 + header]);
+    assert!(text.contains("'descr': '<f8'"), "{text}");
+    bytes[10 + header..]
+        .chunks_exact(8)
+        .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
+        .collect()
+}
+
+/// The package's constrained case: the model as the machine, square reference, |a| ≤ 25 and
+/// |G_r r + T a| ≤ 1.1, Q = 1000, R = 0.001, α = 1, four updates.
+#[test]
+fn servo_constrained_case_reproduces_the_package_and_keeps_both_bounds() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let out = tmp.path().join("con");
+    let out_s = out.to_string_lossy().into_owned();
+    let o = in_workspace(&[
+        "run",
+        "configs/servo-constrained.toml",
+        "--out",
+        &out_s,
+        "--no-plots",
+        "--quiet",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{o:?}");
+    let text = std::fs::read_to_string(out.join("summary.json")).expect("summary.json");
+    let v: serde_json::Value = serde_json::from_str(&text).expect("json");
+    let con = &v["runs"][0];
+    let e: Vec<f64> = con["error_norms"]
+        .as_array()
+        .expect("error_norms")
+        .iter()
+        .filter_map(serde_json::Value::as_f64)
+        .collect();
+    // The spec's independent figures (clarabel at tight tolerances), 4 decimals per trial.
+    let want = [7.2116, 4.9252, 4.5399, 4.4699, 4.4544];
+    assert_eq!(e.len(), want.len(), "{e:?}");
+    for (k, (got, w)) in e.iter().zip(want).enumerate() {
+        assert!((got - w).abs() < 5e-5, "trial {k}: {got} vs {w}");
+    }
+    let last = e[4];
+    assert!((last - 4.454408).abs() < 1e-6, "{last}");
+    assert!((last - 4.4544077312).abs() < 1e-1, "package: {last}");
+    assert!(e.windows(2).all(|w| w[1] < w[0]), "{e:?}");
+    for q in con["qp_solves"].as_array().expect("qp_solves") {
+        assert_eq!(q["status"], "solved", "{q}");
+    }
+    let a = npy_f64(&out.join("con/u_last.npy"));
+    let y = npy_f64(&out.join("con/y_last.npy"));
+    assert_eq!((a.len(), y.len()), (471, 471));
+    let max = |v: &[f64]| v.iter().fold(0.0_f64, |m, x| m.max(x.abs()));
+    // The bounds hold to the solver's tolerance (the package's OSQP breaks them by ~1e-2);
+    // both are active: the square's jumps need the full 25 and push y to 1.1.
+    assert!(
+        max(&a) <= 25.0 + 1e-6 && max(&a) > 24.9,
+        "max |a| = {}",
+        max(&a)
+    );
+    assert!(max(&y) <= 1.1 + 1e-6, "max |y| = {}", max(&y));
+}

@@ -195,7 +195,8 @@ impl MethodKind for Constrained {
 
 impl Method for Constrained {
     fn needs_dense(&self) -> bool {
-        true
+        // The QP is sparse (the model's states are variables) and G u is a simulation.
+        false
     }
     fn cost_hint(&self, stop: &StopRules) -> usize {
         // A QP per update: the most expensive law per iteration.
@@ -261,7 +262,10 @@ impl Method for Constrained {
             s,
             stop,
             |n| {
-                let law = self.params.design_constrained(n)?;
+                // A loop's response to its reference is part of the predicted output.
+                let offset = s.offsets.as_ref().map(|o| o.nominal.as_slice());
+                let settings = ConstrainedParams::qp_settings();
+                let law = self.params.design_with_offset(n, offset, &settings)?;
                 law.check_start(&s.initial.u0)?;
                 Ok(law)
             },
