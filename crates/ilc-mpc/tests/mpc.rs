@@ -696,3 +696,39 @@ fn public_types_are_send_and_sync() {
     send_sync::<MpcTrial>();
     send_sync::<MpcError>();
 }
+
+/// A machine that clamps at 0.5 under an MPC that plans with |u| ≤ 2: every applied input is
+/// within 0.5, the recorded trial is the actual plant simulated independently with those
+/// inputs, the tracking is worse than without the clamp, and a limit above every input
+/// changes nothing.
+#[test]
+fn an_actuator_limit_clamps_the_applied_input() {
+    let reference = seed_reference(N);
+    let settings = MpcSettings::default().with_u_max(Some(2.0));
+    let actual = plant(0.8);
+    let free = Mpc::new(&plant(1.0), settings.clone())
+        .expect("design")
+        .run_trial(&actual, &[0.0; 4], &reference)
+        .expect("trial");
+    let clamped = Mpc::new(&plant(1.0), settings.clone())
+        .expect("design")
+        .run_trial_limited(&actual, &[0.0; 4], &reference, Some(&[0.5]))
+        .expect("trial");
+    assert!(clamped.inputs.iter().all(|u| u.abs() <= 0.5));
+    assert!(free.inputs.iter().any(|u| u.abs() > 0.5));
+    let sim = actual
+        .simulate(&[0.0; 4], &clamped.inputs)
+        .expect("simulate");
+    // simulate() also returns y_0; the trial records y_1..y_N.
+    assert!(max_abs_diff(&sim.outputs()[2..], &clamped.outputs) < 1e-12);
+    assert!(clamped.error_norm_2 > free.error_norm_2);
+    let loose = Mpc::new(&plant(1.0), settings)
+        .expect("design")
+        .run_trial_limited(&actual, &[0.0; 4], &reference, Some(&[2.5]))
+        .expect("trial");
+    assert_eq!(loose.outputs, free.outputs);
+    let bad = Mpc::new(&plant(1.0), MpcSettings::default())
+        .expect("design")
+        .run_trial_limited(&actual, &[0.0; 4], &reference, Some(&[0.0]));
+    assert!(matches!(bad, Err(MpcError::NonFinite { index: 0, .. })));
+}

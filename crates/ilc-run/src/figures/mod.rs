@@ -177,9 +177,12 @@ macro_rules! draw_body {
                     .draw_series(LineSeries::new(pts, style).point_size(3))
                     .map_err(|e| anyhow!("{e}"))?,
             };
-            anno.label(s.label.as_str()).legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 22, y)], color.stroke_width(2))
-            });
+            // An empty label keeps a curve out of the legend (e.g. a bound's mirror line).
+            if !s.label.is_empty() {
+                anno.label(s.label.as_str()).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 22, y)], color.stroke_width(2))
+                });
+            }
         }
         chart
             .configure_series_labels()

@@ -186,6 +186,9 @@ pub fn scenario_figures(
 
     // Convergence (Figs. 11, 12, 14) and all together.
     let learning: Vec<&RunResult> = runs.iter().filter(|r| r.ok() && learns(specs, r)).collect();
+    if !learning.is_empty() {
+        files.extend(inputs_figure(dir, scenario, specs, &learning)?);
+    }
     let tol_line = |n: usize, tol: f64| {
         series(
             &format!("tolerance {tol}"),
@@ -261,4 +264,73 @@ pub fn scenario_figures(
         files.extend(save(dir, "convergence_all", 1, &[panel])?);
     }
     Ok(files)
+}
+
+/// The last input of every learning run per channel vs t, with the actual plant's
+/// `input_limit` when it has one: the input a law converged to is a result to look at (an
+/// "converged" input that chatters at many times the actuator's limit is a finding). With a
+/// limit, a second row repeats the panels clipped at ±1.5·limit, where the feasible inputs
+/// are readable next to the chatter.
+fn inputs_figure(
+    dir: &Path,
+    scenario: &Scenario,
+    specs: &[RunSpec],
+    learning: &[&RunResult],
+) -> Result<Vec<PathBuf>> {
+    let m = scenario.nominal_model.n_inputs();
+    let dt = scenario.spec.dt;
+    let limit = scenario.input_limit();
+    let mut panels = Vec::new();
+    let rows: &[Option<f64>] = if limit.is_some() {
+        &[None, Some(1.5)]
+    } else {
+        &[None]
+    };
+    for clip in rows {
+        for j in 0..m {
+            let bound = limit.as_ref().map(|l| l[j]);
+            let clip_at = clip.zip(bound).map(|(c, b)| c * b);
+            let mut s: Vec<Series> = learning
+                .iter()
+                .enumerate()
+                .filter_map(|(i, r)| {
+                    let last = r.trace.snapshots.last()?;
+                    let u: Vec<f64> = channel(&last.u, m, j)
+                        .into_iter()
+                        .map(|v| clip_at.map_or(v, |c| v.clamp(-c, c)))
+                        .collect();
+                    let t: Vec<f64> = (0..u.len()).map(|k| k as f64 * dt).collect();
+                    let max = r
+                        .max_abs_input()
+                        .and_then(|v| v.get(j).copied())
+                        .unwrap_or(f64::NAN);
+                    Some(series(
+                        &format!("{} (max |u| {})", law_label(specs, r), super::tick(max)),
+                        &t,
+                        &u,
+                        PALETTE[i % 8],
+                        Look::Line,
+                    ))
+                })
+                .collect();
+            if let Some(b) = bound {
+                let t_end = scenario.spec.steps.saturating_sub(1) as f64 * dt;
+                let label = format!("input_limit ±{}", super::tick(b));
+                for (v, label) in [(b, label.as_str()), (-b, "")] {
+                    s.push(series(label, &[0.0, t_end], &[v, v], GREY, Look::Dashed));
+                }
+            }
+            panels.push(Panel {
+                title: match clip_at {
+                    None => format!("Last input, channel {j}"),
+                    Some(c) => format!("Last input, channel {j}, clipped at ±{}", super::tick(c)),
+                },
+                x_label: "t [s]".into(),
+                y_label: format!("u{j}"),
+                series: s,
+                ..Panel::default()
+            });
+        }
+    }
+    save(dir, "inputs", m, &panels)
 }

@@ -168,7 +168,12 @@ impl Method for MpcRun {
         for k in 0..trials {
             let t0 = Instant::now();
             let trial = mpc
-                .run_trial(&s.actual_model, &s.x0, &s.reference)
+                .run_trial_limited(
+                    &s.actual_model,
+                    &s.x0,
+                    &s.reference,
+                    s.input_limit().as_deref(),
+                )
                 .map_err(|e| Failure {
                     stage: Stage::Trial,
                     reason: e.to_string(),
