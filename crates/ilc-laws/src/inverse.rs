@@ -227,6 +227,88 @@ pub fn inversion_poles(model: &StateSpace) -> Result<Vec<c64>, LawError> {
     Ok(poles)
 }
 
+/// G⁻¹ and G⁻ᵀ of a square, strictly proper model lifted over N steps from the zero state,
+/// each by a plant-inversion recursion in O(N·n²) with no dense G: what the iterative
+/// certificates (‖I − G_a G_n⁻¹‖₂, σ_min(G)) multiply by. G⁻ᵀ uses that J Gᵀ J (J the block
+/// time reversal) is the lifted matrix of the transposed system (Aᵀ, Cᵀ, (A^{r−1}B)ᵀ), whose
+/// Markov parameters are the transposes of G's.
+///
+/// ```
+/// use ilc_laws::inverse::InverseOperator;
+/// use ilc_model::{DenseLifted, Discretization, StateSpace};
+/// let sys = StateSpace::double_integrator_2d(1.0)?.discretize(0.05, Discretization::ZeroOrderHold)?;
+/// let g = DenseLifted::new(&sys, 30, &[0.0; 4])?;
+/// let mut inv = InverseOperator::new(&sys, 30)?;
+/// let b: Vec<f64> = (0..60).map(|i| (i as f64 * 0.3).sin()).collect();
+/// let mut x = vec![0.0; 60];
+/// inv.solve_transpose(&b, &mut x);
+/// // Gᵀ x = b, checked with the dense G.
+/// for j in 0..60 {
+///     let gtx: f64 = (0..60).map(|i| g.matrix()[(i, j)] * x[i]).sum();
+///     assert!((gtx - b[j]).abs() < 1e-9);
+/// }
+/// # Ok::<(), ilc_laws::LawError>(())
+/// ```
+pub struct InverseOperator {
+    forward: Recursion,
+    adjoint: Recursion,
+    block: usize,
+    scratch: Vec<f64>,
+}
+
+impl InverseOperator {
+    /// Prepares both recursions for `model` (discrete) over `n_steps`.
+    ///
+    /// # Errors
+    /// [`LawError`] for a model that is not square, has D ≠ 0, or a singular first Markov
+    /// parameter.
+    pub fn new(model: &StateSpace, n_steps: usize) -> Result<Self, LawError> {
+        let n = model.n_states();
+        let nominal = Nominal::new(model.clone(), n_steps, vec![0.0; n])?;
+        let forward = Recursion::new(&nominal)?;
+        let r = nominal.window().relative_degree;
+        let mut b_r = model.b().to_owned();
+        for _ in 1..r {
+            b_r = model.a() * &b_r;
+        }
+        let transposed = StateSpace::new(
+            model.a().transpose().to_owned(),
+            model.c().transpose().to_owned(),
+            b_r.transpose().to_owned(),
+            None,
+            model.domain(),
+        )?;
+        let adjoint = Recursion::new(&Nominal::new(transposed, n_steps, vec![0.0; n])?)?;
+        Ok(Self {
+            forward,
+            adjoint,
+            block: model.n_inputs(),
+            scratch: vec![0.0; n_steps * model.n_inputs()],
+        })
+    }
+
+    /// x = G⁻¹ b (both N·m long).
+    pub fn solve(&mut self, b: &[f64], x: &mut [f64]) {
+        self.forward.solve(b, x);
+    }
+
+    /// x = G⁻ᵀ b (both N·m long).
+    pub fn solve_transpose(&mut self, b: &[f64], x: &mut [f64]) {
+        let m = self.block;
+        reverse_blocks(b, &mut self.scratch, m);
+        self.adjoint.solve(&self.scratch, x);
+        self.scratch.copy_from_slice(x);
+        reverse_blocks(&self.scratch, x, m);
+    }
+}
+
+/// `out` = `x` with its blocks of `m` in reverse order.
+fn reverse_blocks(x: &[f64], out: &mut [f64], m: usize) {
+    for (o, c) in out.chunks_exact_mut(m).zip(x.chunks_exact(m).rev()) {
+        o.copy_from_slice(c);
+    }
+}
+
 fn check_invertible(m: MatRef<'_, f64>, what: &str) -> Result<(), LawError> {
     let sv = m
         .singular_values()

@@ -16,7 +16,7 @@
 //! ```
 use crate::inverse::positive;
 use crate::law::apply_step;
-use crate::riccati::{ilc_lqr_gain, ilc_lqr_gain_dare, DareSettings};
+use crate::riccati::{ilc_lqr_gain, ilc_lqr_gain_dare, DareSettings, LqrMode};
 use crate::{Design, LawError, LearningLaw, Nominal, Plant, TrialView, UpdateInfo};
 use faer::{Mat, MatRef};
 use serde::{Deserialize, Serialize};
@@ -63,12 +63,18 @@ impl Default for LqrParams {
 /// ILC-LQR designed for a nominal model: the dense gain K.
 pub struct LqrLaw {
     k: Mat<f64>,
+    modes: Option<(Vec<LqrMode>, usize)>,
 }
 
 impl LqrLaw {
     /// The gain K (Δu = −K e).
     pub fn gain(&self) -> MatRef<'_, f64> {
         self.k.as_ref()
+    }
+    /// The modes of the structured design (of G_s when G = G_s ⊗ I_p, with that p), which
+    /// its SVD gives for free; None for the DARE design.
+    pub fn modes(&self) -> Option<(&[LqrMode], usize)> {
+        self.modes.as_ref().map(|(m, p)| (m.as_slice(), *p))
     }
 }
 
@@ -81,11 +87,20 @@ impl LqrParams {
         let q = positive("q", self.q)?;
         let r = positive("r", self.r)?;
         let g = nominal.dense()?.matrix();
-        let k = match self.method {
-            LqrMethod::Structured => ilc_lqr_gain(g, q, r)?.into_k(),
-            LqrMethod::Dare => ilc_lqr_gain_dare(g, q, r, &DareSettings::default())?.k,
-        };
-        Ok(LqrLaw { k })
+        Ok(match self.method {
+            LqrMethod::Structured => {
+                let gain = ilc_lqr_gain(g, q, r)?;
+                let modes = Some((gain.modes().to_vec(), gain.block_size()));
+                LqrLaw {
+                    k: gain.into_k(),
+                    modes,
+                }
+            }
+            LqrMethod::Dare => LqrLaw {
+                k: ilc_lqr_gain_dare(g, q, r, &DareSettings::default())?.k,
+                modes: None,
+            },
+        })
     }
 }
 

@@ -21,6 +21,7 @@ pub mod kernel;
 pub mod lift;
 pub mod plant;
 pub mod reference;
+pub mod spectral;
 pub mod system;
 pub mod tf;
 

@@ -36,6 +36,8 @@ pub struct RunOptions<'a> {
     pub force: bool,
     /// `--resume`: keep the complete runs of an existing output folder, run the others.
     pub resume: bool,
+    /// `--exact-certificates`: dense SVDs for the contraction certificate at any size.
+    pub exact_certificates: bool,
 }
 
 /// `ilc run`: validates every config (exit 2 before anything is written), checks the output
@@ -176,7 +178,10 @@ fn run_config(path: &Path, loaded: &Loaded, dir: &Path, o: &RunOptions<'_>) -> R
         eprintln!("warning: {w}");
     }
     let scenario = match build_scenario(loaded) {
-        Ok(s) => s,
+        Ok(mut s) => {
+            s.exact_certificates = o.exact_certificates;
+            s
+        }
         Err(e) => {
             let reason = e.to_string();
             let results: Vec<RunResult> = config
@@ -259,10 +264,10 @@ fn run_config(path: &Path, loaded: &Loaded, dir: &Path, o: &RunOptions<'_>) -> R
             bar
         })
         .collect();
-    let (contraction, fresh): (Result<ilc_model::Contraction>, Vec<Finished>) = rayon::join(
+    let (contraction, fresh): (Result<_>, Vec<Finished>) = rayon::join(
         || {
             faer::set_global_parallelism(faer::Par::Seq);
-            scenario.contraction()
+            scenario.certificate()
         },
         || {
             todo.par_iter()
@@ -301,7 +306,13 @@ fn run_config(path: &Path, loaded: &Loaded, dir: &Path, o: &RunOptions<'_>) -> R
     }
     let _ = multi.clear();
     let (contraction, contraction_error) = match contraction {
-        Ok(c) => (Some(ContractionSummary::from(c)), None),
+        Ok((c, accuracy)) => (
+            Some(ContractionSummary {
+                accuracy: Some(accuracy),
+                ..ContractionSummary::from(c)
+            }),
+            None,
+        ),
         Err(e) => (None, Some(format!("{e:#}"))),
     };
     if !o.no_plots {

@@ -9,9 +9,10 @@ use std::path::Path;
 ///
 /// # Errors
 /// [`crate::schema::InputError`] for an invalid config or scenario.
-pub fn cmd_check(path: &Path) -> Result<i32> {
+pub fn cmd_check(path: &Path, exact_certificates: bool) -> Result<i32> {
     let loaded = load_with_overrides(path, &[])?;
-    let scenario = build_scenario(&loaded)?;
+    let mut scenario = build_scenario(&loaded)?;
+    scenario.exact_certificates = exact_certificates;
     let c = &loaded.config;
     println!(
         "{}: valid ({} runs, N = {}, dt = {})",
@@ -27,18 +28,29 @@ pub fn cmd_check(path: &Path) -> Result<i32> {
     for w in &c.warnings {
         println!("warning: {w}");
     }
-    let contraction = scenario.contraction();
-    match &contraction {
-        Ok(k) => println!(
-            "‖I − G_actual G_nominal⁻¹‖₂ = {:.6}, spectral radius {:.6} ({}); σ(G_nominal) ∈ [{:.3e}, {:.3e}]",
+    let certificate = scenario.certificate();
+    match &certificate {
+        Ok((k, a)) => println!(
+            "‖I − G_actual G_nominal⁻¹‖₂ = {:.6}, spectral radius {:.6} ({}); σ(G_nominal) ∈ [{:.3e}, {:.3e}] — {}",
             k.norm,
             k.spectral_radius,
             if k.norm < 1.0 { "monotone convergence certified for qp" } else { "no certificate" },
             k.sigma_min,
-            k.sigma_max
+            k.sigma_max,
+            match a.method {
+                "lanczos" => format!(
+                    "by Lanczos to a relative {:.0e} ({} steps{}; the spectral radius exact from the first Markov parameters; --exact-certificates for dense SVDs)",
+                    a.relative_tolerance,
+                    a.iterations,
+                    if a.converged { "" } else { ", NOT converged: the values are lower bounds" }
+                ),
+                "proportional" => "exact: G_actual = g·G_nominal, σ by a dense SVD".to_string(),
+                _ => "by dense SVDs (exact to round-off)".to_string(),
+            }
         ),
         Err(e) => println!("contraction: cannot be computed: {e:#}"),
     }
+    let contraction = certificate.map(|(c, _)| c);
     if let Some(limit) = scenario.input_limit() {
         println!(
             "actual plant: input_limit = {limit:?} (inputs clamped before the dynamics); u_0: max |u| = {:.4}{}",

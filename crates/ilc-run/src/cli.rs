@@ -48,11 +48,18 @@ pub enum Command {
         /// Complete an existing output folder: keep its complete runs, run the others.
         #[arg(long)]
         resume: bool,
+        /// The contraction certificate by dense SVDs at any N (default: dense up to N·p = 400,
+        /// Lanczos beyond, to a relative 1e-10).
+        #[arg(long)]
+        exact_certificates: bool,
     },
     /// Validate a config and print the convergence certificates, without running.
     Check {
         /// Config file.
         config: PathBuf,
+        /// The contraction certificate by dense SVDs at any N.
+        #[arg(long)]
+        exact_certificates: bool,
     },
     /// Run a grid of overrides (from `--set` or the `[sweep]` table) in parallel.
     Sweep {
@@ -122,6 +129,7 @@ fn dispatch(cli: Cli) -> Result<i32> {
             max_iterations,
             force,
             resume,
+            exact_certificates,
         } => batch::run_command(&batch::RunOptions {
             configs: &configs,
             out: out.as_deref(),
@@ -131,8 +139,12 @@ fn dispatch(cli: Cli) -> Result<i32> {
             max_iterations,
             force,
             resume,
+            exact_certificates,
         }),
-        Command::Check { config } => certify::cmd_check(&config),
+        Command::Check {
+            config,
+            exact_certificates,
+        } => certify::cmd_check(&config, exact_certificates),
         Command::Sweep {
             config,
             set,

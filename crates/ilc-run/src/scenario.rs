@@ -179,7 +179,30 @@ pub struct Scenario {
     pub offsets: Option<Offsets>,
     /// The reference channels of feedback plants.
     pub loops: Option<Loops>,
+    /// `--exact-certificates`: the contraction certificate by dense SVDs at any size.
+    pub exact_certificates: bool,
 }
+
+/// How a contraction certificate was computed (`summary.json`: `contraction.accuracy`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Accuracy {
+    /// `dense_svd` (full SVDs and eigenvalues of the lifted matrices), `proportional` (G_a =
+    /// g·G_n detected: the norm is |1 − g| exactly, σ by a dense SVD) or `lanczos` (matrix-free
+    /// Golub–Kahan–Lanczos on G, G⁻¹ and I − G_a G_n⁻¹; the spectral radius exactly from the
+    /// first Markov parameters).
+    pub method: &'static str,
+    /// The relative accuracy each Lanczos value was converged to (0 for the dense methods:
+    /// round-off).
+    pub relative_tolerance: f64,
+    /// Lanczos steps over the three values (0 for the dense methods).
+    pub iterations: usize,
+    /// Whether every Lanczos value reached the tolerance.
+    pub converged: bool,
+}
+
+/// Certificates of at most this many lifted rows are computed densely by default (the seed's
+/// N·p = 400 among them); larger ones by Lanczos.
+pub const EXACT_MAX: usize = 400;
 
 /// Splits a discrete model with `k` leading reference inputs into (G_u, G_r).
 pub(crate) fn split(
@@ -327,6 +350,7 @@ impl Scenario {
             initial,
             offsets,
             loops,
+            exact_certificates: false,
         })
     }
 
@@ -363,6 +387,7 @@ impl Scenario {
             initial: self.initial.clone(),
             offsets: self.offsets.clone(),
             loops: self.loops.clone(),
+            exact_certificates: self.exact_certificates,
         }))
     }
 
@@ -437,6 +462,102 @@ impl Scenario {
     /// computed then (of its scalar factor when G = G_s ⊗ I_p). Otherwise the general
     /// dense computation runs.
     pub fn contraction(&self) -> Result<Contraction> {
+        self.certificate().map(|(c, _)| c)
+    }
+
+    /// The contraction certificate with how it was computed: densely up to [`EXACT_MAX`]
+    /// lifted rows or with `--exact-certificates`, else matrix-free by Lanczos to a relative
+    /// 1e-10 (O(k·N·n²) for k steps, no N² memory: it runs at N = 10⁵).
+    ///
+    /// # Errors
+    /// As [`Scenario::contraction`].
+    pub fn certificate(&self) -> Result<(Contraction, Accuracy)> {
+        if self.exact_certificates || self.nominal.n_outputs() <= EXACT_MAX {
+            return self.dense_contraction();
+        }
+        self.lanczos_contraction()
+    }
+
+    fn lanczos_contraction(&self) -> Result<(Contraction, Accuracy)> {
+        use ilc_model::spectral::{largest_singular_value, Lanczos};
+        use ilc_model::{LiftedOperator, StateSpaceLifted};
+        use std::cell::RefCell;
+        let n = self.spec.steps;
+        let zeros = vec![0.0; self.nominal_model.n_states()];
+        let gn = StateSpaceLifted::new(&self.nominal_model, n, &zeros)?;
+        let ga = StateSpaceLifted::new(&self.actual_model, n, &zeros)?;
+        let (rows, cols) = (gn.n_outputs(), gn.n_inputs());
+        if rows != cols {
+            anyhow::bail!("the contraction needs a square G ({rows}×{cols})");
+        }
+        let inv = RefCell::new(ilc_laws::inverse::InverseOperator::new(
+            &self.nominal_model,
+            n,
+        )?);
+        let settings = Lanczos::default();
+        // A product that fails (it cannot: the sizes are right by construction) poisons the
+        // vector, which Lanczos reports as non-finite.
+        let poison = |r: Result<(), ilc_model::ModelError>, y: &mut [f64]| {
+            if r.is_err() {
+                y.fill(f64::NAN);
+            }
+        };
+        let sigma_max = largest_singular_value(
+            rows,
+            cols,
+            &mut |x, y| poison(gn.apply(x, y), y),
+            &mut |x, y| poison(gn.apply_transpose(x, y), y),
+            &settings,
+        )?;
+        let inverse = largest_singular_value(
+            rows,
+            cols,
+            &mut |x, y| inv.borrow_mut().solve(x, y),
+            &mut |x, y| inv.borrow_mut().solve_transpose(x, y),
+            &settings,
+        )?;
+        let tmp = RefCell::new(vec![0.0; rows]);
+        let norm = largest_singular_value(
+            rows,
+            cols,
+            &mut |x, y| {
+                let mut t = tmp.borrow_mut();
+                inv.borrow_mut().solve(x, &mut t);
+                poison(ga.apply(&t, y), y);
+                y.iter_mut().zip(x).for_each(|(y, x)| *y = x - *y);
+            },
+            &mut |x, y| {
+                let mut t = tmp.borrow_mut();
+                poison(ga.apply_transpose(x, &mut t), &mut t);
+                inv.borrow_mut().solve_transpose(&t, y);
+                y.iter_mut().zip(x).for_each(|(y, x)| *y = x - *y);
+            },
+            &settings,
+        )?;
+        let estimates = [sigma_max, inverse, norm];
+        Ok((
+            Contraction {
+                norm: norm.value,
+                spectral_radius: first_block_radius(&self.actual_model, &self.nominal_model)?,
+                sigma_min: 1.0 / inverse.value,
+                sigma_max: sigma_max.value,
+            },
+            Accuracy {
+                method: "lanczos",
+                relative_tolerance: settings.tolerance,
+                iterations: estimates.iter().map(|e| e.iterations).sum(),
+                converged: estimates.iter().all(|e| e.converged),
+            },
+        ))
+    }
+
+    fn dense_contraction(&self) -> Result<(Contraction, Accuracy)> {
+        let dense = |method| Accuracy {
+            method,
+            relative_tolerance: 0.0,
+            iterations: 0,
+            converged: true,
+        };
         self.dense_allowed()?;
         let gn = self.nominal.dense()?;
         let ga = self.actual_dense()?;
@@ -451,16 +572,55 @@ impl Scenario {
             let sigma_min = sv.last().copied().unwrap_or(0.0);
             let n = gn.matrix().nrows();
             if sigma_min > f64::EPSILON * n as f64 * sigma_max {
-                return Ok(Contraction {
-                    norm: (1.0 - g).abs(),
-                    spectral_radius: (1.0 - g).abs(),
-                    sigma_min,
-                    sigma_max,
-                });
+                return Ok((
+                    Contraction {
+                        norm: (1.0 - g).abs(),
+                        spectral_radius: (1.0 - g).abs(),
+                        sigma_min,
+                        sigma_max,
+                    },
+                    dense("proportional"),
+                ));
             }
         }
-        Ok(contraction(ga.matrix(), gn.matrix())?)
+        let mut c = contraction(ga.matrix(), gn.matrix())?;
+        // I − G_a G_n⁻¹ is block lower-triangular Toeplitz, far from normal: the eigenvalues of
+        // the dense N·p matrix scatter by round-off onto a circle (0.225 instead of the exact
+        // 0.088 for configs/general-plant.toml's pair at N = 300). Its diagonal block decides
+        // them exactly.
+        c.spectral_radius = first_block_radius(&self.actual_model, &self.nominal_model)?;
+        Ok((c, dense("dense_svd")))
     }
+}
+
+/// ρ(I − h_a h_n⁻¹) with h the first Markov parameters C A^{r−1} B: I − G_a G_n⁻¹ is block
+/// lower-triangular Toeplitz with that diagonal block, so its eigenvalues are exactly these.
+fn first_block_radius(actual: &StateSpace, nominal: &StateSpace) -> Result<f64> {
+    use faer::prelude::*;
+    let lead = |sys: &StateSpace| -> Result<faer::Mat<f64>> {
+        let r = sys.relative_degree()?;
+        let mut b = sys.b().to_owned();
+        for _ in 1..r {
+            b = sys.a() * &b;
+        }
+        Ok(if r == 0 {
+            sys.d().to_owned()
+        } else {
+            sys.c() * &b
+        })
+    };
+    let (ha, hn) = (lead(actual)?, lead(nominal)?);
+    let m = hn.nrows();
+    // X = h_a h_n⁻¹ ⇔ h_nᵀ Xᵀ = h_aᵀ.
+    let xt = hn.transpose().partial_piv_lu().solve(ha.transpose());
+    let mut block = Scale(-1.0) * xt.transpose();
+    for i in 0..m {
+        block[(i, i)] += 1.0;
+    }
+    let ev = block
+        .eigenvalues()
+        .map_err(|_| anyhow::anyhow!("eigenvalues of the first block of I − G_a G_n⁻¹"))?;
+    Ok(ev.iter().map(|z| z.norm()).fold(0.0, f64::max))
 }
 
 /// r(0..N−1) of feedback loops (r(0) from the reference kind, else y(0) = C x_0; r(1..N−1)

@@ -343,15 +343,27 @@ fn dense_laws_beyond_the_dense_limit_fail_and_matrix_free_ones_run() {
         .replace("max_iterations = 100", "max_iterations = 2");
     let (tmp, _, s) = run(
         &format!(
-        "{text}\n[[run]]\nname = \"qp\"\nkind = \"qp\"\n\n[[run]]\nname = \"pd\"\nkind = \"filter\"\n"
+        "{text}\n[[run]]\nname = \"qp-lu\"\nkind = \"qp\"\nsolver = \"lu\"\n\n[[run]]\nname = \"qp\"\nkind = \"qp\"\n\n[[run]]\nname = \"pd\"\nkind = \"filter\"\n"
     ),
         1,
     );
+    ends(run_named(&s, "qp-lu"), "failed", "needs the dense lifted G");
+    // Without `solver`, ILC-QP takes the matrix-free recursion and runs at any N.
     let qp = run_named(&s, "qp");
-    ends(qp, "failed", "needs the dense lifted G");
+    assert_eq!(qp["solver"], "recursion", "{qp}");
+    assert_eq!(qp["status"], "max_iterations", "{qp}");
     assert_eq!(run_named(&s, "pd")["status"], "max_iterations");
     history_is_whole(tmp.path(), run_named(&s, "pd"));
-    assert!(s["contraction_error"]
-        .as_str()
-        .is_some_and(|m| m.contains("dense")));
+    // The certificate is matrix-free too: Lanczos on G, G⁻¹ and I − G_a G_n⁻¹.
+    let c = &s["contraction"];
+    assert_eq!(c["accuracy"]["method"], "lanczos", "{c}");
+    assert_eq!(c["accuracy"]["converged"], true, "{c}");
+    // G_a = 0.8·G_n up to the round-off of the two discretizations, which cond(G) ≈ 4e13 at
+    // N = 30000 amplifies to ~5e-6 in the norm (the dense value at N = 1000 is 0.2 + 1.3e-8).
+    let norm = c["norm"].as_f64().expect("norm");
+    assert!((norm - 0.2).abs() < 1e-4, "{c}");
+    assert!(
+        (c["spectral_radius"].as_f64().expect("rho") - 0.2).abs() < 1e-9,
+        "{c}"
+    );
 }

@@ -7,14 +7,14 @@
 //! | `r` | 0.1 | > 0 |
 //! | `method` | `structured` | `structured` (closed form via the SVD of G), `dare` |
 use super::{
-    learn, scalar_weight, Claim, Dims, Failure, Finished, Info, Method, MethodKind, Observe,
+    learn_with, scalar_weight, Claim, Dims, Failure, Finished, Info, Method, MethodKind, Observe,
 };
 use crate::check::{ConfigError, Ctx};
 use crate::record::{RunResult, RunStatus};
 use crate::scenario::Scenario;
 use crate::source::KeyPath;
 use ilc_laws::riccati::ilc_lqr_gain;
-use ilc_laws::{Design, LqrMethod, LqrParams, Status, StopRules};
+use ilc_laws::{LqrMethod, LqrParams, Status, StopRules};
 use ilc_model::Contraction;
 use ilc_mpc::Weight;
 use serde::{Deserialize, Serialize};
@@ -60,11 +60,15 @@ impl Lqr {
         scenario.dense_allowed().ok()?;
         let g = scenario.nominal.dense().ok()?;
         let lqr = ilc_lqr_gain(g.matrix(), self.params.q, self.params.r).ok()?;
-        let modes = lqr.modes();
+        Some(Self::summarize(lqr.modes(), scenario))
+    }
+
+    /// The modal picture from the modes a design computed (no second SVD).
+    fn summarize(modes: &[ilc_laws::riccati::LqrMode], scenario: &Scenario) -> LqrModes {
         let sv: Vec<f64> = modes.iter().map(|m| m.singular_value).collect();
         let factors: Vec<f64> = modes.iter().map(|m| m.contraction).collect();
         let slowest = factors.iter().copied().fold(0.0, f64::max);
-        Some(LqrModes {
+        LqrModes {
             sigma_min: sv.iter().copied().fold(f64::INFINITY, f64::min),
             sigma_max: sv.iter().copied().fold(0.0, f64::max),
             slowest_factor: slowest,
@@ -73,7 +77,7 @@ impl Lqr {
                 .map(|g| 1.0 - g * (1.0 - slowest)),
             modes_above_half: factors.iter().filter(|&&f| f > 0.5).count(),
             modes: factors.len(),
-        })
+        }
     }
 }
 
@@ -163,8 +167,13 @@ impl Method for Lqr {
         _: Option<usize>,
         observe: Observe<'_>,
     ) -> Result<Finished, Failure> {
-        let mut done = learn(s, stop, |n| self.params.design(n), observe)?;
-        if let Some(m) = self.modes(s).and_then(|m| serde_json::to_value(m).ok()) {
+        let (mut done, law) = learn_with(s, stop, |n| self.params.design_lqr(n), observe)?;
+        // The structured design's SVD already has the modes; the DARE design needs one.
+        let modes = match law.modes() {
+            Some((modes, _)) => Some(Self::summarize(modes, s)),
+            None => self.modes(s),
+        };
+        if let Some(m) = modes.and_then(|m| serde_json::to_value(m).ok()) {
             done.extras.insert("lqr_modes".into(), m);
         }
         Ok(done)

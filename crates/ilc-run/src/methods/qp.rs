@@ -2,7 +2,12 @@
 //!
 //! | key | default | range |
 //! |---|---|---|
-//! | `solver` | `lu` | `lu` (dense LU), `recursion` (O(N·n²), matrix-free), `qp` (clarabel) |
+//! | `solver` | the recursion where it applies, else `lu` | `lu` (dense LU of G, O(N²) per update), `recursion` (O(N·n²), matrix-free), `qp` (clarabel) |
+//!
+//! Without `solver`, the plant-inversion recursion runs whenever the nominal model allows it
+//! (square, strictly proper, an invertible first Markov parameter) — it is exact for the same
+//! plants, O(N·n²) instead of an O(N³) factorization and O(N²) solves — and the dense LU
+//! otherwise. `summary.json` names the path that ran (`runs[].solver`).
 //! | `gain` | 1 | γ > 0; converges on the seed for 0 < γ < 2/m, γ < 1 trades speed for noise |
 use super::{learn, Claim, Dims, Failure, Finished, Info, Method, MethodKind, Observe};
 use crate::check::{ConfigError, Ctx};
@@ -17,6 +22,8 @@ use serde::Deserialize;
 #[derive(Debug, Clone, PartialEq)]
 pub struct Qp {
     params: InverseParams,
+    /// `solver` as written (None: the recursion where it applies).
+    solver: Option<InverseSolver>,
 }
 
 /// The keys of `kind = "qp"`.
@@ -55,16 +62,17 @@ impl MethodKind for Qp {
         };
         Ok(Self {
             params: InverseParams {
-                solver: k.solver.unwrap_or_default(),
+                solver: k.solver.unwrap_or(InverseSolver::Recursion),
                 gain,
             },
+            solver: k.solver,
         })
     }
 }
 
 impl Method for Qp {
     fn needs_dense(&self) -> bool {
-        self.params.solver != InverseSolver::Recursion
+        !matches!(self.solver, None | Some(InverseSolver::Recursion))
     }
     fn cost_hint(&self, stop: &StopRules) -> usize {
         stop.max_iterations.min(50)
@@ -103,6 +111,32 @@ impl Method for Qp {
         _: Option<usize>,
         observe: Observe<'_>,
     ) -> Result<Finished, Failure> {
-        learn(s, stop, |n| self.params.design(n), observe)
+        let mut used = self.params.solver;
+        let mut done = learn(
+            s,
+            stop,
+            |n| match (self.solver, self.params.design(n)) {
+                // The recursion does not apply (e.g. D ≠ 0): the dense LU, where G fits.
+                (None, Err(_)) => {
+                    used = InverseSolver::Lu;
+                    s.dense_allowed()
+                        .map_err(|e| ilc_laws::LawError::Unsupported(e.to_string()))?;
+                    InverseParams {
+                        solver: InverseSolver::Lu,
+                        ..self.params
+                    }
+                    .design(n)
+                }
+                (_, law) => law,
+            },
+            observe,
+        )?;
+        let name = match used {
+            InverseSolver::Lu => "lu",
+            InverseSolver::Recursion => "recursion",
+            InverseSolver::Qp => "qp",
+        };
+        done.extras.insert("solver".into(), name.into());
+        Ok(done)
     }
 }

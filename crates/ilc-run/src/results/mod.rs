@@ -51,6 +51,9 @@ pub struct ContractionSummary {
     pub sigma_min: f64,
     /// σ_max(G_nominal).
     pub sigma_max: f64,
+    /// How the four numbers were computed (method, tolerance, Lanczos steps).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub accuracy: Option<crate::scenario::Accuracy>,
 }
 
 impl From<Contraction> for ContractionSummary {
@@ -60,6 +63,7 @@ impl From<Contraction> for ContractionSummary {
             spectral_radius: c.spectral_radius,
             sigma_min: c.sigma_min,
             sigma_max: c.sigma_max,
+            accuracy: None,
         }
     }
 }
