@@ -16,7 +16,36 @@
 //! ```
 use crate::inverse::positive;
 use crate::law::apply_step;
-use crate::riccati::{ilc_lqr_gain, ilc_lqr_gain_dare, DareSettings, LqrMode};
+use crate::riccati::{
+    ilc_lqr_gain_dare, ilc_lqr_gain_factor, ilc_lqr_gain_factor_of, kronecker_identity_factor,
+    DareSettings, LqrMode,
+};
+
+/// G_s with G = G_s ⊗ I_p when every Markov parameter of the nominal model is a multiple of
+/// I_p (p identical, decoupled channels, as the seed's two axes), from the parameters alone:
+/// the N·p × N·p G is never formed. The same test and the same numbers as
+/// [`kronecker_identity_factor`] on the dense G, whose blocks are these parameters.
+fn scalar_factor(nominal: &Nominal) -> Result<Option<(Mat<f64>, usize)>, LawError> {
+    let sys = nominal.model();
+    let (p, m) = (sys.n_outputs(), sys.n_inputs());
+    if p != m || p < 2 {
+        return Ok(None);
+    }
+    let n = nominal.n_steps();
+    let shift = nominal.window().relative_degree;
+    let h = sys.markov_parameters(n + shift)?;
+    let stacked = Mat::from_fn(n * p, p, |i, j| h[shift + i / p][(i % p, j)]);
+    let Some((hs, block)) = kronecker_identity_factor(stacked.as_ref()) else {
+        return Ok(None);
+    };
+    if block != p {
+        return Ok(None);
+    }
+    Ok(Some((
+        Mat::from_fn(n, n, |i, j| if i >= j { hs[(i - j, 0)] } else { 0.0 }),
+        p,
+    )))
+}
 use crate::{Design, LawError, LearningLaw, Nominal, Plant, TrialView, UpdateInfo};
 use faer::{Mat, MatRef};
 use serde::{Deserialize, Serialize};
@@ -60,16 +89,25 @@ impl Default for LqrParams {
     }
 }
 
-/// ILC-LQR designed for a nominal model: the dense gain K.
+/// ILC-LQR designed for a nominal model: the gain K = K_s ⊗ I_p, kept as K_s (p = 1 without
+/// that structure; the DARE design keeps the full K with p = 1).
 pub struct LqrLaw {
-    k: Mat<f64>,
+    k_s: Mat<f64>,
+    block: usize,
     modes: Option<(Vec<LqrMode>, usize)>,
 }
 
 impl LqrLaw {
-    /// The gain K (Δu = −K e).
-    pub fn gain(&self) -> MatRef<'_, f64> {
-        self.k.as_ref()
+    /// The gain K (Δu = −K e), formed (N·p × N·p; the law itself applies K_s per channel).
+    pub fn gain(&self) -> Mat<f64> {
+        let p = self.block;
+        Mat::from_fn(self.k_s.nrows() * p, self.k_s.ncols() * p, |i, j| {
+            if i % p == j % p {
+                self.k_s[(i / p, j / p)]
+            } else {
+                0.0
+            }
+        })
     }
     /// The modes of the structured design (of G_s when G = G_s ⊗ I_p, with that p), which
     /// its SVD gives for free; None for the DARE design.
@@ -86,18 +124,22 @@ impl LqrParams {
     pub fn design_lqr(&self, nominal: &Nominal) -> Result<LqrLaw, LawError> {
         let q = positive("q", self.q)?;
         let r = positive("r", self.r)?;
-        let g = nominal.dense()?.matrix();
         Ok(match self.method {
             LqrMethod::Structured => {
-                let gain = ilc_lqr_gain(g, q, r)?;
-                let modes = Some((gain.modes().to_vec(), gain.block_size()));
+                let (k_s, block, modes) = match scalar_factor(nominal)? {
+                    Some((gs, p)) => ilc_lqr_gain_factor_of(gs.as_ref(), p, q, r)?,
+                    None => ilc_lqr_gain_factor(nominal.dense()?.matrix(), q, r)?,
+                };
                 LqrLaw {
-                    k: gain.into_k(),
-                    modes,
+                    k_s,
+                    block,
+                    modes: Some((modes, block)),
                 }
             }
             LqrMethod::Dare => LqrLaw {
-                k: ilc_lqr_gain_dare(g, q, r, &DareSettings::default())?.k,
+                k_s: ilc_lqr_gain_dare(nominal.dense()?.matrix(), q, r, &DareSettings::default())?
+                    .k,
+                block: 1,
                 modes: None,
             },
         })
@@ -117,10 +159,17 @@ impl LearningLaw for LqrLaw {
         _plant: &mut dyn Plant,
         next: &mut [f64],
     ) -> Result<UpdateInfo, LawError> {
-        trial.check_lengths(next, self.k.nrows(), self.k.ncols())?;
-        let e = MatRef::from_column_major_slice(trial.e, trial.e.len(), 1);
-        let du = &self.k * e;
-        apply_step(next, trial.u, du.col_as_slice(0), true);
+        let p = self.block;
+        trial.check_lengths(next, self.k_s.nrows() * p, self.k_s.ncols() * p)?;
+        // e as the p × N matrix E (entry t·p + c at (c, t)); Δu = −(K_s ⊗ I_p) e is then
+        // −E K_sᵀ read the same way.
+        let e = MatRef::from_column_major_slice(trial.e, p, self.k_s.ncols());
+        let du = e * self.k_s.transpose();
+        let du: Vec<f64> = (0..du.ncols())
+            .flat_map(|t| (0..p).map(move |c| (t, c)))
+            .map(|(t, c)| du[(c, t)])
+            .collect();
+        apply_step(next, trial.u, &du, true);
         Ok(UpdateInfo::default())
     }
 }

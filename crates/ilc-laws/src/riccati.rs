@@ -288,13 +288,17 @@ fn check_ilc_inputs(g: MatRef<'_, f64>, q: f64, r: f64) -> Result<(), RiccatiErr
 
 /// Checks the numerical full row rank of `G` from its singular values (nonincreasing).
 fn check_rank(g: MatRef<'_, f64>, s: &[f64]) -> Result<(), RiccatiError> {
+    check_rank_of(g.shape(), s)
+}
+
+fn check_rank_of((rows, cols): (usize, usize), s: &[f64]) -> Result<(), RiccatiError> {
     let s_max = s.first().copied().unwrap_or(0.0);
     let s_min = s.last().copied().unwrap_or(0.0);
-    let floor = s_max * f64::EPSILON * g.nrows().max(g.ncols()) as f64;
+    let floor = s_max * f64::EPSILON * rows.max(cols) as f64;
     if s_min.is_nan() || s_min <= floor {
         return Err(RiccatiError::RankDeficient {
-            rows: g.nrows(),
-            cols: g.ncols(),
+            rows,
+            cols,
             smallest_singular_value: s_min,
         });
     }
@@ -316,17 +320,77 @@ fn check_rank(g: MatRef<'_, f64>, s: &[f64]) -> Result<(), RiccatiError> {
 /// [`RiccatiError::RankDeficient`] when `G` has more rows than columns or is numerically
 /// rank deficient (no stabilizing solution), [`RiccatiError::Decomposition`] if the SVD fails.
 pub fn ilc_lqr_gain(g: MatRef<'_, f64>, q: f64, r: f64) -> Result<IlcLqrGain, RiccatiError> {
+    let f = lqr_factor(g, q, r)?;
+    Ok(IlcLqrGain {
+        k: kron_identity(f.k_s.as_ref(), f.block_size),
+        block_size: f.block_size,
+        modes: f.modes,
+        u_s: f.u_s,
+    })
+}
+
+/// The ILC-LQR gain in factored form: K = K_s ⊗ I_p, without forming the N·p × N·p K (p = 1
+/// when G has no such structure). `(K_s, p, modes)`; see [`ilc_lqr_gain`].
+///
+/// # Errors
+/// As [`ilc_lqr_gain`].
+pub fn ilc_lqr_gain_factor(
+    g: MatRef<'_, f64>,
+    q: f64,
+    r: f64,
+) -> Result<(Mat<f64>, usize, Vec<LqrMode>), RiccatiError> {
+    let f = lqr_factor(g, q, r)?;
+    Ok((f.k_s, f.block_size, f.modes))
+}
+
+struct LqrFactor {
+    k_s: Mat<f64>,
+    block_size: usize,
+    modes: Vec<LqrMode>,
+    u_s: Mat<f64>,
+}
+
+/// As [`ilc_lqr_gain_factor`] for a G known to be `gs ⊗ I_p` (`block_size` = p): only the
+/// scalar factor is given, so the N·p × N·p G is never formed (a model whose channels are
+/// identical and decoupled tells so from its Markov parameters).
+///
+/// # Errors
+/// As [`ilc_lqr_gain`].
+pub fn ilc_lqr_gain_factor_of(
+    gs: MatRef<'_, f64>,
+    block_size: usize,
+    q: f64,
+    r: f64,
+) -> Result<(Mat<f64>, usize, Vec<LqrMode>), RiccatiError> {
+    check_ilc_inputs(gs, q, r)?;
+    let p = block_size.max(1);
+    let f = factor_of(gs, p, (gs.nrows() * p, gs.ncols() * p), q, r)?;
+    Ok((f.k_s, f.block_size, f.modes))
+}
+
+fn lqr_factor(g: MatRef<'_, f64>, q: f64, r: f64) -> Result<LqrFactor, RiccatiError> {
     check_ilc_inputs(g, q, r)?;
     let kron = kronecker_identity_factor(g);
     let (gs, block_size) = match &kron {
         Some((gs, p)) => (gs.as_ref(), *p),
         None => (g, 1),
     };
+    factor_of(gs, block_size, g.shape(), q, r)
+}
+
+/// The SVD closed form on the scalar factor `gs` of a G of `shape`.
+fn factor_of(
+    gs: MatRef<'_, f64>,
+    block_size: usize,
+    shape: (usize, usize),
+    q: f64,
+    r: f64,
+) -> Result<LqrFactor, RiccatiError> {
     let svd = gs.thin_svd().map_err(|_| RiccatiError::Decomposition {
         what: "singular value decomposition of G",
     })?;
     let s: Vec<f64> = svd.S().column_vector().iter().copied().collect();
-    check_rank(g, &s)?;
+    check_rank_of(shape, &s)?;
     let modes: Vec<LqrMode> = s.iter().map(|&si| lqr_mode(si, q, r)).collect();
     // K_s = −V diag(gain) Uᵀ
     let v = svd.V();
@@ -340,9 +404,8 @@ pub fn ilc_lqr_gain(g: MatRef<'_, f64>, q: f64, r: f64) -> Result<IlcLqrGain, Ri
         1.0,
         get_global_parallelism(),
     );
-    let k = kron_identity(k_s.as_ref(), block_size);
-    Ok(IlcLqrGain {
-        k,
+    Ok(LqrFactor {
+        k_s,
         block_size,
         modes,
         u_s: svd.U().to_owned(),

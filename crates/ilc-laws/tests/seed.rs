@@ -257,6 +257,20 @@ fn ilc_lqr_dare_and_structured_gains_agree() {
     assert!(diff < 1e-7, "relative difference {diff:.2e}");
 }
 
+/// The law finds G = G_s ⊗ I₂ from the Markov parameters without forming G; its K equals the
+/// closed form on the dense G (which detects the same structure on the matrix).
+#[test]
+fn ilc_lqr_gain_from_the_markov_parameters_equals_the_dense_closed_form() {
+    let s = seed();
+    let law = LqrParams::default().design_lqr(&s.nominal).unwrap();
+    let dense =
+        ilc_laws::riccati::ilc_lqr_gain(s.nominal.dense().unwrap().matrix(), 10.0, 0.1).unwrap();
+    let k = law.gain();
+    let diff = (&k - dense.k()).norm_l2() / k.norm_l2();
+    assert!(diff < 1e-12, "relative difference {diff:.2e}");
+    assert_eq!(law.modes().map(|(_, p)| p), Some(2));
+}
+
 #[cfg(feature = "qp")]
 #[test]
 fn ilc_qp_through_clarabel_matches_the_exact_path() {

@@ -445,11 +445,20 @@ impl Scenario {
 
     /// The scalar g with G_actual = g·G_nominal, if the two lifted matrices are proportional
     /// (as for the seed's velocity-gain mismatch).
+    ///
+    /// Decided on the Markov parameters h_0..h_{N+r−1} (the entries of the block Toeplitz G),
+    /// O(N·n²), without building either lifted matrix.
     pub fn proportional_gain(&self) -> Option<f64> {
-        self.dense_allowed().ok()?;
-        let gn = self.nominal.dense().ok()?;
-        let ga = self.actual_dense().ok()?;
-        proportional(ga.matrix(), gn.matrix())
+        let count = self.spec.steps + self.nominal.window().relative_degree + 1;
+        let stack = |sys: &StateSpace| -> Option<faer::Mat<f64>> {
+            let h = sys.markov_parameters(count).ok()?;
+            let (p, m) = (sys.n_outputs(), sys.n_inputs());
+            Some(faer::Mat::from_fn(count * p, m, |i, j| {
+                h[i / p][(i % p, j)]
+            }))
+        };
+        let (ha, hn) = (stack(&self.actual_model)?, stack(&self.nominal_model)?);
+        proportional(ha.as_ref(), hn.as_ref())
     }
 
     /// ‖I − G_actual G_nominal⁻¹‖₂ and its spectral radius.
