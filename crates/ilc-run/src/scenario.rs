@@ -487,7 +487,12 @@ impl Scenario {
         self.lanczos_contraction()
     }
 
-    fn lanczos_contraction(&self) -> Result<(Contraction, Accuracy)> {
+    /// The certificate by Lanczos at any size (what [`Scenario::certificate`] does beyond
+    /// [`EXACT_MAX`]), e.g. to compare it with the dense one.
+    ///
+    /// # Errors
+    /// As [`Scenario::contraction`].
+    pub fn lanczos_contraction(&self) -> Result<(Contraction, Accuracy)> {
         use ilc_model::spectral::{largest_singular_value, Lanczos};
         use ilc_model::{LiftedOperator, StateSpaceLifted};
         use std::cell::RefCell;
@@ -560,7 +565,11 @@ impl Scenario {
         ))
     }
 
-    fn dense_contraction(&self) -> Result<(Contraction, Accuracy)> {
+    /// The certificate by dense SVDs (the proportional shortcut included), where G fits.
+    ///
+    /// # Errors
+    /// As [`Scenario::contraction`].
+    pub fn dense_contraction(&self) -> Result<(Contraction, Accuracy)> {
         let dense = |method| Accuracy {
             method,
             relative_tolerance: 0.0,

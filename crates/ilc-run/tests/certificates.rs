@@ -30,14 +30,39 @@ kind = "qp"
 /// (Lanczos, dense) certificates of a config.
 fn both(text: String) -> (ilc_model::Contraction, ilc_model::Contraction, usize) {
     let loaded = load_str(Path::new("cert.toml"), text).expect("config");
-    let mut scenario = build_scenario(&loaded).expect("scenario");
-    let (fast, how) = scenario.certificate().expect("lanczos");
+    of_scenario(&loaded)
+}
+
+fn of_scenario(
+    loaded: &ilc_run::schema::Loaded,
+) -> (ilc_model::Contraction, ilc_model::Contraction, usize) {
+    let scenario = build_scenario(loaded).expect("scenario");
+    let (fast, how) = scenario.lanczos_contraction().expect("lanczos");
     assert_eq!(how.method, "lanczos");
     assert!(how.converged, "{how:?}");
-    scenario.exact_certificates = true;
-    let (dense, how_dense) = scenario.certificate().expect("dense");
-    assert_eq!(how_dense.method, "dense_svd");
+    let (dense, _) = scenario.dense_contraction().expect("dense");
     (fast, dense, how.iterations)
+}
+
+/// The configs as shipped (N = 200, where the default is dense): the seed (proportional, the
+/// dense side takes its exact shortcut) and the general plant.
+#[test]
+fn lanczos_equals_the_dense_certificate_on_the_seed_and_the_general_plant_configs() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    for name in ["seed", "general-plant"] {
+        let loaded =
+            ilc_run::schema::load(&root.join(format!("configs/{name}.toml"))).expect("config");
+        let (fast, dense, _) = of_scenario(&loaded);
+        close(fast.sigma_max, dense.sigma_max, 1e-9, "σ_max");
+        close(fast.sigma_min, dense.sigma_min, 1e-6, "σ_min");
+        close(fast.norm, dense.norm, 1e-6, "‖I − G_a G_n⁻¹‖₂");
+        close(
+            fast.spectral_radius,
+            dense.spectral_radius,
+            1e-9,
+            "spectral radius",
+        );
+    }
 }
 
 fn close(a: f64, b: f64, rel: f64, what: &str) {
