@@ -129,14 +129,8 @@ impl Recursion {
             ));
         }
         require_square("ILC-QP (a square G)", sys.n_inputs(), sys.n_outputs())?;
-        let mut b_r = sys.b().to_owned();
-        for _ in 1..r {
-            b_r = sys.a() * &b_r;
-        }
-        let cb = sys.c() * &b_r;
-        check_invertible(cb.as_ref(), "the first Markov parameter C·A^{r−1}·B")?;
-        let m = cb.nrows();
-        let lead_inv = cb.partial_piv_lu().solve(Mat::<f64>::identity(m, m));
+        let (b_r, lead_inv) = lead(sys, r)?;
+        let m = lead_inv.nrows();
         let n = sys.n_states();
         Ok(Self {
             a: row_major(sys.a()),
@@ -210,14 +204,7 @@ pub fn inversion_poles(model: &StateSpace) -> Result<Vec<c64>, LawError> {
         ));
     }
     require_square("G⁻¹ (a square G)", model.n_inputs(), model.n_outputs())?;
-    let mut b_r = model.b().to_owned();
-    for _ in 1..r {
-        b_r = model.a() * &b_r;
-    }
-    let cb = model.c() * &b_r;
-    check_invertible(cb.as_ref(), "the first Markov parameter C·A^{r−1}·B")?;
-    let m = cb.nrows();
-    let gain = cb.partial_piv_lu().solve(Mat::<f64>::identity(m, m));
+    let (b_r, gain) = lead(model, r)?;
     let ca = model.c() * model.a();
     let closed = model.a() - &b_r * (&gain * &ca);
     let mut poles = closed
@@ -307,6 +294,20 @@ fn reverse_blocks(x: &[f64], out: &mut [f64], m: usize) {
     for (o, c) in out.chunks_exact_mut(m).zip(x.chunks_exact(m).rev()) {
         o.copy_from_slice(c);
     }
+}
+
+/// (B_r, (C B_r)⁻¹) with B_r = A^{r−1}B for relative degree r ≥ 1: what every inversion
+/// recursion steps with.
+fn lead(sys: &StateSpace, r: usize) -> Result<(Mat<f64>, Mat<f64>), LawError> {
+    let mut b_r = sys.b().to_owned();
+    for _ in 1..r {
+        b_r = sys.a() * &b_r;
+    }
+    let cb = sys.c() * &b_r;
+    check_invertible(cb.as_ref(), "the first Markov parameter C·A^{r−1}·B")?;
+    let m = cb.nrows();
+    let inv = cb.partial_piv_lu().solve(Mat::<f64>::identity(m, m));
+    Ok((b_r, inv))
 }
 
 fn check_invertible(m: MatRef<'_, f64>, what: &str) -> Result<(), LawError> {

@@ -53,9 +53,7 @@ fn lanczos_equals_the_dense_certificate_on_the_seed_and_the_general_plant_config
         let loaded =
             ilc_run::schema::load(&root.join(format!("configs/{name}.toml"))).expect("config");
         let (fast, dense, _) = of_scenario(&loaded);
-        close(fast.sigma_max, dense.sigma_max, 1e-9, "σ_max");
-        close(fast.sigma_min, dense.sigma_min, 1e-6, "σ_min");
-        close(fast.norm, dense.norm, 1e-6, "‖I − G_a G_n⁻¹‖₂");
+        agree(&fast, &dense, 1e-6);
         close(
             fast.spectral_radius,
             dense.spectral_radius,
@@ -69,6 +67,20 @@ fn close(a: f64, b: f64, rel: f64, what: &str) {
     assert!(
         (a - b).abs() <= rel * b.abs().max(1e-300),
         "{what}: Lanczos {a} vs dense {b}"
+    );
+}
+
+/// The four numbers agree: σ_max to 1e-9, the others to `rel` (σ_min, the norm and the radius
+/// come through G⁻¹ and carry its condition number's round-off).
+fn agree(fast: &ilc_model::Contraction, dense: &ilc_model::Contraction, rel: f64) {
+    close(fast.sigma_max, dense.sigma_max, 1e-9, "σ_max");
+    close(fast.sigma_min, dense.sigma_min, rel, "σ_min");
+    close(fast.norm, dense.norm, rel, "‖I − G_a G_n⁻¹‖₂");
+    close(
+        fast.spectral_radius,
+        dense.spectral_radius,
+        rel,
+        "spectral radius",
     );
 }
 
@@ -86,15 +98,7 @@ a = [[1.0, 0.05, 0.0, 0.0], [0.0, 0.985, 0.0, 0.0], [0.0, 0.0, 1.0, 0.05], [0.0,
 b = [[0.0011364, 0.0], [0.04545, 0.0], [0.0, 0.0011364], [0.0, 0.04545]]
 c = [[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]]"#;
     let (fast, dense, iterations) = both(config(nominal, actual, 300));
-    close(fast.sigma_max, dense.sigma_max, 1e-9, "σ_max");
-    close(fast.sigma_min, dense.sigma_min, 1e-6, "σ_min");
-    close(fast.norm, dense.norm, 1e-6, "‖I − G_a G_n⁻¹‖₂");
-    close(
-        fast.spectral_radius,
-        dense.spectral_radius,
-        1e-6,
-        "spectral radius",
-    );
+    agree(&fast, &dense, 1e-6);
     assert!(iterations < 200, "{iterations} Lanczos steps");
 }
 
@@ -112,9 +116,6 @@ proptest! {
             a10 = -wn * wn, a11 = -2.0 * zeta * wn,
         );
         let (fast, dense, _) = both(config(&plant(wn, zeta, k), &plant(wn_a, zeta_a, k_a), 250));
-        close(fast.sigma_max, dense.sigma_max, 1e-9, "σ_max");
-        close(fast.sigma_min, dense.sigma_min, 1e-7, "σ_min");
-        close(fast.norm, dense.norm, 1e-7, "‖I − G_a G_n⁻¹‖₂");
-        close(fast.spectral_radius, dense.spectral_radius, 1e-6, "spectral radius");
+        agree(&fast, &dense, 1e-7);
     }
 }

@@ -2,23 +2,23 @@
 //! (docs/servo.md, ../shared/spec/servo-case.md): ‖e‖₂ of the last trial on the actual loop.
 mod common;
 use common::in_workspace;
+use std::path::PathBuf;
+
+/// `ilc run CONFIG` into a temporary folder: (the folder's guard, the output, summary.json).
+fn run(config: &str) -> (tempfile::TempDir, PathBuf, serde_json::Value) {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let out = tmp.path().join("out");
+    let out_s = out.to_string_lossy().into_owned();
+    let o = in_workspace(&["run", config, "--out", &out_s, "--no-plots", "--quiet"]);
+    assert_eq!(o.status.code(), Some(0), "{o:?}");
+    let text = std::fs::read_to_string(out.join("summary.json")).expect("summary.json");
+    let v = serde_json::from_str(&text).expect("json");
+    (tmp, out, v)
+}
 
 #[test]
 fn servo_reproduces_the_packages_figures() {
-    let tmp = tempfile::tempdir().expect("tempdir");
-    let out = tmp.path().join("servo");
-    let out_s = out.to_string_lossy().into_owned();
-    let o = in_workspace(&[
-        "run",
-        "configs/servo.toml",
-        "--out",
-        &out_s,
-        "--no-plots",
-        "--quiet",
-    ]);
-    assert_eq!(o.status.code(), Some(0), "{o:?}");
-    let text = std::fs::read_to_string(out.join("summary.json")).expect("summary.json");
-    let v: serde_json::Value = serde_json::from_str(&text).expect("json");
+    let (_tmp, _, v) = run("configs/servo.toml");
     let runs = v["runs"].as_array().expect("runs");
     // (run, package figure, package tolerance, independent figure of this convention)
     let figures = [
@@ -100,20 +100,7 @@ fn npy_f64(path: &std::path::Path) -> Vec<f64> {
 /// |G_r r + T a| ≤ 1.1, Q = 1000, R = 0.001, α = 1, four updates.
 #[test]
 fn servo_constrained_case_reproduces_the_package_and_keeps_both_bounds() {
-    let tmp = tempfile::tempdir().expect("tempdir");
-    let out = tmp.path().join("con");
-    let out_s = out.to_string_lossy().into_owned();
-    let o = in_workspace(&[
-        "run",
-        "configs/servo-constrained.toml",
-        "--out",
-        &out_s,
-        "--no-plots",
-        "--quiet",
-    ]);
-    assert_eq!(o.status.code(), Some(0), "{o:?}");
-    let text = std::fs::read_to_string(out.join("summary.json")).expect("summary.json");
-    let v: serde_json::Value = serde_json::from_str(&text).expect("json");
+    let (_tmp, out, v) = run("configs/servo-constrained.toml");
     let con = &v["runs"][0];
     let e: Vec<f64> = con["error_norms"]
         .as_array()
