@@ -27,6 +27,7 @@ pub mod gradient;
 pub mod inverse;
 pub mod law;
 pub mod lqr;
+pub mod newton;
 #[cfg(feature = "qp")]
 mod qp_path;
 // riccati.rs (owned elsewhere) links its public docs to the private `KRONECKER_ULPS`; allowed

@@ -19,6 +19,7 @@ pub mod error;
 pub mod interconnect;
 pub mod kernel;
 pub mod lift;
+pub mod nonlinear;
 pub mod plant;
 pub mod reference;
 pub mod spectral;

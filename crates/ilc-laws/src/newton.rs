@@ -1,0 +1,259 @@
+//! Newton-type ILC on a nonlinear plant: u⁺ = u + γ J(u)⁻¹ e, with J the Jacobian of the
+//! *nominal* model's lifted map y(u) at the current input — re-linearized every iteration
+//! along the nominal model simulated with u_k — and J⁻¹e by the plant-inversion recursion of
+//! that linear time-varying system, O(N·n²), no dense J.
+//!
+//! With w_0 = 0, per step t: δu_t = (C_{t+1} B_t)⁻¹ (γ e_t − C_{t+1} A_t w_t), then
+//! w_{t+1} = A_t w_t + B_t δu_t, so that C_{t+1} w_{t+1} = γ e_t (relative degree 1, as the
+//! unicycle's lifted map has while v ≠ 0). A singular C_{t+1} B_t — v = 0 makes ω invisible in
+//! the position — is an error naming the step, never a NaN.
+//!
+//! ```
+//! use ilc_laws::newton::NewtonParams;
+//! use ilc_laws::{StopRules, TrialLoop, Status};
+//! use ilc_model::nonlinear::{NonlinearPlant, Unicycle};
+//! use ilc_model::{Circle, OutputWindow, Reference};
+//! let n = 200;
+//! let x0 = [0.0, 0.0, std::f64::consts::FRAC_PI_2];
+//! let nominal = Unicycle::new(0.05, 1.0, 1.0)?;
+//! let mut robot = NonlinearPlant::new(Unicycle::new(0.05, 0.8, 0.9)?, n, &x0)?;
+//! let window = OutputWindow { n_steps: n, relative_degree: 1 };
+//! let reference = Reference::circle(&Circle::seed(), 0.05, window)?;
+//! let mut law = NewtonParams { gain: 1.0 }.design(nominal, &x0, n)?;
+//! let rules = StopRules { tolerance: 0.01, max_iterations: 30, ..StopRules::default() };
+//! let out = TrialLoop::new(rules).run(&mut law, &mut robot, reference.lifted(), &vec![0.6; 2 * n])?;
+//! assert_eq!((out.status, out.history.error_2.len() - 1), (Status::Converged, 10));
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+use crate::inverse::positive;
+use crate::{LawError, LearningLaw, Plant, TrialView, UpdateInfo};
+use faer::prelude::*;
+use faer::Mat;
+use ilc_model::kernel::dot_onto;
+use ilc_model::nonlinear::{linearize, NonlinearModel};
+
+/// Parameters of Newton ILC.
+///
+/// | key | default | range |
+/// |---|---|---|
+/// | `gain` | 1 | γ > 0 (1: the full Newton step) |
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NewtonParams {
+    /// The step γ.
+    pub gain: f64,
+}
+
+impl Default for NewtonParams {
+    fn default() -> Self {
+        Self { gain: 1.0 }
+    }
+}
+
+impl NewtonParams {
+    /// The law for the nominal nonlinear `model` over `n_steps` from `x0`.
+    ///
+    /// # Errors
+    /// [`LawError::InvalidParameter`] for a gain that is not finite and > 0,
+    /// [`LawError::Model`] for an `x0` of the wrong length.
+    pub fn design<M: NonlinearModel>(
+        &self,
+        model: M,
+        x0: &[f64],
+        n_steps: usize,
+    ) -> Result<NewtonLaw<M>, LawError> {
+        let gain = positive("gain", self.gain)?;
+        ilc_model::check_len("x0", x0, model.dims().0).map_err(ilc_model::ModelError::from)?;
+        Ok(NewtonLaw {
+            model,
+            x0: x0.to_vec(),
+            n_steps,
+            gain,
+        })
+    }
+}
+
+/// Newton ILC designed on a nominal nonlinear model.
+#[derive(Debug)]
+pub struct NewtonLaw<M: NonlinearModel> {
+    model: M,
+    x0: Vec<f64>,
+    n_steps: usize,
+    gain: f64,
+}
+
+impl<M: NonlinearModel> NewtonLaw<M> {
+    /// δu = γ J(u)⁻¹ e along the nominal trajectory under `u`.
+    ///
+    /// # Errors
+    /// [`LawError::Unsupported`] when C_{t+1} B_t is singular at some step (the step is named),
+    /// [`LawError::Model`] when the nominal trajectory is not finite.
+    pub fn step(&self, u: &[f64], e: &[f64], du: &mut [f64]) -> Result<(), LawError> {
+        let (ltv, _) = linearize(&self.model, &self.x0, u)?;
+        let (n, m, p) = ltv.dims();
+        if m != p {
+            return Err(LawError::Unsupported(format!(
+                "Newton ILC needs as many inputs as outputs, got {m} and {p}"
+            )));
+        }
+        let (mut w, mut next, mut rhs) = (vec![0.0; n], vec![0.0; n], vec![0.0; m]);
+        for t in 0..ltv.n_steps() {
+            let (a, b, c) = ltv.step_matrices(t);
+            // rhs = γ e_t − C A w.
+            let aw: Vec<f64> = (0..n)
+                .map(|i| dot_onto(0.0, &a[i * n..(i + 1) * n], &w))
+                .collect();
+            for (i, r) in rhs.iter_mut().enumerate() {
+                *r = self.gain * e[t * p + i] - dot_onto(0.0, &c[i * n..(i + 1) * n], &aw);
+            }
+            let cb = Mat::<f64>::from_fn(p, m, |i, j| {
+                (0..n).map(|k| c[i * n + k] * b[k * m + j]).sum()
+            });
+            let sv = cb
+                .singular_values()
+                .map_err(|_| LawError::Factorization("SVD of C·B along the trajectory".into()))?;
+            let (hi, lo) = (
+                sv.first().copied().unwrap_or(0.0),
+                sv.last().copied().unwrap_or(0.0),
+            );
+            // NaN counts as singular.
+            let invertible = lo > 1e-12 * hi.max(f64::MIN_POSITIVE);
+            if !invertible {
+                return Err(LawError::Unsupported(format!(
+                    "the Jacobian J(u) is singular along the trajectory at step {t} (σ(C·B) = {lo:.1e} of {hi:.1e}): the input there does not reach the output — for the unicycle, v = 0 makes ω invisible"
+                )));
+            }
+            let rhs_m = Mat::<f64>::from_fn(m, 1, |i, _| rhs[i]);
+            let x = cb.partial_piv_lu().solve(&rhs_m);
+            for j in 0..m {
+                du[t * m + j] = x[(j, 0)];
+            }
+            let dut = &du[t * m..(t + 1) * m];
+            for (i, wi) in next.iter_mut().enumerate() {
+                *wi = aw[i] + dot_onto(0.0, &b[i * m..(i + 1) * m], dut);
+            }
+            std::mem::swap(&mut w, &mut next);
+        }
+        Ok(())
+    }
+}
+
+impl<M: NonlinearModel> LearningLaw for NewtonLaw<M> {
+    fn update(
+        &mut self,
+        trial: &TrialView<'_>,
+        _plant: &mut dyn Plant,
+        next: &mut [f64],
+    ) -> Result<UpdateInfo, LawError> {
+        let (_, m, p) = self.model.dims();
+        trial.check_lengths(next, self.n_steps * m, self.n_steps * p)?;
+        self.step(trial.u, trial.e, next)?;
+        for (n, u) in next.iter_mut().zip(trial.u) {
+            *n += u;
+        }
+        Ok(UpdateInfo::default())
+    }
+}
+
+/// Norm-optimal ILC on a nonlinear plant: δu = argmin q‖e − J δu‖² + r‖δu‖² =
+/// (q JᵀJ + r I)⁻¹ q Jᵀ e with J the nominal Jacobian at u_k (dense, by the LTV lifting;
+/// a Cholesky factorization per iteration, O(N³) — for moderate N).
+#[derive(Debug)]
+pub struct NonlinearNormOptimal<M: NonlinearModel> {
+    model: M,
+    x0: Vec<f64>,
+    n_steps: usize,
+    q: f64,
+    r: f64,
+}
+
+impl<M: NonlinearModel> NonlinearNormOptimal<M> {
+    /// The law for the nominal `model` over `n_steps` from `x0` with weights q, r > 0.
+    ///
+    /// # Errors
+    /// [`LawError::InvalidParameter`] for weights that are not finite and > 0,
+    /// [`LawError::Model`] for an `x0` of the wrong length.
+    pub fn new(model: M, x0: &[f64], n_steps: usize, q: f64, r: f64) -> Result<Self, LawError> {
+        let (q, r) = (positive("q", q)?, positive("r", r)?);
+        ilc_model::check_len("x0", x0, model.dims().0).map_err(ilc_model::ModelError::from)?;
+        Ok(Self {
+            model,
+            x0: x0.to_vec(),
+            n_steps,
+            q,
+            r,
+        })
+    }
+}
+
+impl<M: NonlinearModel> LearningLaw for NonlinearNormOptimal<M> {
+    fn update(
+        &mut self,
+        trial: &TrialView<'_>,
+        _plant: &mut dyn Plant,
+        next: &mut [f64],
+    ) -> Result<UpdateInfo, LawError> {
+        let (_, m, p) = self.model.dims();
+        trial.check_lengths(next, self.n_steps * m, self.n_steps * p)?;
+        let (ltv, _) = linearize(&self.model, &self.x0, trial.u)?;
+        let j = ltv.dense();
+        let mut h = faer::Scale(self.q) * (j.transpose() * &j);
+        for i in 0..h.nrows() {
+            h[(i, i)] += self.r;
+        }
+        let e = faer::MatRef::from_column_major_slice(trial.e, trial.e.len(), 1);
+        let rhs = faer::Scale(self.q) * (j.transpose() * e);
+        let du = h
+            .llt(faer::Side::Lower)
+            .map_err(|_| LawError::Factorization("Cholesky of q JᵀJ + r I".into()))?
+            .solve(&rhs);
+        for ((n, u), d) in next.iter_mut().zip(trial.u).zip(du.col_as_slice(0)) {
+            *n = u + d;
+        }
+        Ok(UpdateInfo::default())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ilc_model::nonlinear::Unicycle;
+    use ilc_model::LiftedOperator;
+
+    /// J δu = γ e with the dense J of the LTV lifting: an independent product.
+    #[test]
+    fn the_step_inverts_the_dense_jacobian() {
+        let model = Unicycle::new(0.05, 1.0, 1.0).unwrap();
+        let x0 = [0.0, 0.0, 1.0];
+        let n = 25;
+        let u: Vec<f64> = (0..2 * n)
+            .map(|i| 0.5 + 0.2 * (i as f64 * 0.3).cos())
+            .collect();
+        let e: Vec<f64> = (0..2 * n).map(|i| (i as f64 * 0.11).sin()).collect();
+        let law = NewtonParams { gain: 0.7 }.design(model, &x0, n).unwrap();
+        let mut du = vec![0.0; 2 * n];
+        law.step(&u, &e, &mut du).unwrap();
+        let (ltv, _) = linearize(&model, &x0, &u).unwrap();
+        let mut jdu = vec![0.0; 2 * n];
+        ltv.apply(&du, &mut jdu).unwrap();
+        for (a, b) in jdu.iter().zip(&e) {
+            assert!((a - 0.7 * b).abs() < 1e-9, "{a} vs {}", 0.7 * b);
+        }
+    }
+
+    /// v = 0 at some step: a named error, not a NaN.
+    #[test]
+    fn a_singular_jacobian_is_reported() {
+        let model = Unicycle::new(0.05, 1.0, 1.0).unwrap();
+        let law = NewtonParams::default().design(model, &[0.0; 3], 4).unwrap();
+        let mut du = vec![0.0; 8];
+        let err = law
+            .step(&[0.0; 8], &[0.1; 8], &mut du)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("singular along the trajectory at step 0"),
+            "{err}"
+        );
+        assert!(err.contains("v = 0"), "{err}");
+    }
+}
