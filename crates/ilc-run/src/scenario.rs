@@ -29,6 +29,8 @@ pub enum InitialInputSpec {
         /// Waypoints.
         waypoints: Vec<Waypoint>,
     },
+    /// The same input per channel at every sample.
+    Constant(Vec<f64>),
 }
 
 /// `signal = "input" | "reference"`: where the learned signal a enters a feedback plant.
@@ -266,6 +268,19 @@ impl Scenario {
         let started = Instant::now();
         let m = nominal_model.n_inputs();
         let mut initial = match &spec.initial_input {
+            InitialInputSpec::Constant(value) => InitialInput {
+                kind: "constant",
+                objective: 0.0,
+                max_abs_input: value.iter().fold(0.0, |a: f64, v| a.max(v.abs())),
+                waypoint_error: None,
+                terminal_error: None,
+                status: None,
+                error_nominal: 0.0,
+                error_actual: 0.0,
+                seconds: 0.0,
+                u0: (0..n * m).map(|i| value[i % m]).collect(),
+                y_nominal: Vec::new(),
+            },
             InitialInputSpec::Zero => InitialInput {
                 kind: "zero",
                 objective: 0.0,

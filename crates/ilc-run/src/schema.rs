@@ -78,6 +78,8 @@ pub enum InitialInputKind {
     Zero,
     /// Direct collocation on the nominal model.
     Collocation,
+    /// The same input at every sample: `value`, one per input channel (or one for all).
+    Constant,
 }
 
 /// A waypoint as written in the file.
@@ -105,6 +107,9 @@ pub struct RawInitialInput {
     /// collocation: output waypoints.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub waypoints: Option<Vec<RawWaypoint>>,
+    /// constant: the input per channel (one number for every channel).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub value: Option<Vec<f64>>,
 }
 
 /// `[stop]`; each key but `stall_tolerance` may be overridden per run.
@@ -460,7 +465,7 @@ fn initial_input(
     ctx: &Ctx<'_>,
     raw: &RawInitialInput,
     steps: usize,
-    (n, p): (usize, usize),
+    (n, p, m): (usize, usize, usize),
 ) -> Result<InitialInputSpec, ConfigError> {
     let ii = KeyPath::root().key("initial_input");
     let keys = [
@@ -468,9 +473,43 @@ fn initial_input(
         ("final_state", raw.final_state.is_some()),
         ("waypoints", raw.waypoints.is_some()),
     ];
-    if raw.kind == InitialInputKind::Zero {
-        ctx.reject(&ii, &keys, "not a key of kind `zero`")?;
-        return Ok(InitialInputSpec::Zero);
+    let value = [("value", raw.value.is_some())];
+    match raw.kind {
+        InitialInputKind::Zero => {
+            ctx.reject(&ii, &keys, "not a key of kind `zero`")?;
+            ctx.reject(&ii, &value, "not a key of kind `zero`")?;
+            return Ok(InitialInputSpec::Zero);
+        }
+        InitialInputKind::Constant => {
+            ctx.reject(&ii, &keys, "not a key of kind `constant`")?;
+            let key = ii.key("value");
+            let v = raw.value.clone().ok_or_else(|| {
+                ctx.err(
+                    &key,
+                    "missing: required for `kind = \"constant\"` (the input per channel)",
+                )
+            })?;
+            if v.len() != 1 && v.len() != m {
+                return Err(ctx.err(
+                    &key,
+                    format!(
+                        "has {} entries: expected one per input channel ({m}) or one for all",
+                        v.len()
+                    ),
+                ));
+            }
+            ctx.finite(&key, &v)?;
+            return Ok(InitialInputSpec::Constant(
+                (0..m).map(|c| v[c % v.len()]).collect(),
+            ));
+        }
+        InitialInputKind::Collocation => {
+            ctx.reject(
+                &ii,
+                &value,
+                "not a key of kind `collocation` (only of `constant`)",
+            )?;
+        }
     }
     let u_max = raw
         .u_max
@@ -562,7 +601,7 @@ pub fn validate(raw: &RawConfig, source: &Source) -> Result<Config, ConfigError>
         feedback,
     };
     let reference = references::parse(&ctx, &root.key("reference"), raw.reference.clone(), shape)?;
-    let initial_input = initial_input(&ctx, &raw.initial_input, steps, (n, p))?;
+    let initial_input = initial_input(&ctx, &raw.initial_input, steps, (n, p, m))?;
     let stop = stop_rules(&ctx, &raw.stop)?;
     let dims = Dims {
         states: n,

@@ -488,6 +488,12 @@ fn cases() -> Vec<Case> {
             csv: None,
             ..state("reference CSV: missing file", "no `ref.csv`", "", "")
         },
+        case(
+            "constant `initial_input` of the wrong length",
+            "`kind = \"constant\"`, `value = [0.6, 0.6, 0.6]` (2 inputs)",
+            "[initial_input]\nkind = \"collocation\"\nu_max = 2.0\nwaypoints = [\n  { step = 10, position = [-1.0, 1.0] },\n  { step = 30, position = [-2.0, 0.0] },\n]",
+            "[initial_input]\nkind = \"constant\"\nvalue = [0.6, 0.6, 0.6]",
+        ),
         feedback(
             "loop: improper controller",
             "controller `num = [1.0, 0.0, 0.0]`, `den = [1.0, 1.0]`",
