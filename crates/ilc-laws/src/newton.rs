@@ -27,8 +27,7 @@
 //! ```
 use crate::inverse::positive;
 use crate::{LawError, LearningLaw, Plant, TrialView, UpdateInfo};
-use faer::prelude::*;
-use faer::Mat;
+use faer::linalg::solvers::Solve;
 use ilc_model::kernel::dot_onto;
 use ilc_model::nonlinear::{linearize, NonlinearModel};
 
@@ -95,39 +94,27 @@ impl<M: NonlinearModel> NewtonLaw<M> {
                 "Newton ILC needs as many inputs as outputs, got {m} and {p}"
             )));
         }
-        let (mut w, mut next, mut rhs) = (vec![0.0; n], vec![0.0; n], vec![0.0; m]);
+        let (mut w, mut next, mut aw) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        let (mut cb, mut rhs) = (vec![0.0; m * m], vec![0.0; m]);
         for t in 0..ltv.n_steps() {
             let (a, b, c) = ltv.step_matrices(t);
-            // rhs = γ e_t − C A w.
-            let aw: Vec<f64> = (0..n)
-                .map(|i| dot_onto(0.0, &a[i * n..(i + 1) * n], &w))
-                .collect();
-            for (i, r) in rhs.iter_mut().enumerate() {
-                *r = self.gain * e[t * p + i] - dot_onto(0.0, &c[i * n..(i + 1) * n], &aw);
+            for (i, v) in aw.iter_mut().enumerate() {
+                *v = dot_onto(0.0, &a[i * n..(i + 1) * n], &w);
             }
-            let cb = Mat::<f64>::from_fn(p, m, |i, j| {
-                (0..n).map(|k| c[i * n + k] * b[k * m + j]).sum()
-            });
-            let sv = cb
-                .singular_values()
-                .map_err(|_| LawError::Factorization("SVD of C·B along the trajectory".into()))?;
-            let (hi, lo) = (
-                sv.first().copied().unwrap_or(0.0),
-                sv.last().copied().unwrap_or(0.0),
-            );
-            // NaN counts as singular.
-            let invertible = lo > 1e-12 * hi.max(f64::MIN_POSITIVE);
-            if !invertible {
-                return Err(LawError::Unsupported(format!(
-                    "the Jacobian J(u) is singular along the trajectory at step {t} (σ(C·B) = {lo:.1e} of {hi:.1e}): the input there does not reach the output — for the unicycle, v = 0 makes ω invisible"
-                )));
+            // rhs = γ e_t − C A w, C·B row-major.
+            for i in 0..p {
+                rhs[i] = self.gain * e[t * p + i] - dot_onto(0.0, &c[i * n..(i + 1) * n], &aw);
+                for j in 0..m {
+                    cb[i * m + j] = (0..n).map(|k| c[i * n + k] * b[k * m + j]).sum();
+                }
             }
-            let rhs_m = Mat::<f64>::from_fn(m, 1, |i, _| rhs[i]);
-            let x = cb.partial_piv_lu().solve(&rhs_m);
-            for j in 0..m {
-                du[t * m + j] = x[(j, 0)];
-            }
-            let dut = &du[t * m..(t + 1) * m];
+            let dut = &mut du[t * m..(t + 1) * m];
+            solve_small(&mut cb, &mut rhs, m).map_err(|(lo, hi)| {
+                LawError::Unsupported(format!(
+                    "the Jacobian J(u) is singular along the trajectory at step {t} (C·B's smallest pivot {lo:.1e} against its largest entry {hi:.1e}): the input there does not reach the output — for the unicycle, v = 0 makes ω invisible"
+                ))
+            })?;
+            dut.copy_from_slice(&rhs);
             for (i, wi) in next.iter_mut().enumerate() {
                 *wi = aw[i] + dot_onto(0.0, &b[i * m..(i + 1) * m], dut);
             }
@@ -135,6 +122,41 @@ impl<M: NonlinearModel> NewtonLaw<M> {
         }
         Ok(())
     }
+}
+
+/// Solves the m×m system `a` x = `b` in place (x in `b`) by Gaussian elimination with partial
+/// pivoting, allocation-free: the per-step solve of the recursion. A pivot below 1e-12 of the
+/// largest entry (or NaN) is singular: `Err((smallest pivot, largest entry))`.
+fn solve_small(a: &mut [f64], b: &mut [f64], m: usize) -> Result<(), (f64, f64)> {
+    let scale = a.iter().fold(0.0_f64, |s, v| s.max(v.abs()));
+    for k in 0..m {
+        let piv = (k..m)
+            .max_by(|&i, &j| a[i * m + k].abs().total_cmp(&a[j * m + k].abs()))
+            .unwrap_or(k);
+        if piv != k {
+            for j in 0..m {
+                a.swap(k * m + j, piv * m + j);
+            }
+            b.swap(k, piv);
+        }
+        let d = a[k * m + k];
+        let invertible = d.abs() > 1e-12 * scale.max(f64::MIN_POSITIVE);
+        if !invertible {
+            return Err((d.abs(), scale));
+        }
+        for i in k + 1..m {
+            let f = a[i * m + k] / d;
+            for j in k..m {
+                a[i * m + j] -= f * a[k * m + j];
+            }
+            b[i] -= f * b[k];
+        }
+    }
+    for k in (0..m).rev() {
+        let s: f64 = (k + 1..m).map(|j| a[k * m + j] * b[j]).sum();
+        b[k] = (b[k] - s) / a[k * m + k];
+    }
+    Ok(())
 }
 
 impl<M: NonlinearModel> LearningLaw for NewtonLaw<M> {
