@@ -311,10 +311,7 @@ impl ConstrainedParams {
         // O(N) to factor, instead of the dense N·m × N·m Hessian of G.
         let n_z = n_in + n_steps * n;
         let w_col = |t: usize, i: usize| n_in + t * n + i; // w_{t+1}
-        let mut b_r = sys.b().to_owned();
-        for _ in 1..r_deg.max(1) {
-            b_r = sys.a() * &b_r;
-        }
+        let b_r = sys.lead_input(r_deg);
         let (a, c, dm) = (sys.a(), sys.c(), sys.d());
         // Output rows as triplets (row, column, coefficient): y = H z.
         let mut h_rows: Vec<(usize, usize, f64)> = Vec::new();

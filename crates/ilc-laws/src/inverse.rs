@@ -254,10 +254,7 @@ impl InverseOperator {
         let nominal = Nominal::new(model.clone(), n_steps, vec![0.0; n])?;
         let forward = Recursion::new(&nominal)?;
         let r = nominal.window().relative_degree;
-        let mut b_r = model.b().to_owned();
-        for _ in 1..r {
-            b_r = model.a() * &b_r;
-        }
+        let b_r = model.lead_input(r);
         let transposed = StateSpace::new(
             model.a().transpose().to_owned(),
             model.c().transpose().to_owned(),
@@ -299,10 +296,7 @@ fn reverse_blocks(x: &[f64], out: &mut [f64], m: usize) {
 /// (B_r, (C B_r)⁻¹) with B_r = A^{r−1}B for relative degree r ≥ 1: what every inversion
 /// recursion steps with.
 fn lead(sys: &StateSpace, r: usize) -> Result<(Mat<f64>, Mat<f64>), LawError> {
-    let mut b_r = sys.b().to_owned();
-    for _ in 1..r {
-        b_r = sys.a() * &b_r;
-    }
+    let b_r = sys.lead_input(r);
     let cb = sys.c() * &b_r;
     check_invertible(cb.as_ref(), "the first Markov parameter C·A^{r−1}·B")?;
     let m = cb.nrows();

@@ -17,9 +17,10 @@
 use crate::inverse::positive;
 use crate::law::apply_step;
 use crate::riccati::{
-    ilc_lqr_gain_dare, ilc_lqr_gain_factor, ilc_lqr_gain_factor_of, kronecker_identity_factor,
-    DareSettings, LqrMode,
+    ilc_lqr_gain_dare, ilc_lqr_gain_factor, ilc_lqr_gain_factor_of, kron_identity,
+    kronecker_identity_factor, DareSettings, LqrMode,
 };
+use faer::linalg::matmul::matmul;
 
 /// G_s with G = G_s ⊗ I_p when every Markov parameter of the nominal model is a multiple of
 /// I_p (p identical, decoupled channels, as the seed's two axes), from the parameters alone:
@@ -47,7 +48,7 @@ fn scalar_factor(nominal: &Nominal) -> Result<Option<(Mat<f64>, usize)>, LawErro
     )))
 }
 use crate::{Design, LawError, LearningLaw, Nominal, Plant, TrialView, UpdateInfo};
-use faer::{Mat, MatRef};
+use faer::{get_global_parallelism, Accum, Mat, MatMut, MatRef};
 use serde::{Deserialize, Serialize};
 
 /// How the LQR gain is computed.
@@ -95,19 +96,14 @@ pub struct LqrLaw {
     k_s: Mat<f64>,
     block: usize,
     modes: Option<(Vec<LqrMode>, usize)>,
+    /// Δu, column-major p × N (entry t·p + c at (c, t)).
+    du: Vec<f64>,
 }
 
 impl LqrLaw {
     /// The gain K (Δu = −K e), formed (N·p × N·p; the law itself applies K_s per channel).
     pub fn gain(&self) -> Mat<f64> {
-        let p = self.block;
-        Mat::from_fn(self.k_s.nrows() * p, self.k_s.ncols() * p, |i, j| {
-            if i % p == j % p {
-                self.k_s[(i / p, j / p)]
-            } else {
-                0.0
-            }
-        })
+        kron_identity(self.k_s.as_ref(), self.block)
     }
     /// The modes of the structured design (of G_s when G = G_s ⊗ I_p, with that p), which
     /// its SVD gives for free; None for the DARE design.
@@ -124,24 +120,28 @@ impl LqrParams {
     pub fn design_lqr(&self, nominal: &Nominal) -> Result<LqrLaw, LawError> {
         let q = positive("q", self.q)?;
         let r = positive("r", self.r)?;
-        Ok(match self.method {
+        let (k_s, block, modes) = match self.method {
             LqrMethod::Structured => {
                 let (k_s, block, modes) = match scalar_factor(nominal)? {
                     Some((gs, p)) => ilc_lqr_gain_factor_of(gs.as_ref(), p, q, r)?,
                     None => ilc_lqr_gain_factor(nominal.dense()?.matrix(), q, r)?,
                 };
-                LqrLaw {
-                    k_s,
-                    block,
-                    modes: Some((modes, block)),
-                }
+                (k_s, block, Some((modes, block)))
             }
-            LqrMethod::Dare => LqrLaw {
-                k_s: ilc_lqr_gain_dare(nominal.dense()?.matrix(), q, r, &DareSettings::default())?
-                    .k,
-                block: 1,
-                modes: None,
-            },
+            LqrMethod::Dare => {
+                let g = nominal.dense()?.matrix();
+                (
+                    ilc_lqr_gain_dare(g, q, r, &DareSettings::default())?.k,
+                    1,
+                    None,
+                )
+            }
+        };
+        Ok(LqrLaw {
+            du: vec![0.0; k_s.nrows() * block],
+            k_s,
+            block,
+            modes,
         })
     }
 }
@@ -164,12 +164,16 @@ impl LearningLaw for LqrLaw {
         // e as the p × N matrix E (entry t·p + c at (c, t)); Δu = −(K_s ⊗ I_p) e is then
         // −E K_sᵀ read the same way.
         let e = MatRef::from_column_major_slice(trial.e, p, self.k_s.ncols());
-        let du = e * self.k_s.transpose();
-        let du: Vec<f64> = (0..du.ncols())
-            .flat_map(|t| (0..p).map(move |c| (t, c)))
-            .map(|(t, c)| du[(c, t)])
-            .collect();
-        apply_step(next, trial.u, &du, true);
+        let du = MatMut::from_column_major_slice_mut(&mut self.du, p, self.k_s.nrows());
+        matmul(
+            du,
+            Accum::Replace,
+            e,
+            self.k_s.transpose(),
+            1.0,
+            get_global_parallelism(),
+        );
+        apply_step(next, trial.u, &self.du, true);
         Ok(UpdateInfo::default())
     }
 }

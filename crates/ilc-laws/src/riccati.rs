@@ -187,7 +187,7 @@ fn expand(values: impl Iterator<Item = f64>, times: usize) -> Vec<f64> {
 }
 
 /// `X ⊗ I_p` (the time-major interleave of `p` identical channels).
-fn kron_identity(x: MatRef<'_, f64>, p: usize) -> Mat<f64> {
+pub(crate) fn kron_identity(x: MatRef<'_, f64>, p: usize) -> Mat<f64> {
     if p == 1 {
         return x.to_owned();
     }

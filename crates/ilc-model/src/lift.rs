@@ -331,10 +331,7 @@ impl StateSpaceLifted {
     pub fn new(sys: &StateSpace, n_steps: usize, x0: &[f64]) -> Result<Self, ModelError> {
         let window = prepare(sys, n_steps, x0)?;
         let r = window.relative_degree;
-        let mut b_eff = sys.b().to_owned();
-        for _ in 1..r {
-            b_eff = sys.a() * &b_eff;
-        }
+        let b_eff = sys.lead_input(r);
         Ok(Self {
             a: row_major(sys.a()),
             a_t: row_major(sys.a().transpose()),

@@ -241,6 +241,75 @@ impl Plant for SimulatedPlant {
     }
 }
 
+/// An actuator's per-channel limits, validated: one bound per input channel (applied to
+/// component i as ±`limits[i % len]`), or one for every channel. Shared by [`Saturating`] and
+/// by anything else that drives a machine with limits (the MPC trial).
+///
+/// ```
+/// use ilc_model::plant::InputLimit;
+/// let l = InputLimit::new(&[2.0, 0.5])?;
+/// let mut u = [3.0, -1.0, -5.0, 0.1];
+/// l.clamp_in_place(&mut u);
+/// assert_eq!(u, [2.0, -0.5, -2.0, 0.1]);
+/// assert!(InputLimit::new(&[0.0]).is_err());
+/// # Ok::<(), ilc_model::ModelError>(())
+/// ```
+#[derive(Debug, Clone, PartialEq)]
+pub struct InputLimit {
+    limits: Vec<f64>,
+}
+
+impl InputLimit {
+    /// Validates `limits`.
+    ///
+    /// # Errors
+    /// [`ModelError::InvalidParameter`] for a limit that is not finite and > 0,
+    /// [`ModelError::Dimension`] for an empty list.
+    pub fn new(limits: &[f64]) -> Result<Self, ModelError> {
+        if let Some(&bad) = limits.iter().find(|l| !(l.is_finite() && **l > 0.0)) {
+            return Err(ModelError::InvalidParameter {
+                what: "input limit",
+                expected: "finite and > 0",
+                value: bad,
+            });
+        }
+        if limits.is_empty() {
+            return Err(ModelError::Dimension {
+                what: "input limits",
+                rows: 0,
+                cols: 1,
+                expected: "1 or one per input channel".into(),
+            });
+        }
+        Ok(Self {
+            limits: limits.to_vec(),
+        })
+    }
+    /// The per-channel limits, as given.
+    pub fn limits(&self) -> &[f64] {
+        &self.limits
+    }
+    /// out_i = clamp(u_i, ±limit of its channel); NaN passes through (the plant's output shows
+    /// it, the loop judges it).
+    pub fn clamp(&self, u: &[f64], out: &mut [f64]) {
+        let c = self.limits.len();
+        for (i, (v, ui)) in out.iter_mut().zip(u).enumerate() {
+            let l = self.limits[i % c];
+            *v = if ui.is_nan() { *ui } else { ui.clamp(-l, l) };
+        }
+    }
+    /// [`InputLimit::clamp`] in place.
+    pub fn clamp_in_place(&self, u: &mut [f64]) {
+        let c = self.limits.len();
+        for (i, ui) in u.iter_mut().enumerate() {
+            let l = self.limits[i % c];
+            if !ui.is_nan() {
+                *ui = ui.clamp(-l, l);
+            }
+        }
+    }
+}
+
 /// A plant behind a saturating actuator: every input component is clamped to
 /// ±`limit` of its channel before it reaches the inner plant — the machine's actuator limit
 /// (`input_limit` of `ilc-run`'s plant tables). The laws still see only the measurement.
@@ -264,7 +333,7 @@ impl Plant for SimulatedPlant {
 #[derive(Debug, Clone)]
 pub struct Saturating<P> {
     inner: P,
-    limits: Vec<f64>,
+    limit: InputLimit,
     clamped: Vec<f64>,
 }
 
@@ -277,15 +346,9 @@ impl<P: Plant> Saturating<P> {
     /// [`ModelError::Dimension`] for an empty list or one whose length does not divide the
     /// lifted input length.
     pub fn new(inner: P, limits: &[f64]) -> Result<Self, ModelError> {
-        if let Some(&bad) = limits.iter().find(|l| !(l.is_finite() && **l > 0.0)) {
-            return Err(ModelError::InvalidParameter {
-                what: "input limit",
-                expected: "finite and > 0",
-                value: bad,
-            });
-        }
+        let limit = InputLimit::new(limits)?;
         let n = inner.n_inputs();
-        if limits.is_empty() || n % limits.len() != 0 {
+        if n % limits.len() != 0 {
             return Err(ModelError::Dimension {
                 what: "input limits",
                 rows: limits.len(),
@@ -295,13 +358,13 @@ impl<P: Plant> Saturating<P> {
         }
         Ok(Self {
             inner,
-            limits: limits.to_vec(),
+            limit,
             clamped: vec![0.0; n],
         })
     }
     /// The per-channel limits.
     pub fn limits(&self) -> &[f64] {
-        &self.limits
+        self.limit.limits()
     }
     /// The plant behind the actuator.
     pub fn inner_mut(&mut self) -> &mut P {
@@ -325,12 +388,7 @@ impl<P: Plant> Plant for Saturating<P> {
                 expected: format!("length {}", e.expected),
             }
         })?;
-        let c = self.limits.len();
-        for (i, (v, ui)) in self.clamped.iter_mut().zip(u).enumerate() {
-            let l = self.limits[i % c];
-            // NaN passes through: the inner plant's output shows it, the loop judges it.
-            *v = if ui.is_nan() { *ui } else { ui.clamp(-l, l) };
-        }
+        self.limit.clamp(u, &mut self.clamped);
         self.inner.run(&self.clamped, y)
     }
     fn trials(&self) -> usize {

@@ -250,6 +250,17 @@ impl StateSpace {
         })
     }
 
+    /// A^{r−1}B (B itself for r ≤ 1): the input matrix through which input t first reaches
+    /// the output, at sample t + r — what every relative-degree-r lifting and inversion
+    /// recursion steps with.
+    pub fn lead_input(&self, r: usize) -> Mat<f64> {
+        let mut b = self.b.to_owned();
+        for _ in 1..r {
+            b = &self.a * &b;
+        }
+        b
+    }
+
     /// The Markov parameters h_0 = D, h_k = C A^{k−1} B for k = 1..count−1 of a discrete model.
     ///
     /// # Errors

@@ -19,6 +19,7 @@
 //! ```
 use crate::controller::{check_finite, has_feedthrough};
 use crate::{Mpc, MpcError, QpStatus, StepPath};
+use ilc_model::plant::InputLimit;
 use ilc_model::{DimensionError, Reference, StateSpace};
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
@@ -112,31 +113,20 @@ impl Mpc {
         self.run_trial_limited(actual, x0, reference, None)
     }
 
-    /// As [`Mpc::run_trial`] on a machine whose actuator clamps every input component c to
-    /// ±`input_limit[c % len]` before the dynamics (the inputs recorded are the applied ones).
+    /// As [`Mpc::run_trial`] on a machine whose actuator clamps every input component to
+    /// its channel's `limit` before the dynamics (the inputs recorded are the applied ones).
     /// The MPC itself still plans with its own `u_max`; a limit tighter than that is the
     /// machine's, and the trial shows its effect.
     ///
     /// # Errors
-    /// As [`Mpc::run_trial`]; [`MpcError::NonFinite`] for a limit that is not finite and
-    /// > 0 (an empty slice is no limit).
+    /// As [`Mpc::run_trial`].
     pub fn run_trial_limited(
         &mut self,
         actual: &StateSpace,
         x0: &[f64],
         reference: &Reference,
-        input_limit: Option<&[f64]>,
+        limit: Option<&InputLimit>,
     ) -> Result<MpcTrial, MpcError> {
-        let limit = input_limit.filter(|l| !l.is_empty());
-        if let Some(l) = limit {
-            if let Some(index) = l.iter().position(|v| !(v.is_finite() && *v > 0.0)) {
-                return Err(MpcError::NonFinite {
-                    what: "input_limit (must be finite and > 0)",
-                    index,
-                    value: l[index],
-                });
-            }
-        }
         let (n, m, p) = (self.n_states(), self.n_inputs(), self.n_outputs());
         let nominal_dt = self.dt();
         match actual.dt() {
@@ -223,10 +213,7 @@ impl Mpc {
                 }
             }
             if let Some(l) = limit {
-                for (c, v) in u.iter_mut().enumerate() {
-                    let b = l[c % l.len()];
-                    *v = v.clamp(-b, b);
-                }
+                l.clamp_in_place(&mut u);
             }
             actual.step_into(x, &u, &mut x_next);
             actual.output_into(&x_next, None, &mut y);

@@ -6,6 +6,7 @@
 
 use faer::linalg::solvers::Solve;
 use faer::Mat;
+use ilc_model::plant::InputLimit;
 use ilc_model::DimensionError;
 use ilc_model::{Circle, Discretization, OutputWindow, Reference, StateSpace, TimeDomain};
 use ilc_mpc::{Mpc, MpcError, MpcSettings, MpcStatus, MpcTrial, QpStatus, StepPath, Weight};
@@ -703,6 +704,7 @@ fn public_types_are_send_and_sync() {
 /// changes nothing.
 #[test]
 fn an_actuator_limit_clamps_the_applied_input() {
+    let limit = |l: f64| InputLimit::new(&[l]).expect("limit");
     let reference = seed_reference(N);
     let settings = MpcSettings::default().with_u_max(Some(2.0));
     let actual = plant(0.8);
@@ -712,7 +714,7 @@ fn an_actuator_limit_clamps_the_applied_input() {
         .expect("trial");
     let clamped = Mpc::new(&plant(1.0), settings.clone())
         .expect("design")
-        .run_trial_limited(&actual, &[0.0; 4], &reference, Some(&[0.5]))
+        .run_trial_limited(&actual, &[0.0; 4], &reference, Some(&limit(0.5)))
         .expect("trial");
     assert!(clamped.inputs.iter().all(|u| u.abs() <= 0.5));
     assert!(free.inputs.iter().any(|u| u.abs() > 0.5));
@@ -724,11 +726,11 @@ fn an_actuator_limit_clamps_the_applied_input() {
     assert!(clamped.error_norm_2 > free.error_norm_2);
     let loose = Mpc::new(&plant(1.0), settings)
         .expect("design")
-        .run_trial_limited(&actual, &[0.0; 4], &reference, Some(&[2.5]))
+        .run_trial_limited(&actual, &[0.0; 4], &reference, Some(&limit(2.5)))
         .expect("trial");
     assert_eq!(loose.outputs, free.outputs);
-    let bad = Mpc::new(&plant(1.0), MpcSettings::default())
-        .expect("design")
-        .run_trial_limited(&actual, &[0.0; 4], &reference, Some(&[0.0]));
-    assert!(matches!(bad, Err(MpcError::NonFinite { index: 0, .. })));
+    assert!(matches!(
+        InputLimit::new(&[0.0]),
+        Err(ilc_model::ModelError::InvalidParameter { value, .. }) if value == 0.0
+    ));
 }

@@ -630,17 +630,12 @@ impl Scenario {
 /// lower-triangular Toeplitz with that diagonal block, so its eigenvalues are exactly these.
 fn first_block_radius(actual: &StateSpace, nominal: &StateSpace) -> Result<f64> {
     use faer::prelude::*;
+    // h_r (D for r = 0, C A^{r−1} B otherwise), the last of the first r + 1 parameters.
     let lead = |sys: &StateSpace| -> Result<faer::Mat<f64>> {
         let r = sys.relative_degree()?;
-        let mut b = sys.b().to_owned();
-        for _ in 1..r {
-            b = sys.a() * &b;
-        }
-        Ok(if r == 0 {
-            sys.d().to_owned()
-        } else {
-            sys.c() * &b
-        })
+        sys.markov_parameters(r + 1)?
+            .pop()
+            .ok_or_else(|| anyhow::anyhow!("no Markov parameter"))
     };
     let (ha, hn) = (lead(actual)?, lead(nominal)?);
     let m = hn.nrows();

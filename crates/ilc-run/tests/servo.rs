@@ -79,21 +79,12 @@ fn servo_reproduces_the_packages_figures() {
     );
 }
 
-/// The little-endian f64 data of a `.npy` file written by `ilc run` (format 1.0).
+/// The f64 data of a `.npy` file written by `ilc run`.
 fn npy_f64(path: &std::path::Path) -> Vec<f64> {
     let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    assert!(
-        bytes.starts_with(b"\x93NUMPY\x01\x00"),
-        "{}",
-        path.display()
-    );
-    let header = u16::from_le_bytes([bytes[8], bytes[9]]) as usize;
-    let text = String::from_utf8_lossy(&bytes[10..10 + header]);
-    assert!(text.contains("'descr': '<f8'"), "{text}");
-    bytes[10 + header..]
-        .chunks_exact(8)
-        .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
-        .collect()
+    npyz::NpyFile::new(&bytes[..])
+        .and_then(|f| f.into_vec::<f64>())
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
 /// The package's constrained case: the model as the machine, square reference, |a| ≤ 25 and

@@ -159,6 +159,16 @@ impl Method for MpcRun {
             reason: e.to_string(),
             setup: started.elapsed().as_secs_f64(),
         })?;
+        // The machine's actuator (validated when the config was read).
+        let limit = s
+            .input_limit()
+            .map(|l| ilc_model::plant::InputLimit::new(&l))
+            .transpose()
+            .map_err(|e| Failure {
+                stage: Stage::Design,
+                reason: e.to_string(),
+                setup: started.elapsed().as_secs_f64(),
+            })?;
         let setup = started.elapsed().as_secs_f64();
         let y_ref = s.reference.lifted();
         let mut trace = Trace::default();
@@ -168,12 +178,7 @@ impl Method for MpcRun {
         for k in 0..trials {
             let t0 = Instant::now();
             let trial = mpc
-                .run_trial_limited(
-                    &s.actual_model,
-                    &s.x0,
-                    &s.reference,
-                    s.input_limit().as_deref(),
-                )
+                .run_trial_limited(&s.actual_model, &s.x0, &s.reference, limit.as_ref())
                 .map_err(|e| Failure {
                     stage: Stage::Trial,
                     reason: e.to_string(),

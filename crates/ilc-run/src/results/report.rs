@@ -96,8 +96,24 @@ pub fn report_md(
     if let Some(k) = contraction {
         let _ = writeln!(
             s,
-            "Contraction certificate ‖I − G_actual G_nominal⁻¹‖₂ = {:.6} (spectral radius {:.6}; σ(G_nominal) ∈ [{:.3e}, {:.3e}]).",
-            k.norm, k.spectral_radius, k.sigma_min, k.sigma_max
+            "Contraction certificate ‖I − G_actual G_nominal⁻¹‖₂ = {:.6} (spectral radius {:.6}; σ(G_nominal) ∈ [{:.3e}, {:.3e}]){}.",
+            k.norm,
+            k.spectral_radius,
+            k.sigma_min,
+            k.sigma_max,
+            match &k.accuracy {
+                Some(a) if a.method == "lanczos" => format!(
+                    ", by Lanczos to a relative {:.0e} in {} steps{}",
+                    a.relative_tolerance,
+                    a.iterations,
+                    if a.converged { "" } else { " (not converged: lower bounds)" }
+                ),
+                Some(a) if a.method == "proportional" => {
+                    ", exact: G_actual is a multiple of G_nominal".to_string()
+                }
+                Some(_) => ", by dense SVDs".to_string(),
+                None => String::new(),
+            }
         );
     }
     let _ = writeln!(s, "\n## Table 1, recomputed\n");
