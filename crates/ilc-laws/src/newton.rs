@@ -31,6 +31,35 @@ use faer::linalg::solvers::Solve;
 use ilc_model::kernel::dot_onto;
 use ilc_model::nonlinear::{linearize, NonlinearModel};
 
+/// The nominal model with its trial: what every law here linearizes along.
+#[derive(Debug)]
+struct Along<M: NonlinearModel> {
+    model: M,
+    x0: Vec<f64>,
+    n_steps: usize,
+}
+
+impl<M: NonlinearModel> Along<M> {
+    fn new(model: M, x0: &[f64], n_steps: usize) -> Result<Self, LawError> {
+        ilc_model::check_len("x0", x0, model.dims().0).map_err(ilc_model::ModelError::from)?;
+        Ok(Self {
+            model,
+            x0: x0.to_vec(),
+            n_steps,
+        })
+    }
+    /// Checks the trial's lengths and linearizes the nominal model along `trial.u`.
+    fn linearize(
+        &self,
+        trial: &TrialView<'_>,
+        next: &[f64],
+    ) -> Result<ilc_model::nonlinear::LtvLifted, LawError> {
+        let (_, m, p) = self.model.dims();
+        trial.check_lengths(next, self.n_steps * m, self.n_steps * p)?;
+        Ok(linearize(&self.model, &self.x0, trial.u)?.0)
+    }
+}
+
 /// Parameters of Newton ILC.
 ///
 /// | key | default | range |
@@ -61,11 +90,8 @@ impl NewtonParams {
         n_steps: usize,
     ) -> Result<NewtonLaw<M>, LawError> {
         let gain = positive("gain", self.gain)?;
-        ilc_model::check_len("x0", x0, model.dims().0).map_err(ilc_model::ModelError::from)?;
         Ok(NewtonLaw {
-            model,
-            x0: x0.to_vec(),
-            n_steps,
+            along: Along::new(model, x0, n_steps)?,
             gain,
         })
     }
@@ -74,9 +100,7 @@ impl NewtonParams {
 /// Newton ILC designed on a nominal nonlinear model.
 #[derive(Debug)]
 pub struct NewtonLaw<M: NonlinearModel> {
-    model: M,
-    x0: Vec<f64>,
-    n_steps: usize,
+    along: Along<M>,
     gain: f64,
 }
 
@@ -87,7 +111,7 @@ impl<M: NonlinearModel> NewtonLaw<M> {
     /// [`LawError::Unsupported`] when C_{t+1} B_t is singular at some step (the step is named),
     /// [`LawError::Model`] when the nominal trajectory is not finite.
     pub fn step(&self, u: &[f64], e: &[f64], du: &mut [f64]) -> Result<(), LawError> {
-        let (ltv, _) = linearize(&self.model, &self.x0, u)?;
+        let (ltv, _) = linearize(&self.along.model, &self.along.x0, u)?;
         let (n, m, p) = ltv.dims();
         if m != p {
             return Err(LawError::Unsupported(format!(
@@ -166,8 +190,8 @@ impl<M: NonlinearModel> LearningLaw for NewtonLaw<M> {
         _plant: &mut dyn Plant,
         next: &mut [f64],
     ) -> Result<UpdateInfo, LawError> {
-        let (_, m, p) = self.model.dims();
-        trial.check_lengths(next, self.n_steps * m, self.n_steps * p)?;
+        let (_, m, p) = self.along.model.dims();
+        trial.check_lengths(next, self.along.n_steps * m, self.along.n_steps * p)?;
         self.step(trial.u, trial.e, next)?;
         for (n, u) in next.iter_mut().zip(trial.u) {
             *n += u;
@@ -181,9 +205,7 @@ impl<M: NonlinearModel> LearningLaw for NewtonLaw<M> {
 /// a Cholesky factorization per iteration, O(N³) — for moderate N).
 #[derive(Debug)]
 pub struct NonlinearNormOptimal<M: NonlinearModel> {
-    model: M,
-    x0: Vec<f64>,
-    n_steps: usize,
+    along: Along<M>,
     q: f64,
     r: f64,
 }
@@ -196,11 +218,8 @@ impl<M: NonlinearModel> NonlinearNormOptimal<M> {
     /// [`LawError::Model`] for an `x0` of the wrong length.
     pub fn new(model: M, x0: &[f64], n_steps: usize, q: f64, r: f64) -> Result<Self, LawError> {
         let (q, r) = (positive("q", q)?, positive("r", r)?);
-        ilc_model::check_len("x0", x0, model.dims().0).map_err(ilc_model::ModelError::from)?;
         Ok(Self {
-            model,
-            x0: x0.to_vec(),
-            n_steps,
+            along: Along::new(model, x0, n_steps)?,
             q,
             r,
         })
@@ -214,9 +233,7 @@ impl<M: NonlinearModel> LearningLaw for NonlinearNormOptimal<M> {
         _plant: &mut dyn Plant,
         next: &mut [f64],
     ) -> Result<UpdateInfo, LawError> {
-        let (_, m, p) = self.model.dims();
-        trial.check_lengths(next, self.n_steps * m, self.n_steps * p)?;
-        let (ltv, _) = linearize(&self.model, &self.x0, trial.u)?;
+        let ltv = self.along.linearize(trial, next)?;
         let j = ltv.dense();
         let mut h = faer::Scale(self.q) * (j.transpose() * &j);
         for i in 0..h.nrows() {
@@ -232,6 +249,51 @@ impl<M: NonlinearModel> LearningLaw for NonlinearNormOptimal<M> {
             *n = u + d;
         }
         Ok(UpdateInfo::default())
+    }
+}
+
+/// Gradient ILC on a nonlinear plant with the nominal model's gradient: u⁺ = u + α J(u)ᵀ e,
+/// J the nominal Jacobian at u_k, Jᵀe by the LTV adjoint recursion (O(N·n²), no dense J).
+/// The model-free gradient has no counterpart here: its time-reversal trick measures Gᵀe
+/// only because a linear G's adjoint is its time-reversed self.
+#[derive(Debug)]
+pub struct NonlinearGradient<M: NonlinearModel> {
+    along: Along<M>,
+    alpha: f64,
+}
+
+impl<M: NonlinearModel> NonlinearGradient<M> {
+    /// The law for the nominal `model` over `n_steps` from `x0` with step α > 0.
+    ///
+    /// # Errors
+    /// [`LawError::InvalidParameter`] for an α that is not finite and > 0,
+    /// [`LawError::Model`] for an `x0` of the wrong length.
+    pub fn new(model: M, x0: &[f64], n_steps: usize, alpha: f64) -> Result<Self, LawError> {
+        let alpha = positive("alpha", alpha)?;
+        Ok(Self {
+            along: Along::new(model, x0, n_steps)?,
+            alpha,
+        })
+    }
+}
+
+impl<M: NonlinearModel> LearningLaw for NonlinearGradient<M> {
+    fn update(
+        &mut self,
+        trial: &TrialView<'_>,
+        _plant: &mut dyn Plant,
+        next: &mut [f64],
+    ) -> Result<UpdateInfo, LawError> {
+        use ilc_model::LiftedOperator;
+        let ltv = self.along.linearize(trial, next)?;
+        ltv.apply_transpose(trial.e, next)?;
+        for (n, u) in next.iter_mut().zip(trial.u) {
+            *n = u + self.alpha * *n;
+        }
+        Ok(UpdateInfo {
+            step: Some(self.alpha),
+            ..UpdateInfo::default()
+        })
     }
 }
 

@@ -150,7 +150,8 @@ pub struct Outcome {
     pub message: Option<String>,
     /// The per-iteration record.
     pub history: History,
-    /// Trials 0, 1 and the last one (u, y), for figures.
+    /// Trials 0, 1 and the last one (u, y), for figures; every trial with
+    /// [`TrialLoop::keep_every_snapshot`].
     pub snapshots: Vec<Snapshot>,
 }
 
@@ -169,6 +170,7 @@ impl Outcome {
 #[derive(Debug, Clone, Copy, Default)]
 pub struct TrialLoop {
     rules: StopRules,
+    every_snapshot: bool,
 }
 
 fn norms(e: &[f64]) -> (f64, f64) {
@@ -185,7 +187,16 @@ fn norms(e: &[f64]) -> (f64, f64) {
 impl TrialLoop {
     /// A loop with the given stopping rules.
     pub fn new(rules: StopRules) -> Self {
-        Self { rules }
+        Self {
+            rules,
+            every_snapshot: false,
+        }
+    }
+    /// Keeps (u, y) of every trial instead of trials 0, 1 and the last (N·(m + p) numbers per
+    /// iteration), e.g. for a figure of every iteration's trajectory.
+    pub fn keep_every_snapshot(mut self, every: bool) -> Self {
+        self.every_snapshot = every;
+        self
     }
     /// The stopping rules.
     pub fn rules(&self) -> &StopRules {
@@ -260,7 +271,7 @@ impl TrialLoop {
             history.step.push(info.step);
             history.seconds.push(seconds);
             observe(k, two);
-            if k <= 1 {
+            if k <= 1 || self.every_snapshot {
                 snapshots.push(Snapshot {
                     iteration: k,
                     u: u.clone(),

@@ -155,6 +155,13 @@ pub enum ModelError {
     /// A feedback loop with an algebraic loop that has no solution: I + D₁D₂ is singular.
     #[error("feedback: I + D_forward·D_feedback is singular, the loop is ill-posed")]
     IllPosedLoop,
+    /// A linear operation (discretization to an LTI model, lifting to a constant G) asked of
+    /// a nonlinear plant, which is linearized along a trajectory instead.
+    #[error("{operation} needs a linear model; this plant is nonlinear (it is linearized along each trajectory instead)")]
+    Nonlinear {
+        /// What was asked.
+        operation: &'static str,
+    },
 }
 
 /// A wrong vector length becomes [`ModelError::Dimension`] with `cols = 1` and the expected

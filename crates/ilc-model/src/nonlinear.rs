@@ -22,7 +22,9 @@ use crate::kernel::dot_onto;
 use crate::lift::LiftedOperator;
 use crate::{check, ModelError};
 use faer::Mat;
+use num_dual::{Dual64, DualNum};
 use std::fmt;
+use std::sync::Arc;
 
 /// A discrete nonlinear plant with its Jacobians. Matrices are written row-major into the
 /// given slices (A: n×n, B: n×m, C: p×n).
@@ -39,6 +41,110 @@ pub trait NonlinearModel: fmt::Debug + Send + Sync {
     fn jacobians(&self, x: &[f64], u: &[f64], a: &mut [f64], b: &mut [f64]);
     /// C = ∂h/∂x at x.
     fn output_jacobian(&self, x: &[f64], c: &mut [f64]);
+}
+
+impl<T: NonlinearModel + ?Sized> NonlinearModel for Arc<T> {
+    fn dims(&self) -> (usize, usize, usize) {
+        (**self).dims()
+    }
+    fn dt(&self) -> f64 {
+        (**self).dt()
+    }
+    fn step(&self, x: &[f64], u: &[f64], x_next: &mut [f64]) {
+        (**self).step(x, u, x_next);
+    }
+    fn output(&self, x: &[f64], y: &mut [f64]) {
+        (**self).output(x, y);
+    }
+    fn jacobians(&self, x: &[f64], u: &[f64], a: &mut [f64], b: &mut [f64]) {
+        (**self).jacobians(x, u, a, b);
+    }
+    fn output_jacobian(&self, x: &[f64], c: &mut [f64]) {
+        (**self).output_jacobian(x, c);
+    }
+}
+
+/// A discrete nonlinear plant written once, generic over the number type, so that its
+/// Jacobians come by forward-mode automatic differentiation ([`AutoDiff`]) instead of being
+/// derived by hand. `D` is `f64` for a simulation and a dual number (num-dual's
+/// [`Dual64`]) for a derivative: write `f` with `D`'s arithmetic and functions (`sin_cos`,
+/// `exp`, …) and branch on `x.re()` where a formula has a removable singularity.
+pub trait DifferentiableModel: fmt::Debug + Send + Sync {
+    /// (states n, inputs m, outputs p).
+    fn size(&self) -> (usize, usize, usize);
+    /// The sample time.
+    fn sample_time(&self) -> f64;
+    /// x⁺ = f(x, u).
+    fn transition<D: DualNum<Primitive = f64> + Copy>(&self, x: &[D], u: &[D], x_next: &mut [D]);
+    /// y = h(x).
+    fn measure<D: DualNum<Primitive = f64> + Copy>(&self, x: &[D], y: &mut [D]);
+}
+
+/// A [`DifferentiableModel`] as a [`NonlinearModel`]: A, B and C by forward-mode automatic
+/// differentiation with num-dual's dual numbers, one pass of f per state and input
+/// direction (n + m passes; exact to round-off, unlike finite differences).
+///
+/// ```
+/// use ilc_model::nonlinear::{AutoDiff, NonlinearModel, Unicycle};
+/// let robot = Unicycle::new(0.05, 0.8, 0.9)?;
+/// let (x, u) = ([0.3, -0.2, 0.7], [0.6, 0.4]);
+/// let (mut a, mut b, mut a_ad, mut b_ad) = ([0.0; 9], [0.0; 6], [0.0; 9], [0.0; 6]);
+/// robot.jacobians(&x, &u, &mut a, &mut b);
+/// AutoDiff(robot).jacobians(&x, &u, &mut a_ad, &mut b_ad);
+/// assert!(a.iter().chain(&b).zip(a_ad.iter().chain(&b_ad)).all(|(p, q)| (p - q).abs() < 1e-14));
+/// # Ok::<(), ilc_model::ModelError>(())
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AutoDiff<M>(pub M);
+
+/// The duals of `v` with unit derivative in direction `dir` (None: none).
+fn seeded(v: &[f64], dir: Option<usize>) -> Vec<Dual64> {
+    v.iter()
+        .enumerate()
+        .map(|(i, &re)| Dual64::new(re, if dir == Some(i) { 1.0 } else { 0.0 }))
+        .collect()
+}
+
+impl<M: DifferentiableModel> NonlinearModel for AutoDiff<M> {
+    fn dims(&self) -> (usize, usize, usize) {
+        self.0.size()
+    }
+    fn dt(&self) -> f64 {
+        self.0.sample_time()
+    }
+    fn step(&self, x: &[f64], u: &[f64], x_next: &mut [f64]) {
+        self.0.transition(x, u, x_next);
+    }
+    fn output(&self, x: &[f64], y: &mut [f64]) {
+        self.0.measure(x, y);
+    }
+    fn jacobians(&self, x: &[f64], u: &[f64], a: &mut [f64], b: &mut [f64]) {
+        let (n, m, _) = self.0.size();
+        let mut out = vec![Dual64::new(0.0, 0.0); n];
+        // Direction k < n is state k, n + j is input j: one column of [A B] per pass.
+        for k in 0..n + m {
+            let xd = seeded(x, (k < n).then_some(k));
+            let ud = seeded(u, k.checked_sub(n));
+            self.0.transition(&xd, &ud, &mut out);
+            for (i, o) in out.iter().enumerate() {
+                if k < n {
+                    a[i * n + k] = o.eps;
+                } else {
+                    b[i * m + (k - n)] = o.eps;
+                }
+            }
+        }
+    }
+    fn output_jacobian(&self, x: &[f64], c: &mut [f64]) {
+        let (n, _, p) = self.0.size();
+        let mut out = vec![Dual64::new(0.0, 0.0); p];
+        for k in 0..n {
+            self.0.measure(&seeded(x, Some(k)), &mut out);
+            for (i, o) in out.iter().enumerate() {
+                c[i * n + k] = o.eps;
+            }
+        }
+    }
 }
 
 /// The unicycle, exactly discretized for inputs held over dt:
@@ -77,6 +183,40 @@ fn kernels(phi: f64) -> (f64, f64, f64, f64) {
     }
 }
 
+/// sin φ/φ and (1 − cos φ)/φ for any number type (the same branch as [`kernels`]).
+fn kernels_of<D: DualNum<Primitive = f64> + Copy>(phi: D) -> (D, D) {
+    if phi.re().abs() < SERIES {
+        let p2 = phi * phi;
+        (D::from(1.0) - p2 / 6.0, phi / 2.0 - phi * p2 / 24.0)
+    } else {
+        let (s, c) = phi.sin_cos();
+        (s / phi, (D::from(1.0) - c) / phi)
+    }
+}
+
+impl DifferentiableModel for Unicycle {
+    fn size(&self) -> (usize, usize, usize) {
+        (3, 2, 2)
+    }
+    fn sample_time(&self) -> f64 {
+        self.dt
+    }
+    fn transition<D: DualNum<Primitive = f64> + Copy>(&self, x: &[D], u: &[D], x_next: &mut [D]) {
+        let (v, w) = (u[0] * self.speed_gain, u[1] * self.turn_gain);
+        let phi = w * self.dt;
+        let (s1, c1) = kernels_of(phi);
+        let (st, ct) = x[2].sin_cos();
+        let a = v * self.dt;
+        x_next[0] = x[0] + a * (ct * s1 - st * c1);
+        x_next[1] = x[1] + a * (ct * c1 + st * s1);
+        x_next[2] = x[2] + phi;
+    }
+    fn measure<D: DualNum<Primitive = f64> + Copy>(&self, x: &[D], y: &mut [D]) {
+        y[0] = x[0];
+        y[1] = x[1];
+    }
+}
+
 impl Unicycle {
     /// A unicycle sampled at `dt` with the given gains on v and ω.
     ///
@@ -112,14 +252,7 @@ impl NonlinearModel for Unicycle {
         self.dt
     }
     fn step(&self, x: &[f64], u: &[f64], x_next: &mut [f64]) {
-        let (v, w) = (self.speed_gain * u[0], self.turn_gain * u[1]);
-        let phi = w * self.dt;
-        let (s1, c1, _, _) = kernels(phi);
-        let (st, ct) = x[2].sin_cos();
-        let a = v * self.dt;
-        x_next[0] = x[0] + a * (ct * s1 - st * c1);
-        x_next[1] = x[1] + a * (ct * c1 + st * s1);
-        x_next[2] = x[2] + phi;
+        self.transition(x, u, x_next);
     }
     fn output(&self, x: &[f64], y: &mut [f64]) {
         y[0] = x[0];
@@ -439,6 +572,70 @@ mod tests {
                     assert!(
                         (b[i * 2 + k] - fd).abs() < 1e-7,
                         "B[{i},{k}] at {x:?}, {u:?}"
+                    );
+                }
+            }
+        }
+    }
+
+    /// Forward-mode AD (num-dual) against the analytic Jacobians (to round-off) and against
+    /// central differences of the plain f64 step (to 1e-7), at the same points, both branches
+    /// of the ω → 0 series included.
+    #[test]
+    fn autodiff_equals_analytic_and_central_differences() {
+        let model = robot();
+        let ad = AutoDiff(model);
+        let points = [
+            ([0.3, -0.2, 0.7], [0.6, 0.6]),
+            ([0.0, 0.0, FRAC_PI_2], [0.6, 0.0]),
+            ([1.0, 2.0, -2.0], [1.3, 1e-6]),
+            ([-1.0, 0.5, 3.0], [-0.4, -2.5]),
+            ([2.0, -1.0, 0.1], [0.0, 0.0]),
+        ];
+        let h = 1e-6;
+        for (x, u) in points {
+            let (mut a, mut b, mut c) = ([0.0; 9], [0.0; 6], [0.0; 6]);
+            let (mut a_ad, mut b_ad, mut c_ad) = ([0.0; 9], [0.0; 6], [0.0; 6]);
+            model.jacobians(&x, &u, &mut a, &mut b);
+            model.output_jacobian(&x, &mut c);
+            ad.jacobians(&x, &u, &mut a_ad, &mut b_ad);
+            ad.output_jacobian(&x, &mut c_ad);
+            for (p, q) in a
+                .iter()
+                .chain(&b)
+                .chain(&c)
+                .zip(a_ad.iter().chain(&b_ad).chain(&c_ad))
+            {
+                assert!(
+                    (p - q).abs() <= 1e-14 * (1.0 + p.abs()),
+                    "{p} vs {q} at {x:?}, {u:?}"
+                );
+            }
+            let f = |x: &[f64], u: &[f64]| {
+                let mut out = [0.0; 3];
+                model.step(x, u, &mut out);
+                out
+            };
+            for k in 0..5 {
+                let (mut xp, mut xm, mut up, mut um) = (x, x, u, u);
+                if k < 3 {
+                    xp[k] += h;
+                    xm[k] -= h;
+                } else {
+                    up[k - 3] += h;
+                    um[k - 3] -= h;
+                }
+                let (fp, fm) = (f(&xp, &up), f(&xm, &um));
+                for i in 0..3 {
+                    let fd = (fp[i] - fm[i]) / (2.0 * h);
+                    let exact = if k < 3 {
+                        a_ad[i * 3 + k]
+                    } else {
+                        b_ad[i * 2 + k - 3]
+                    };
+                    assert!(
+                        (exact - fd).abs() < 1e-7,
+                        "∂f{i}/∂z{k}: AD {exact}, FD {fd}"
                     );
                 }
             }

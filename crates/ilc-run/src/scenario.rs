@@ -6,8 +6,9 @@ use crate::references::ReferenceModel;
 use crate::source::KeyPath;
 use anyhow::Result;
 use ilc_laws::{Nominal, Plant, PlantError, Saturating, SimulatedPlant};
+use ilc_model::nonlinear::{NonlinearModel, NonlinearPlant};
 use ilc_model::{
-    contraction, Contraction, DenseLifted, ModelError, Reference, StateSpace, Waypoint,
+    contraction, Contraction, DenseLifted, ModelError, Reference, StateSpace, TimeDomain, Waypoint,
 };
 use ilc_opt::Collocation;
 use serde::{Deserialize, Serialize};
@@ -63,6 +64,15 @@ pub struct Loops {
     pub actual_r: StateSpace,
     /// r(0..N−1), time-major: what feeds the loops.
     pub reference_input: Vec<f64>,
+}
+
+/// The discrete nonlinear models of a nonlinear plant kind (e.g. `unicycle`).
+#[derive(Debug, Clone)]
+pub struct NonlinearPair {
+    /// The nominal model the laws linearize.
+    pub nominal: Arc<dyn NonlinearModel>,
+    /// The actual plant the trials run on.
+    pub actual: Arc<dyn NonlinearModel>,
 }
 
 /// Everything of a config that the runs share: sampling, plants, reference, u_0.
@@ -165,10 +175,14 @@ pub struct InitialInput {
 pub struct Scenario {
     /// What it was built from.
     pub spec: ScenarioSpec,
-    /// Discrete nominal model.
+    /// Discrete nominal model. For a nonlinear plant: its Jacobian model at (x_0, u_0's
+    /// first sample), which fixes the dimensions and the output window and nothing else —
+    /// the methods that accept nonlinear plants linearize [`Scenario::nonlinear`] instead.
     pub nominal_model: StateSpace,
-    /// Discrete actual plant.
+    /// Discrete actual plant (nonlinear: as `nominal_model`).
     pub actual_model: StateSpace,
+    /// The nonlinear models, for nonlinear plant kinds.
+    pub nonlinear: Option<NonlinearPair>,
     /// x_0.
     pub x0: Vec<f64>,
     /// The lifted nominal model (dense G built on first use).
@@ -235,20 +249,51 @@ impl Scenario {
     /// With context naming the config key at fault (`plant.nominal`, `reference`,
     /// `initial_input`).
     pub fn build(spec: ScenarioSpec) -> Result<Self, ScenarioError> {
-        let (nominal_model, nominal_r) = spec
-            .nominal
-            .discrete(spec.dt)
-            .and_then(|m| split(m, spec.nominal.reference_inputs()))
-            .map_err(at("plant.nominal", ""))?;
-        let (actual_model, actual_r) = spec
-            .actual
-            .discrete(spec.dt)
-            .and_then(|m| split(m, spec.actual.reference_inputs()))
-            .map_err(at("plant.actual", ""))?;
-        let x0 = spec
-            .initial_state
-            .clone()
-            .unwrap_or_else(|| vec![0.0; nominal_model.n_states()]);
+        let nonlinear = nonlinear_pair(&spec)?;
+        let (nominal_model, nominal_r, actual_model, actual_r, x0) = match &nonlinear {
+            Some(pair) => {
+                let x0 = spec
+                    .initial_state
+                    .clone()
+                    .unwrap_or_else(|| vec![0.0; spec.nominal.dims().0]);
+                let first = match &spec.initial_input {
+                    InitialInputSpec::Constant(v) => v.clone(),
+                    InitialInputSpec::Zero => vec![0.0; spec.nominal.dims().1],
+                    InitialInputSpec::Collocation { .. } => {
+                        return Err(ScenarioError {
+                            key: KeyPath::parse("initial_input.kind").unwrap_or_default(),
+                            message: "direct collocation needs a linear nominal model".into(),
+                        })
+                    }
+                };
+                (
+                    jacobian_model(pair.nominal.as_ref(), &x0, &first)
+                        .map_err(at("plant.nominal", "linearizing at x_0"))?,
+                    None,
+                    jacobian_model(pair.actual.as_ref(), &x0, &first)
+                        .map_err(at("plant.actual", "linearizing at x_0"))?,
+                    None,
+                    x0,
+                )
+            }
+            None => {
+                let (nominal_model, nominal_r) = spec
+                    .nominal
+                    .discrete(spec.dt)
+                    .and_then(|m| split(m, spec.nominal.reference_inputs()))
+                    .map_err(at("plant.nominal", ""))?;
+                let (actual_model, actual_r) = spec
+                    .actual
+                    .discrete(spec.dt)
+                    .and_then(|m| split(m, spec.actual.reference_inputs()))
+                    .map_err(at("plant.actual", ""))?;
+                let x0 = spec
+                    .initial_state
+                    .clone()
+                    .unwrap_or_else(|| vec![0.0; nominal_model.n_states()]);
+                (nominal_model, nominal_r, actual_model, actual_r, x0)
+            }
+        };
         let n = spec.steps;
         let nominal = Nominal::new(nominal_model.clone(), n, x0.clone())
             .map_err(at("plant.nominal", "lifting the nominal model"))?;
@@ -330,18 +375,20 @@ impl Scenario {
         let y_ref = reference.lifted();
         let mut y = vec![0.0; y_ref.len()];
         let simulate = |model: &StateSpace, key: &str, y: &mut [f64]| {
-            let (limit, offset) = if key == "plant.actual" {
+            let (limit, offset, nl) = if key == "plant.actual" {
                 (
                     spec.actual.input_limit(),
                     offsets.as_ref().map(|o| o.actual.clone()),
+                    nonlinear.as_ref().map(|p| &p.actual),
                 )
             } else {
                 (
                     spec.nominal.input_limit(),
                     offsets.as_ref().map(|o| o.nominal.clone()),
+                    nonlinear.as_ref().map(|p| &p.nominal),
                 )
             };
-            plant(model, limit, offset, n, &x0)
+            plant(model, nl, limit, offset, n, &x0)
                 .map_err(PlantError::from)
                 .and_then(|mut p| p.run(&initial.u0, y))
                 .map_err(at(key, "simulating u_0"))
@@ -359,6 +406,7 @@ impl Scenario {
             spec,
             nominal_model,
             actual_model,
+            nonlinear,
             x0,
             nominal,
             reference,
@@ -396,6 +444,7 @@ impl Scenario {
             spec: self.spec.clone(),
             nominal_model: loops.nominal_r.clone(),
             actual_model: loops.actual_r.clone(),
+            nonlinear: self.nonlinear.clone(),
             x0: self.x0.clone(),
             nominal,
             reference: self.reference.clone(),
@@ -414,6 +463,7 @@ impl Scenario {
     pub fn actual_plant(&self) -> Result<Box<dyn Plant>, ModelError> {
         plant(
             &self.actual_model,
+            self.nonlinear.as_ref().map(|p| &p.actual),
             self.spec.actual.input_limit(),
             self.offsets.as_ref().map(|o| o.actual.clone()),
             self.spec.steps,
@@ -464,6 +514,9 @@ impl Scenario {
     /// Decided on the Markov parameters h_0..h_{N+r−1} (the entries of the block Toeplitz G),
     /// O(N·n²), without building either lifted matrix.
     pub fn proportional_gain(&self) -> Option<f64> {
+        if self.nonlinear.is_some() {
+            return None;
+        }
         let count = self.spec.steps + self.nominal.window().relative_degree + 1;
         let stack = |sys: &StateSpace| -> Option<faer::Mat<f64>> {
             let h = sys.markov_parameters(count).ok()?;
@@ -496,6 +549,9 @@ impl Scenario {
     /// # Errors
     /// As [`Scenario::contraction`].
     pub fn certificate(&self) -> Result<(Contraction, Accuracy)> {
+        if self.nonlinear.is_some() {
+            anyhow::bail!("the plant is nonlinear: there is no constant lifted G, so no global certificate (Newton and norm-optimal ILC linearize along every trial; their convergence is local)");
+        }
         if self.exact_certificates || self.nominal.n_outputs() <= EXACT_MAX {
             return self.dense_contraction();
         }
@@ -716,14 +772,71 @@ fn loop_offsets(
     ))
 }
 
-/// A simulated plant of `model`, behind `limit` (per channel) if given.
+/// The nonlinear models of the scenario's plant kinds (both or neither nonlinear).
+fn nonlinear_pair(spec: &ScenarioSpec) -> Result<Option<NonlinearPair>, ScenarioError> {
+    match (
+        spec.nominal.nonlinear(spec.dt),
+        spec.actual.nonlinear(spec.dt),
+    ) {
+        (None, None) => Ok(None),
+        (Some(n), Some(a)) => Ok(Some(NonlinearPair {
+            nominal: n.map_err(at("plant.nominal", ""))?,
+            actual: a.map_err(at("plant.actual", ""))?,
+        })),
+        _ => Err(ScenarioError {
+            key: KeyPath::parse("plant.actual").unwrap_or_default(),
+            message: "the nominal model and the actual plant must both be nonlinear, or neither"
+                .into(),
+        }),
+    }
+}
+
+/// The LTI model of a nonlinear plant's first step from `x0` under the input `u`:
+/// x⁺ = A x + B u, y = C x with A, B at (x_0, u) and C at x_1.
+fn jacobian_model(
+    model: &dyn NonlinearModel,
+    x0: &[f64],
+    u: &[f64],
+) -> Result<StateSpace, ModelError> {
+    let (n, m, p) = model.dims();
+    ilc_model::check_len("x0", x0, n)?;
+    ilc_model::check_len("the initial input per step", u, m)?;
+    let (mut a, mut b, mut c, mut x1) = (
+        vec![0.0; n * n],
+        vec![0.0; n * m],
+        vec![0.0; p * n],
+        vec![0.0; n],
+    );
+    model.jacobians(x0, u, &mut a, &mut b);
+    model.step(x0, u, &mut x1);
+    model.output_jacobian(&x1, &mut c);
+    let mat = |v: &[f64], r: usize, k: usize| faer::Mat::from_fn(r, k, |i, j| v[i * k + j]);
+    StateSpace::new(
+        mat(&a, n, n),
+        mat(&b, n, m),
+        mat(&c, p, n),
+        None,
+        TimeDomain::Discrete { dt: model.dt() },
+    )
+}
+
+/// A simulated plant of `model` (or of `nonlinear`, if given), behind `limit` (per channel)
+/// if given.
 fn plant(
     model: &StateSpace,
+    nonlinear: Option<&Arc<dyn NonlinearModel>>,
     limit: Option<&[f64]>,
     offset: Option<Vec<f64>>,
     n_steps: usize,
     x0: &[f64],
 ) -> Result<Box<dyn Plant>, ModelError> {
+    if let Some(f) = nonlinear {
+        let sim = NonlinearPlant::new(f.clone(), n_steps, x0)?;
+        return Ok(match limit {
+            Some(l) => Box::new(Saturating::new(sim, l)?),
+            None => Box::new(sim),
+        });
+    }
     let mut sim = SimulatedPlant::new(model, n_steps, x0)?;
     if let Some(d) = offset {
         sim = sim.with_offset(d)?;

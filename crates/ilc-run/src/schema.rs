@@ -622,6 +622,24 @@ pub fn validate(raw: &RawConfig, source: &Source) -> Result<Config, ConfigError>
     if runs.is_empty() {
         return Err(ctx.err(&root, "no `[[run]]` entries: nothing to run"));
     }
+    let nonlinear = nominal.nonlinear(dt).is_some();
+    if nonlinear != actual.nonlinear(dt).is_some() {
+        return Err(ctx.err(
+            &plant_path.key("actual"),
+            "the nominal model and the actual plant must both be nonlinear (e.g. `unicycle`), or neither",
+        ));
+    }
+    if nonlinear && matches!(initial_input, InitialInputSpec::Collocation { .. }) {
+        return Err(ctx.err(
+            &root.key("initial_input").key("kind"),
+            "direct collocation needs a linear nominal model; on a nonlinear plant use `kind = \"constant\"` (e.g. `value = [0.6, 0.6]` for the unicycle)",
+        ));
+    }
+    for (i, r) in runs.iter().enumerate() {
+        if let Err(why) = r.method.plant_support(nonlinear) {
+            return Err(ctx.err(&root.key("run").index(i).key("kind"), why));
+        }
+    }
     let warnings = check_models(&ctx, &runs, nominal.as_ref(), dt)?;
     let sweep = raw
         .sweep

@@ -125,6 +125,44 @@ q_filter = "first_order"
 time_constant = 0.1
 "#;
 
+const UNICYCLE: &str = r#"name = "robot"
+
+[time]
+dt = 0.05
+steps = 20
+
+[plant.nominal]
+kind = "unicycle"
+
+[plant.actual]
+kind = "unicycle"
+speed_gain = 0.8
+turn_gain = 0.9
+
+[plant]
+initial_state = [0.0, 0.0, 1.5707963267948966]
+
+[reference]
+kind = "circle"
+center = [-1.0, 0.0]
+radius = 1.0
+
+[initial_input]
+kind = "constant"
+value = [0.6, 0.6]
+
+[[run]]
+name = "newton"
+kind = "newton"
+"#;
+
+fn unicycle(class: &'static str, input: &'static str, from: &str, to: &str) -> Case {
+    Case {
+        config: edit(UNICYCLE, from, to),
+        ..case(class, input, "", "")
+    }
+}
+
 fn feedback(class: &'static str, input: &'static str, from: &str, to: &str) -> Case {
     Case {
         config: edit(LOOP, from, to),
@@ -582,6 +620,54 @@ fn cases() -> Vec<Case> {
                 "",
             )
         },
+        unicycle(
+            "unicycle: state of the wrong length",
+            "`initial_state = [0.0, 0.0]`",
+            "initial_state = [0.0, 0.0, 1.5707963267948966]",
+            "initial_state = [0.0, 0.0]",
+        ),
+        unicycle(
+            "unicycle: constant input of the wrong length",
+            "`value = [0.6, 0.6, 0.6]`",
+            "value = [0.6, 0.6]",
+            "value = [0.6, 0.6, 0.6]",
+        ),
+        unicycle(
+            "unicycle: gain not > 0",
+            "`speed_gain = 0.0`",
+            "speed_gain = 0.8",
+            "speed_gain = 0.0",
+        ),
+        unicycle(
+            "nonlinear nominal, linear actual",
+            "actual `kind = \"double_integrator\"`",
+            "kind = \"unicycle\"\nspeed_gain = 0.8\nturn_gain = 0.9",
+            "kind = \"double_integrator\"",
+        ),
+        unicycle(
+            "collocation on a nonlinear plant",
+            "`[initial_input] kind = \"collocation\"`",
+            "kind = \"constant\"\nvalue = [0.6, 0.6]",
+            "kind = \"collocation\"\nwaypoints = []",
+        ),
+        unicycle(
+            "MPC on a nonlinear plant",
+            "`kind = \"mpc\"` on `unicycle`",
+            "kind = \"newton\"",
+            "kind = \"mpc\"",
+        ),
+        unicycle(
+            "model-free gradient on a nonlinear plant",
+            "`kind = \"gradient\"` on `unicycle`",
+            "kind = \"newton\"",
+            "kind = \"gradient\"",
+        ),
+        case(
+            "Newton on a linear plant",
+            "`kind = \"newton\"` on `double_integrator`",
+            "kind = \"qp\"",
+            "kind = \"newton\"",
+        ),
         Case {
             args: vec!["--set", "time.dt=-1"],
             ..case("`--set` value invalid", "`--set time.dt=-1`", "", "")

@@ -24,6 +24,20 @@ fn learns(specs: &[RunSpec], r: &RunResult) -> bool {
         .is_none_or(|s| s.method.learns())
 }
 
+/// The snapshots an x-y figure draws: all of up to 12 (a nonlinear run keeps every
+/// iteration's), else iterations 0, 1, 2, 4, 8, … and the last, so that the plot stays legible.
+fn drawn(snaps: &[ilc_laws::Snapshot]) -> Vec<&ilc_laws::Snapshot> {
+    if snaps.len() <= 12 {
+        return snaps.iter().collect();
+    }
+    let last = snaps.len() - 1;
+    let mut picked: Vec<usize> = std::iter::once(0)
+        .chain(std::iter::successors(Some(1_usize), |i| i.checked_mul(2)).take_while(|&i| i < last))
+        .collect();
+    picked.push(last);
+    picked.iter().map(|&i| &snaps[i]).collect()
+}
+
 /// All figures of a `run`.
 ///
 /// # Errors
@@ -155,7 +169,7 @@ pub fn scenario_figures(
         }
         if p == 2 {
             let mut s = Vec::with_capacity(r.trace.snapshots.len() + 1);
-            for (i, snap) in r.trace.snapshots.iter().enumerate() {
+            for (i, snap) in drawn(&r.trace.snapshots).into_iter().enumerate() {
                 s.push(series(
                     &format!("iteration {}", snap.iteration),
                     &channel(&snap.y, 2, 0),

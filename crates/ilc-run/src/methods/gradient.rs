@@ -7,12 +7,19 @@
 //! | `fallback_step` | 0.01 | > 0, BB rules only: the first step and the step after a failed BB quotient |
 //! | `alpha` | — | > 0, required for `fixed` |
 //! | `model` | `none` | `none` (measured gradient, one extra trial), `nominal` (u⁺ = u + α G_nominalᵀ e from the model; `step = "fixed"` only) |
+//!
+//! On a nonlinear plant only `model = "nominal"` runs, with G the nominal Jacobian J(u_k)
+//! (u⁺ = u + α J(u_k)ᵀ e); the measured gradient is refused: its time-reversed trial gives
+//! Gᵀe only because a linear G's adjoint is its time reversal.
 use super::{learn, Claim, Dims, Failure, Finished, Info, Method, MethodKind, Observe};
 use crate::check::{ConfigError, Ctx};
 use crate::record::{RunResult, RunStatus};
 use crate::scenario::Scenario;
 use crate::source::KeyPath;
-use ilc_laws::{Design, GradientParams, NominalGradientParams, Status, StepRule, StopRules};
+use ilc_laws::newton::NonlinearGradient;
+use ilc_laws::{
+    Design, GradientParams, LearningLaw, NominalGradientParams, Status, StepRule, StopRules,
+};
 use ilc_model::Contraction;
 use serde::Deserialize;
 
@@ -122,7 +129,25 @@ impl Method for Gradient {
     fn cost_hint(&self, stop: &StopRules) -> usize {
         2 * stop.max_iterations
     }
+    fn model_required(&self) -> &'static str {
+        if self.nominal {
+            "nominal model (its gradient Gᵀe)"
+        } else {
+            Self::INFO.model_required
+        }
+    }
+    fn plant_support(&self, nonlinear: bool) -> Result<(), String> {
+        if nonlinear && !self.nominal {
+            return Err("the model-free gradient needs a linear plant: its time-reversed extra trial measures Gᵀe only because a linear G's adjoint is its time reversal; on a nonlinear plant use `model = \"nominal\"` (u⁺ = u + α J(u)ᵀ e), `newton` or `norm_optimal`".into());
+        }
+        Ok(())
+    }
     fn certificate(&self, name: &str, s: &Scenario, _: Option<&Contraction>) -> Vec<String> {
+        if s.nonlinear.is_some() {
+            return vec![format!(
+                "  {name} (gradient): nominal Jacobian J(u_k)ᵀ e; no certificate on a nonlinear plant (J changes with every trial)"
+            )];
+        }
         if let StepRule::Fixed { alpha } = self.params.step {
             if let Some(line) = fixed_step_certificate(name, s, alpha, self.nominal) {
                 return vec![line];
@@ -170,6 +195,21 @@ impl Method for Gradient {
         observe: Observe<'_>,
     ) -> Result<Finished, Failure> {
         match (self.nominal, self.params.step) {
+            (true, StepRule::Fixed { alpha }) if s.nonlinear.is_some() => {
+                let pair = s.nonlinear.as_ref().map(|p| p.nominal.clone());
+                learn(
+                    s,
+                    stop,
+                    |_| {
+                        let model = pair.ok_or_else(|| {
+                            ilc_laws::LawError::Unsupported("no nonlinear model".into())
+                        })?;
+                        NonlinearGradient::new(model, &s.x0, s.spec.steps, alpha)
+                            .map(|law| Box::new(law) as Box<dyn LearningLaw>)
+                    },
+                    observe,
+                )
+            }
             (true, StepRule::Fixed { alpha }) => learn(
                 s,
                 stop,

@@ -22,6 +22,7 @@ pub mod filter;
 pub mod gradient;
 pub mod lqr;
 pub mod mpc;
+pub mod newton;
 pub mod norm_optimal;
 pub mod qp;
 
@@ -34,6 +35,7 @@ pub const REGISTRY: &[Entry] = &[
     entry::<filter::Filter>(),
     entry::<constrained::Constrained>(),
     entry::<mpc::MpcRun>(),
+    entry::<newton::Newton>(),
 ];
 
 /// The keys every `[[run]]` has besides its kind's own.
@@ -235,6 +237,26 @@ pub trait Method: Described + fmt::Debug + Send + Sync {
         let _ = model;
         Ok(Vec::new())
     }
+    /// The report's "model required" column for these parameters (the kind's own by
+    /// default).
+    fn model_required(&self) -> &'static str {
+        self.info().model_required
+    }
+    /// Whether the method runs on a nonlinear plant (`nonlinear = true`, e.g. `unicycle`) or a
+    /// linear one, checked when the config is read. The default: linear plants only.
+    ///
+    /// # Errors
+    /// Why not, for the run's `kind`.
+    fn plant_support(&self, nonlinear: bool) -> Result<(), String> {
+        if nonlinear {
+            Err(format!(
+                "`{}` needs a linear plant (the lifted G of an LTI model); on a nonlinear plant use `newton` or `norm_optimal`, which linearize along every trial",
+                self.info().kind
+            ))
+        } else {
+            Ok(())
+        }
+    }
     /// The bound per input channel the method keeps every input within (None: none, e.g.
     /// the unconstrained laws), for `ilc check`'s `input_limit` line.
     fn input_bound(&self) -> Option<Vec<f64>> {
@@ -266,6 +288,9 @@ impl dyn Method {
         self.info().learns
     }
 }
+
+/// The most numbers (N·(m + p) per trial) kept for every-iteration snapshots (16 MB).
+pub const EVERY_SNAPSHOT_MAX: usize = 2_000_000;
 
 /// The learning laws' common run: design on the nominal model (timed), then the trial loop on
 /// the actual plant from the scenario's u_0.
@@ -305,7 +330,13 @@ pub fn learn_with<L: LearningLaw>(
         setup,
     };
     let mut plant = scenario.actual_plant().map_err(|e| trial(e.to_string()))?;
+    // On a nonlinear plant every iteration's trajectory is kept, where that is at most
+    // EVERY_SNAPSHOT_MAX numbers: its x-y figure shows them all.
+    let per_trial = scenario.nominal.n_inputs() + scenario.nominal.n_outputs();
+    let every = scenario.nonlinear.is_some()
+        && per_trial.saturating_mul(stop.max_iterations.saturating_add(1)) <= EVERY_SNAPSHOT_MAX;
     let outcome = TrialLoop::new(*stop)
+        .keep_every_snapshot(every)
         .run_observed(
             &mut law,
             plant.as_mut(),

@@ -123,6 +123,12 @@ impl Method for MpcRun {
     fn certificate(&self, name: &str, _: &Scenario, _: Option<&Contraction>) -> Vec<String> {
         vec![format!("  {name} (mpc): no learning; no certificate")]
     }
+    fn plant_support(&self, nonlinear: bool) -> Result<(), String> {
+        if nonlinear {
+            return Err("MPC on a nonlinear plant is refused: the controller predicts with one LTI model (ilc-mpc); an LTV MPC linearized along the reference is not built, and an LTI model of the unicycle at one heading would be wrong a quarter-turn later".into());
+        }
+        Ok(())
+    }
     fn input_bound(&self) -> Option<Vec<f64>> {
         self.settings.u_max.map(|u| vec![u])
     }

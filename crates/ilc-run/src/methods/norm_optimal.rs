@@ -5,12 +5,18 @@
 //! | `q` | 1 | > 0 (a number: Q = q·I) |
 //! | `r` | 1e-6 | > 0 (R = r·I) |
 //! | `effort` | 0 | ρ ≥ 0: J adds ρ‖u_{k+1}‖² (Norrlöf's optimization ILC) |
+//!
+//! On a nonlinear plant G is the nominal Jacobian J(u_k), re-linearized every iteration
+//! (dense, a Cholesky factorization per iteration: O(N³), for moderate N); `effort` must be 0
+//! there.
 use super::{learn, scalar_weight, Dims, Failure, Finished, Info, Method, MethodKind, Observe};
 use crate::check::{ConfigError, Ctx};
 use crate::record::RunResult;
+use crate::record::Stage;
 use crate::scenario::Scenario;
 use crate::source::KeyPath;
-use ilc_laws::{Design, NormOptimalParams, StopRules};
+use ilc_laws::newton::NonlinearNormOptimal;
+use ilc_laws::{Design, LearningLaw, NormOptimalParams, StopRules};
 use ilc_model::Contraction;
 use ilc_mpc::Weight;
 use serde::Deserialize;
@@ -70,6 +76,9 @@ impl Method for NormOptimal {
     fn cost_hint(&self, stop: &StopRules) -> usize {
         stop.max_iterations + 200
     }
+    fn plant_support(&self, _nonlinear: bool) -> Result<(), String> {
+        Ok(())
+    }
     fn certificate(&self, name: &str, _: &Scenario, c: Option<&Contraction>) -> Vec<String> {
         c.map(|k| {
             format!(
@@ -90,6 +99,26 @@ impl Method for NormOptimal {
         _: Option<usize>,
         observe: Observe<'_>,
     ) -> Result<Finished, Failure> {
-        learn(s, stop, |n| self.params.design(n), observe)
+        let Some(pair) = &s.nonlinear else {
+            return learn(s, stop, |n| self.params.design(n), observe);
+        };
+        if self.params.effort != 0.0 {
+            return Err(Failure {
+                stage: Stage::Design,
+                reason: "design: `effort` is not supported on a nonlinear plant (set it to 0)"
+                    .into(),
+                setup: 0.0,
+            });
+        }
+        let (q, r) = (self.params.q, self.params.r);
+        learn(
+            s,
+            stop,
+            |_| {
+                NonlinearNormOptimal::new(pair.nominal.clone(), &s.x0, s.spec.steps, q, r)
+                    .map(|law| Box::new(law) as Box<dyn LearningLaw>)
+            },
+            observe,
+        )
     }
 }

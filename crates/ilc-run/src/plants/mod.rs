@@ -9,6 +9,7 @@
 //! linear model.
 use crate::check::{lookup, ConfigError, Ctx};
 use crate::source::KeyPath;
+use ilc_model::nonlinear::NonlinearModel;
 use ilc_model::{ModelError, StateSpace};
 use serde::de::DeserializeOwned;
 use serde::Deserialize;
@@ -19,6 +20,7 @@ pub mod double_integrator;
 pub mod feedback;
 pub mod state_space;
 pub mod transfer_function;
+pub mod unicycle;
 
 /// Every plant kind.
 pub const REGISTRY: &[Entry] = &[
@@ -26,6 +28,7 @@ pub const REGISTRY: &[Entry] = &[
     entry::<state_space::StateSpaceKind>(),
     entry::<transfer_function::TransferFunctionKind>(),
     entry::<feedback::Feedback>(),
+    entry::<unicycle::UnicycleKind>(),
 ];
 
 /// A validated plant description.
@@ -52,6 +55,13 @@ pub trait PlantModel: fmt::Debug + Send + Sync {
     }
     /// The actuator's limit per input channel (`input_limit`), if the plant saturates.
     fn input_limit(&self) -> Option<&[f64]> {
+        None
+    }
+    /// The discrete nonlinear model x⁺ = f(x, u), y = h(x) for sample time `dt`, for
+    /// nonlinear kinds (None: the kind is linear and [`PlantModel::discrete`] is the model).
+    /// A nonlinear kind's `discrete` is [`ModelError::Nonlinear`].
+    fn nonlinear(&self, dt: f64) -> Option<Result<Arc<dyn NonlinearModel>, ModelError>> {
+        let _ = dt;
         None
     }
 }
@@ -81,6 +91,9 @@ impl PlantModel for Limited {
     }
     fn input_limit(&self) -> Option<&[f64]> {
         Some(&self.limit)
+    }
+    fn nonlinear(&self, dt: f64) -> Option<Result<Arc<dyn NonlinearModel>, ModelError>> {
+        self.inner.nonlinear(dt)
     }
 }
 

@@ -132,7 +132,7 @@ pub fn report_md(
             "| {} | {} | {} | {} | {:.4e} | {} | {} | {:.4} | {} | {} |",
             m.info().label,
             r.name,
-            m.info().model_required,
+            m.model_required(),
             iterations_text(r),
             r.final_error(),
             max_input_text(r),
@@ -224,7 +224,7 @@ pub fn table(specs: &[RunSpec], runs: &[RunResult]) -> String {
     for (spec, r) in specs.iter().zip(runs) {
         rows.push([
             format!("{} ({})", r.name, r.kind),
-            spec.method.info().model_required.into(),
+            spec.method.model_required().into(),
             r.status.as_str().into(),
             r.iterations().to_string(),
             r.trials().to_string(),

@@ -1,0 +1,99 @@
+//! `kind = "newton"`: Newton-type ILC on a nonlinear plant, u⁺ = u + γ J(u)⁻¹ e, with J the
+//! Jacobian of the *nominal* model's lifted map at the current input (re-linearized every
+//! iteration) and J⁻¹e by the LTV plant-inversion recursion, O(N·n²), no dense J
+//! ([`ilc_laws::newton`]). Nonlinear plants only: on a linear one J = G and this is `qp`.
+//!
+//! | key | default | range |
+//! |---|---|---|
+//! | `gain` | 1 | γ > 0 (1: the full Newton step) |
+use super::{learn, Dims, Failure, Finished, Info, Method, MethodKind, Observe};
+use crate::check::{ConfigError, Ctx};
+use crate::record::{RunResult, Stage};
+use crate::scenario::Scenario;
+use crate::source::KeyPath;
+use ilc_laws::newton::NewtonParams;
+use ilc_laws::{LearningLaw, StopRules};
+use ilc_model::Contraction;
+use serde::Deserialize;
+
+/// Newton ILC.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Newton {
+    params: NewtonParams,
+}
+
+/// The keys of `kind = "newton"`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Keys {
+    gain: Option<f64>,
+}
+
+impl MethodKind for Newton {
+    const INFO: Info = Info {
+        kind: "newton",
+        label: "ILC Newton",
+        legend: "ILC-Newton",
+        model_required: "nominal nonlinear model (Jacobian per trial)",
+        claim: None,
+        learns: true,
+    };
+    type Keys = Keys;
+    fn validate(k: Keys, ctx: &Ctx<'_>, path: &KeyPath, _: Dims) -> Result<Self, ConfigError> {
+        Ok(Self {
+            params: NewtonParams {
+                gain: ctx.positive(&path.key("gain"), k.gain.unwrap_or(1.0))?,
+            },
+        })
+    }
+}
+
+impl Method for Newton {
+    fn needs_dense(&self) -> bool {
+        false
+    }
+    fn cost_hint(&self, stop: &StopRules) -> usize {
+        stop.max_iterations
+    }
+    fn plant_support(&self, nonlinear: bool) -> Result<(), String> {
+        if nonlinear {
+            Ok(())
+        } else {
+            Err("`newton` is for nonlinear plants: on a linear plant J = G, and Newton ILC is `qp` (u⁺ = u + γ G⁻¹ e)".into())
+        }
+    }
+    fn certificate(&self, name: &str, _: &Scenario, _: Option<&Contraction>) -> Vec<String> {
+        vec![format!(
+            "  {name} (newton): γ = {}; no global certificate on a nonlinear plant (Newton's convergence is local: near the solution the error contracts by ‖I − γ J_actual J_nominal⁻¹‖ along the trajectory)",
+            self.params.gain
+        )]
+    }
+    fn verdict(&self, _: &RunResult, _: &[RunResult]) -> Option<String> {
+        None
+    }
+    fn run(
+        &self,
+        s: &Scenario,
+        stop: &StopRules,
+        _: Option<usize>,
+        observe: Observe<'_>,
+    ) -> Result<Finished, Failure> {
+        let Some(pair) = &s.nonlinear else {
+            return Err(Failure {
+                stage: Stage::Design,
+                reason: "design: `newton` needs a nonlinear plant".into(),
+                setup: 0.0,
+            });
+        };
+        learn(
+            s,
+            stop,
+            |_| {
+                self.params
+                    .design(pair.nominal.clone(), &s.x0, s.spec.steps)
+                    .map(|law| Box::new(law) as Box<dyn LearningLaw>)
+            },
+            observe,
+        )
+    }
+}

@@ -1,0 +1,122 @@
+//! configs/unicycle.toml through the CLI against ../shared/spec/beyond-the-seed.md §3: the
+//! seed's circle on a unicycle whose actual wheels drive 0.8× and turn 0.9× the nominal.
+mod common;
+use common::in_workspace;
+use std::path::PathBuf;
+
+fn run(config: &str, plots: bool) -> (tempfile::TempDir, PathBuf, serde_json::Value) {
+    run_exit(config, plots, 0)
+}
+
+/// As [`run`], expecting exit code `code` (1: a run failed, the others' results written).
+fn run_exit(
+    config: &str,
+    plots: bool,
+    code: i32,
+) -> (tempfile::TempDir, PathBuf, serde_json::Value) {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let out = tmp.path().join("out");
+    let out_s = out.to_string_lossy().into_owned();
+    let mut args = vec!["run", config, "--out", &out_s, "--quiet"];
+    if !plots {
+        args.push("--no-plots");
+    }
+    let o = in_workspace(&args);
+    assert_eq!(o.status.code(), Some(code), "{o:?}");
+    let text = std::fs::read_to_string(out.join("summary.json")).expect("summary.json");
+    (tmp, out, serde_json::from_str(&text).expect("json"))
+}
+
+fn errors(v: &serde_json::Value, name: &str) -> Vec<f64> {
+    let r = v["runs"]
+        .as_array()
+        .expect("runs")
+        .iter()
+        .find(|r| r["name"] == name)
+        .unwrap_or_else(|| panic!("run {name}"));
+    r["error_norms"]
+        .as_array()
+        .expect("error_norms")
+        .iter()
+        .map(|x| x.as_f64().expect("a finite error"))
+        .collect()
+}
+
+fn run_field<'a>(v: &'a serde_json::Value, name: &str, key: &str) -> &'a serde_json::Value {
+    &v["runs"]
+        .as_array()
+        .expect("runs")
+        .iter()
+        .find(|r| r["name"] == name)
+        .unwrap_or_else(|| panic!("run {name}"))[key]
+}
+
+#[test]
+fn newton_and_norm_optimal_reproduce_the_spec_from_the_config() {
+    let (_tmp, out, v) = run("configs/unicycle.toml", true);
+    let spec_newton = [
+        6.63535, 1.44830, 0.71192, 0.34127, 0.16408, 0.09548, 0.05754, 0.03064, 0.01645, 0.01018,
+        0.00606,
+    ];
+    let e = errors(&v, "newton");
+    assert_eq!(e.len(), spec_newton.len(), "{e:?}");
+    for (k, (a, b)) in e.iter().zip(spec_newton).enumerate() {
+        // The spec prints 5 decimals: 1e-4 relative, or half its last digit.
+        assert!(
+            (a - b).abs() <= (1e-4 * b).max(5e-6),
+            "newton iteration {k}: {a} vs {b}"
+        );
+    }
+    assert_eq!(run_field(&v, "newton", "status"), "converged");
+    assert_eq!(run_field(&v, "newton", "iterations"), 10);
+    let e = errors(&v, "norm-optimal");
+    for (k, (a, b)) in e
+        .iter()
+        .zip([6.63535, 1.44861, 0.71195, 0.34148, 0.16437])
+        .enumerate()
+    {
+        assert!(
+            (a - b).abs() <= 1e-4 * b,
+            "norm-optimal iteration {k}: {a} vs {b}"
+        );
+    }
+    assert_eq!(run_field(&v, "norm-optimal", "iterations"), 10);
+    let last = *e.last().expect("a trial");
+    assert!((last - 0.00612).abs() < 1e-3 * 0.00612 * 10.0, "{last}");
+    // Both decrease strictly; no global certificate is claimed for a nonlinear plant.
+    for name in ["newton", "norm-optimal"] {
+        let e = errors(&v, name);
+        assert!(e.windows(2).all(|w| w[1] < w[0]), "{name}: {e:?}");
+    }
+    assert!(v["contraction"].is_null(), "{}", v["contraction"]);
+    let why = v["contraction_error"].as_str().expect("contraction_error");
+    assert!(why.contains("nonlinear"), "{why}");
+    // The x-y figure shows every iteration of the Newton run.
+    assert!(out.join("xy_newton.png").exists());
+    let svg = std::fs::read_to_string(out.join("xy_newton.svg")).expect("svg");
+    for k in 0..=10 {
+        let label = format!("iteration {k}");
+        assert!(svg.lines().any(|l| l.trim() == label), "{label} not drawn");
+    }
+}
+
+/// v = 0 makes ω invisible in the position: Newton's C·B is singular at step 0, which must be
+/// a failed status with the reason (not a NaN); the regularized norm-optimal law still learns.
+#[test]
+fn a_zero_initial_input_is_a_reported_failure_not_a_nan() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let text = std::fs::read_to_string(common::workspace().join("configs/unicycle.toml"))
+        .expect("config")
+        .replace("value = [0.6, 0.6]", "value = [0.0, 0.0]");
+    let config = tmp.path().join("zero.toml");
+    std::fs::write(&config, text).expect("write");
+    let (_t, _, v) = run_exit(&config.to_string_lossy(), false, 1);
+    assert_eq!(run_field(&v, "newton", "status"), "failed");
+    let why = run_field(&v, "newton", "message")
+        .as_str()
+        .expect("message");
+    assert!(why.contains("singular") && why.contains("step 0"), "{why}");
+    let e = errors(&v, "norm-optimal");
+    assert!(e.iter().all(|x| x.is_finite()));
+    assert!(*e.last().expect("trial") < 0.1 * e[0], "{e:?}");
+}
