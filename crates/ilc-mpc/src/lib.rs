@@ -9,4 +9,4 @@ mod trial;
 pub use controller::{Mpc, QpStatus, StepInfo, StepPath, SATURATION_MARGIN};
 pub use error::MpcError;
 pub use settings::{MpcSettings, Weight};
-pub use trial::{MpcStatus, MpcTrial, StatusCounts};
+pub use trial::{Environment, Ideal, MpcStatus, MpcTrial, StatusCounts};

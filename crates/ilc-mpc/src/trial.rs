@@ -60,6 +60,27 @@ pub struct StatusCounts {
     pub failed: usize,
 }
 
+/// What a trial's surroundings do to the loop at step k: the state the controller measures
+/// and the input the plant receives. [`Ideal`] changes nothing.
+pub trait Environment {
+    /// Writes the measured state for the true state `x` (e.g. `x` plus sensor noise).
+    fn measure(&mut self, step: usize, x: &[f64], measured: &mut [f64]) {
+        let _ = step;
+        measured.copy_from_slice(x);
+    }
+    /// Perturbs the commanded input in place (e.g. actuator noise), before the actuator's
+    /// limit clamps it.
+    fn actuate(&mut self, step: usize, u: &mut [f64]) {
+        let _ = (step, u);
+    }
+}
+
+/// Exact measurements and actuation.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Ideal;
+
+impl Environment for Ideal {}
+
 /// The record of one closed-loop trial.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MpcTrial {
@@ -127,6 +148,23 @@ impl Mpc {
         reference: &Reference,
         limit: Option<&InputLimit>,
     ) -> Result<MpcTrial, MpcError> {
+        self.run_trial_in(actual, x0, reference, limit, &mut Ideal)
+    }
+
+    /// As [`Mpc::run_trial_limited`] in an [`Environment`] that perturbs what the controller
+    /// measures and what the actuator applies (noise on a real machine). The recorded states
+    /// and outputs are the true ones, the recorded inputs the applied ones.
+    ///
+    /// # Errors
+    /// As [`Mpc::run_trial`].
+    pub fn run_trial_in(
+        &mut self,
+        actual: &StateSpace,
+        x0: &[f64],
+        reference: &Reference,
+        limit: Option<&InputLimit>,
+        env: &mut dyn Environment,
+    ) -> Result<MpcTrial, MpcError> {
         let (n, m, p) = (self.n_states(), self.n_inputs(), self.n_outputs());
         let nominal_dt = self.dt();
         match actual.dt() {
@@ -173,11 +211,13 @@ impl Mpc {
         let (mut bound_active_steps, mut saturated_steps) = (0, 0);
         let force_qp = !self.settings().fast_path;
 
+        let mut measured = vec![0.0; n];
         for k in 0..n_steps {
             let x = &states[k * n..(k + 1) * n];
+            env.measure(k, x, &mut measured);
             self.fill_preview_unchecked(y_ref, k, &mut preview);
             let start = Instant::now();
-            let info = self.step_unchecked(x, &preview, &mut u, force_qp);
+            let info = self.step_unchecked(&measured, &preview, &mut u, force_qp);
             step_seconds.push(start.elapsed().as_secs_f64());
 
             bound_active_steps += usize::from(info.bound_active);
@@ -212,6 +252,7 @@ impl Mpc {
                     };
                 }
             }
+            env.actuate(k, &mut u);
             if let Some(l) = limit {
                 l.clamp_in_place(&mut u);
             }

@@ -1,9 +1,11 @@
 //! Running `[[run]]` entries on a built scenario: one run, one run guarded against panics (a
 //! bug in one run is that run's failure, never the batch's), and all runs in parallel.
 use crate::methods::RunSpec;
+use crate::noise::{MonteCarlo, NoiseSpec, Stream, TrialRecord};
 use crate::record::{RunResult, Seconds, Stage};
 use crate::scenario::Scenario;
 use rayon::prelude::*;
+use std::sync::Arc;
 use std::time::Instant;
 
 /// The result of a run that never started (the scenario could not be built, a resume left
@@ -64,6 +66,21 @@ pub fn run_one(
             );
         }
     }
+    match &scenario.spec.noise {
+        Some(noise) if scenario.stream.is_none() => monte_carlo(scenario, spec, noise, observe),
+        _ => single(scenario, spec, observe, started),
+    }
+}
+
+/// One run on one plant (the noise-free one, or one Monte Carlo stream's).
+fn single(
+    scenario: &Scenario,
+    spec: &RunSpec,
+    observe: &mut dyn FnMut(usize, f64),
+    started: Instant,
+) -> RunResult {
+    let method = &spec.method;
+    let kind = method.kind();
     match method.run(scenario, &spec.stop, spec.trial_cap, observe) {
         Ok(mut done) => {
             done.trace.input_channels = scenario.nominal_model.n_inputs();
@@ -91,6 +108,59 @@ pub fn run_one(
         }
         Err(f) => RunResult::failed(&spec.name, kind, f.stage, f.reason, f.setup, limits(spec)),
     }
+}
+
+/// The run repeated on S independent noise streams, in parallel; the result is stream 0's
+/// with `monte_carlo` (the statistics over all S) among its extras. Streams are collected in
+/// index order, so the statistics do not depend on the thread count.
+fn monte_carlo(
+    scenario: &Scenario,
+    spec: &RunSpec,
+    noise: &Arc<NoiseSpec>,
+    observe: &mut dyn FnMut(usize, f64),
+) -> RunResult {
+    let started = Instant::now();
+    let outcomes: Vec<(RunResult, Vec<TrialRecord>)> = (0..noise.seeds)
+        .into_par_iter()
+        .map(|i| {
+            faer::set_global_parallelism(faer::Par::Seq);
+            let stream = Stream::new(Arc::clone(noise), &spec.name, i);
+            let log = Arc::clone(&stream.log);
+            let r = match scenario.with_stream(stream) {
+                Ok(view) => single(&view, spec, &mut |_, _| {}, Instant::now()),
+                Err(e) => failed(spec, Stage::Scenario, e.to_string()),
+            };
+            let log = log.lock().map(|l| l.clone()).unwrap_or_default();
+            (r, log)
+        })
+        .collect();
+    let streams: Vec<Vec<TrialRecord>> = outcomes
+        .iter()
+        .map(|(r, log)| main_trials(r, log))
+        .collect();
+    let mc = MonteCarlo::from_streams(&streams);
+    let Some((mut first, _)) = outcomes.into_iter().next() else {
+        return failed(spec, Stage::Scenario, "no Monte Carlo seeds".into());
+    };
+    for (k, e) in first.error_norms().iter().enumerate() {
+        observe(k, *e);
+    }
+    if let Ok(v) = serde_json::to_value(&mc) {
+        first.extras.insert("monte_carlo".into(), v);
+    }
+    first.seconds.total = started.elapsed().as_secs_f64();
+    first
+}
+
+/// The records of a run's main trials (the ones its history counts), without a law's extra
+/// trials: main trial k is trial number `history.trials[k]` of the stream.
+fn main_trials(r: &RunResult, log: &[TrialRecord]) -> Vec<TrialRecord> {
+    r.trace
+        .history
+        .trials
+        .iter()
+        .filter_map(|&t| t.checked_sub(1).and_then(|i| log.get(i).copied()))
+        .collect()
 }
 
 /// As [`run_one`], and a panic inside the run (a bug) becomes a failed result too, so the

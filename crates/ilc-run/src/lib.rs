@@ -9,6 +9,7 @@ pub mod cli;
 pub mod engine;
 pub mod figures;
 pub mod methods;
+pub mod noise;
 pub mod overrides;
 pub mod plants;
 pub mod record;

@@ -1,6 +1,7 @@
 //! From a validated [`ScenarioSpec`] to the objects a run needs: the discrete nominal model
 //! and actual plant, the sampled reference, the initial input u_0 and the contraction
 //! certificate.
+use crate::noise::{NoiseSpec, NoisyTrials, PlantAt, Stream};
 use crate::plants::PlantModel;
 use crate::references::ReferenceModel;
 use crate::source::KeyPath;
@@ -92,6 +93,8 @@ pub struct ScenarioSpec {
     pub reference: Arc<dyn ReferenceModel>,
     /// Initial input.
     pub initial_input: InitialInputSpec,
+    /// `[noise]` and `[disturbance]` on the actual plant (None: an ideal machine).
+    pub noise: Option<Arc<NoiseSpec>>,
 }
 
 /// Why a scenario could not be built: the config key at fault and what happened.
@@ -197,6 +200,9 @@ pub struct Scenario {
     pub loops: Option<Loops>,
     /// `--exact-certificates`: the contraction certificate by dense SVDs at any size.
     pub exact_certificates: bool,
+    /// The noise stream this view's trials draw from (set per Monte Carlo seed by
+    /// [`Scenario::with_stream`]; None: the noise-free plant).
+    pub stream: Option<Stream>,
 }
 
 /// How a contraction certificate was computed (`summary.json`: `contraction.accuracy`).
@@ -414,6 +420,7 @@ impl Scenario {
             offsets,
             loops,
             exact_certificates: false,
+            stream: None,
         })
     }
 
@@ -452,6 +459,7 @@ impl Scenario {
             offsets: self.offsets.clone(),
             loops: self.loops.clone(),
             exact_certificates: self.exact_certificates,
+            stream: self.stream.clone(),
         }))
     }
 
@@ -461,14 +469,60 @@ impl Scenario {
     /// # Errors
     /// If the model cannot be lifted or the limit does not fit its inputs.
     pub fn actual_plant(&self) -> Result<Box<dyn Plant>, ModelError> {
-        plant(
-            &self.actual_model,
-            self.nonlinear.as_ref().map(|p| &p.actual),
-            self.spec.actual.input_limit(),
-            self.offsets.as_ref().map(|o| o.actual.clone()),
-            self.spec.steps,
-            &self.x0,
-        )
+        let mut at = self.plant_at();
+        let plant = at(&self.x0)?;
+        Ok(match &self.stream {
+            None => plant,
+            Some(stream) => Box::new(NoisyTrials::new(
+                stream.clone(),
+                plant,
+                at,
+                &self.x0,
+                self.reference.lifted(),
+            )),
+        })
+    }
+
+    /// The noise-free actual plant from a given initial state.
+    fn plant_at(&self) -> PlantAt {
+        let model = self.actual_model.clone();
+        let nonlinear = self.nonlinear.as_ref().map(|p| p.actual.clone());
+        let limit = self.spec.actual.input_limit().map(<[f64]>::to_vec);
+        let offset = self.offsets.as_ref().map(|o| o.actual.clone());
+        let n = self.spec.steps;
+        Box::new(move |x0: &[f64]| {
+            plant(
+                &model,
+                nonlinear.as_ref(),
+                limit.as_deref(),
+                offset.clone(),
+                n,
+                x0,
+            )
+        })
+    }
+
+    /// This scenario with its trials drawing from `stream` (one Monte Carlo seed of a run).
+    /// The lifted nominal model is rebuilt lazily; the rest is shared or copied.
+    ///
+    /// # Errors
+    /// If the nominal model cannot be lifted (it could when this scenario was built).
+    pub fn with_stream(&self, stream: Stream) -> Result<Scenario, ScenarioError> {
+        Ok(Scenario {
+            spec: self.spec.clone(),
+            nominal_model: self.nominal_model.clone(),
+            actual_model: self.actual_model.clone(),
+            nonlinear: self.nonlinear.clone(),
+            x0: self.x0.clone(),
+            nominal: Nominal::new(self.nominal_model.clone(), self.spec.steps, self.x0.clone())
+                .map_err(at("plant.nominal", "lifting the nominal model"))?,
+            reference: self.reference.clone(),
+            initial: self.initial.clone(),
+            offsets: self.offsets.clone(),
+            loops: self.loops.clone(),
+            exact_certificates: self.exact_certificates,
+            stream: Some(stream),
+        })
     }
 
     /// The actual plant's `input_limit` per input channel (expanded to every channel).

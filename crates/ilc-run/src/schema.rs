@@ -44,6 +44,12 @@ pub struct RawConfig {
     /// A parameter sweep (used by `ilc sweep`).
     #[serde(default)]
     pub sweep: Option<RawSweep>,
+    /// Noise on the actual plant and Monte Carlo seeds (`crate::noise`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noise: Option<toml::Table>,
+    /// A repeating output disturbance (`crate::noise`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub disturbance: Option<toml::Table>,
 }
 
 /// `[time]`.
@@ -640,6 +646,16 @@ pub fn validate(raw: &RawConfig, source: &Source) -> Result<Config, ConfigError>
             return Err(ctx.err(&root.key("run").index(i).key("kind"), why));
         }
     }
+    let noise = crate::noise::parse(&ctx, raw.noise.as_ref(), raw.disturbance.as_ref(), steps, p)?;
+    if noise.as_ref().is_some_and(|n| n.is_random()) && raw.stop.tolerance.is_none() {
+        // A tolerance on a noisy measurement is a coin flip: stop on max_iterations unless
+        // the user set one (in [stop] or in the run).
+        for (spec, raw_run) in runs.iter_mut().zip(&raw.runs) {
+            if !raw_run.contains_key("tolerance") {
+                spec.stop.tolerance = 0.0;
+            }
+        }
+    }
     let warnings = check_models(&ctx, &runs, nominal.as_ref(), dt)?;
     let sweep = raw
         .sweep
@@ -657,6 +673,7 @@ pub fn validate(raw: &RawConfig, source: &Source) -> Result<Config, ConfigError>
             initial_state: raw.plant.initial_state.clone(),
             reference,
             initial_input,
+            noise: noise.map(std::sync::Arc::new),
         },
         stop,
         runs,

@@ -223,7 +223,7 @@ fn mismatch_sweep_matches_the_spec_and_shards_merge() {
     let mut lines = csv.lines();
     assert_eq!(
         lines.next(),
-        Some("point,plant.actual.velocity_gain,run,status,iterations,final_error,contraction_norm")
+        Some("point,plant.actual.velocity_gain,run,status,iterations,final_error,contraction_norm,true_error_ms")
     );
     let rows: Vec<Vec<String>> = lines
         .map(|l| l.split(',').map(str::to_string).collect())

@@ -620,6 +620,42 @@ fn cases() -> Vec<Case> {
                 "",
             )
         },
+        case(
+            "noise: negative σ",
+            "`measurement = -0.01`",
+            "[[run]]",
+            "[noise]\nmeasurement = -0.01\n\n[[run]]",
+        ),
+        case(
+            "noise: no seeds",
+            "`seeds = 0`",
+            "[[run]]",
+            "[noise]\nmeasurement = 0.01\nseeds = 0\n\n[[run]]",
+        ),
+        case(
+            "noise: unknown key",
+            "`sigma = 0.01`",
+            "[[run]]",
+            "[noise]\nsigma = 0.01\n\n[[run]]",
+        ),
+        Case {
+            csv: Some("x,y\n0.0,0.0\n0.1,0.1\n0.2,0.2\n".into()),
+            ..case(
+                "disturbance CSV: wrong row count",
+                "3 rows for `steps = 50`",
+                "[[run]]",
+                "[disturbance]\npath = \"ref.csv\"\n\n[[run]]",
+            )
+        },
+        Case {
+            csv: Some(format!("x\n{}", "0.0\n".repeat(50))),
+            ..case(
+                "disturbance CSV: wrong columns",
+                "one column for two outputs",
+                "[[run]]",
+                "[disturbance]\npath = \"ref.csv\"\n\n[[run]]",
+            )
+        },
         unicycle(
             "unicycle: state of the wrong length",
             "`initial_state = [0.0, 0.0]`",

@@ -14,7 +14,7 @@ const GRID: &str = "plant.actual.velocity_gain=0.2:2.2:0.1";
 /// takes about half a second a point.
 const COARSE: &str = "plant.actual.velocity_gain=0.2:2.2:0.5";
 const HEADER: &str =
-    "point,plant.actual.velocity_gain,run,status,iterations,final_error,contraction_norm";
+    "point,plant.actual.velocity_gain,run,status,iterations,final_error,contraction_norm,true_error_ms";
 
 /// `ilc sweep` of the seed mismatch grid into `out`, with `extra` arguments.
 fn sweep(out: &Path, grid: &str, extra: &[&str], env: &[(&str, &str)]) -> Output {
@@ -76,7 +76,8 @@ fn check_mismatch_grid(csv: &str) {
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
     assert_eq!(rows.len(), 21 * 2, "21 points × 2 runs");
     for (j, r) in rows.iter().enumerate() {
-        assert_eq!(r.len(), 7, "{r:?}");
+        assert_eq!(r.len(), 8, "{r:?}");
+        assert_eq!(r[7], "NaN", "no noise: no true_error_ms");
         // Ordered by point, then run (in config order).
         let k = j / 2;
         assert_eq!(r[0], k.to_string());

@@ -7,6 +7,7 @@ use plotters::prelude::*;
 use std::path::{Path, PathBuf};
 use std::sync::Once;
 
+mod noise;
 mod scenario;
 mod sweep;
 

@@ -203,11 +203,16 @@ pub fn scenario_figures(
     if !learning.is_empty() {
         files.extend(inputs_figure(dir, scenario, specs, &learning)?);
     }
+    // A noisy run without a tolerance has tolerance 0: no line (and none on a log axis).
     let tol_line = |n: usize, tol: f64| {
         series(
             &format!("tolerance {tol}"),
             &[0.0, n.max(1) as f64],
-            &[tol, tol],
+            &if tol > 0.0 {
+                vec![tol, tol]
+            } else {
+                Vec::new()
+            },
             GREY,
             Look::Dashed,
         )
@@ -276,6 +281,9 @@ pub fn scenario_figures(
             ..Panel::default()
         };
         files.extend(save(dir, "convergence_all", 1, &[panel])?);
+    }
+    if scenario.spec.noise.is_some() {
+        files.extend(super::noise::noise_figures(dir, specs, runs)?);
     }
     Ok(files)
 }

@@ -181,15 +181,18 @@ impl Method for MpcRun {
         let mut status = NoLearning::Completed;
         let mut bound = 0;
         let trials = self.trials(cap);
+        let mut rng = s.stream.as_ref().map(crate::noise::Stream::rng);
         for k in 0..trials {
             let t0 = Instant::now();
-            let trial = mpc
-                .run_trial_limited(&s.actual_model, &s.x0, &s.reference, limit.as_ref())
-                .map_err(|e| Failure {
-                    stage: Stage::Trial,
-                    reason: e.to_string(),
-                    setup,
-                })?;
+            let result = match (&s.stream, rng.as_mut()) {
+                (Some(stream), Some(rng)) => noisy_trial(&mut mpc, s, stream, rng, limit.as_ref()),
+                _ => mpc.run_trial_limited(&s.actual_model, &s.x0, &s.reference, limit.as_ref()),
+            };
+            let trial = result.map_err(|e| Failure {
+                stage: Stage::Trial,
+                reason: e.to_string(),
+                setup,
+            })?;
             let h = &mut trace.history;
             h.seconds.push(t0.elapsed().as_secs_f64());
             match trial.status {
@@ -241,4 +244,59 @@ impl Method for MpcRun {
             extras,
         })
     }
+}
+
+/// The controller's view of a noisy machine: it measures the state with σ_y noise on every
+/// component, and the actuator adds σ_u noise to every input.
+struct NoisyEnvironment<'a> {
+    rng: &'a mut rand_chacha::ChaCha8Rng,
+    measurement: f64,
+    input: f64,
+}
+
+impl ilc_mpc::Environment for NoisyEnvironment<'_> {
+    fn measure(&mut self, _: usize, x: &[f64], measured: &mut [f64]) {
+        measured.copy_from_slice(x);
+        crate::noise::add_noise(self.rng, self.measurement, measured);
+    }
+    fn actuate(&mut self, _: usize, u: &mut [f64]) {
+        crate::noise::add_noise(self.rng, self.input, u);
+    }
+}
+
+/// One MPC trial on the noisy machine of `stream`: a perturbed x_0, noisy measurements and
+/// inputs, the repeating output disturbance (which MPC, feeding back the state, does not
+/// see). The trial's outputs are returned as measured; the true error is logged.
+fn noisy_trial(
+    mpc: &mut Mpc,
+    s: &Scenario,
+    stream: &crate::noise::Stream,
+    rng: &mut rand_chacha::ChaCha8Rng,
+    limit: Option<&ilc_model::plant::InputLimit>,
+) -> Result<ilc_mpc::MpcTrial, ilc_mpc::MpcError> {
+    let noise = &stream.spec;
+    let mut x0 = s.x0.clone();
+    crate::noise::add_noise(rng, noise.initial_state, &mut x0);
+    let mut env = NoisyEnvironment {
+        rng,
+        measurement: noise.measurement,
+        input: noise.input,
+    };
+    let mut trial = mpc.run_trial_in(&s.actual_model, &x0, &s.reference, limit, &mut env)?;
+    let r = s.reference.lifted();
+    if let Some(d) = &noise.disturbance {
+        trial
+            .outputs
+            .iter_mut()
+            .zip(&d.lifted)
+            .for_each(|(y, d)| *y += d);
+    }
+    let squared = |y: &[f64]| -> f64 { r.iter().zip(y).map(|(r, y)| (r - y) * (r - y)).sum() };
+    let true_sq = squared(&trial.outputs);
+    crate::noise::add_noise(env.rng, noise.measurement, &mut trial.outputs);
+    stream.record(crate::noise::TrialRecord {
+        true_sq,
+        measured_sq: squared(&trial.outputs),
+    });
+    Ok(trial)
 }

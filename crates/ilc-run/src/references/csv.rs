@@ -105,7 +105,7 @@ impl ReferenceModel for CsvKind {
 
 /// Reads a CSV reference: a header row, then one row per output step. Errors name the file,
 /// the 1-based line (row) and the column.
-fn read_csv(
+pub(crate) fn read_csv(
     file: &Path,
     wanted: Option<&[String]>,
 ) -> Result<(Vec<String>, Vec<Vec<f64>>), String> {

@@ -270,4 +270,12 @@ pub struct SweepRow {
     pub final_error: f64,
     /// ‖I − G_a G_n⁻¹‖₂ at this point (NaN if not computable).
     pub contraction_norm: f64,
+    /// With `[noise]`: the last iteration's mean over seeds of ‖r − y_true‖²
+    /// (`monte_carlo.true_error_ms`); NaN without noise.
+    #[serde(default = "nan")]
+    pub true_error_ms: f64,
+}
+
+fn nan() -> f64 {
+    f64::NAN
 }

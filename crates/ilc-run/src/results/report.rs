@@ -142,6 +142,9 @@ pub fn report_md(
             cc
         );
     }
+    if let Some(noise) = &scenario.spec.noise {
+        noise_section(&mut s, noise, runs);
+    }
     if let Some(limit) = scenario.input_limit() {
         let _ = writeln!(
             s,
@@ -260,4 +263,48 @@ pub fn render<const K: usize>(rows: &[[String; K]]) -> String {
         }
     }
     s
+}
+
+/// The noise section: what the machine does, the stop rule, and each run's true-error floor
+/// over the Monte Carlo seeds.
+fn noise_section(s: &mut String, noise: &crate::noise::NoiseSpec, runs: &[RunResult]) {
+    let _ = writeln!(
+        s,
+        "\n## Noise and disturbance\n\nThe actual plant is a noisy machine: σ_y = {} on every measured output sample, σ_u = {} on every applied input sample, σ_x0 = {} on the initial state{}. Every run repeats on {} independent noise streams (seed {}). The laws see the measured error; the true error is r − y_true, the noise-free output (the disturbance included).{}\n",
+        noise.measurement,
+        noise.input,
+        noise.initial_state,
+        noise
+            .disturbance
+            .as_ref()
+            .map(|d| format!(", and a repeating output disturbance from `{}`", d.path.display()))
+            .unwrap_or_default(),
+        noise.seeds,
+        noise.seed,
+        if noise.is_random() {
+            " A tolerance on a noisy measurement is a coin flip, so runs without a tolerance set stop on max_iterations."
+        } else {
+            ""
+        }
+    );
+    let _ = writeln!(
+        s,
+        "| run | iterations | true ‖e‖₂ at the last iteration, mean ± std over seeds | true mean square | measured ‖e‖₂, median |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|");
+    for r in runs {
+        let Some(mc) = r.extra::<crate::noise::MonteCarlo>("monte_carlo") else {
+            continue;
+        };
+        let _ = writeln!(
+            s,
+            "| {} | {} | {:.4e} ± {:.2e} | {:.4e} | {:.4e} |",
+            r.name,
+            mc.true_error_ms.len().saturating_sub(1),
+            mc.final_true_error_mean,
+            mc.final_true_error_std,
+            mc.true_error_ms.last().copied().unwrap_or(f64::NAN),
+            mc.measured_error_p50.last().copied().unwrap_or(f64::NAN),
+        );
+    }
 }

@@ -110,6 +110,10 @@ fn run_specs(scenario: &Scenario, runs: &[RunSpec], point: usize, values: &[f64]
                 iterations: r.iterations(),
                 final_error: r.final_error(),
                 contraction_norm,
+                true_error_ms: r
+                    .extra::<crate::noise::MonteCarlo>("monte_carlo")
+                    .and_then(|mc| mc.true_error_ms.last().copied())
+                    .unwrap_or(f64::NAN),
             }
         })
         .collect()
@@ -127,6 +131,7 @@ pub fn rows_csv(keys: &[String], rows: &[SweepRow]) -> Result<Vec<u8>> {
             "iterations",
             "final_error",
             "contraction_norm",
+            "true_error_ms",
         ]
         .iter()
         .map(|s| s.to_string()),
@@ -140,6 +145,7 @@ pub fn rows_csv(keys: &[String], rows: &[SweepRow]) -> Result<Vec<u8>> {
         rec.push(r.iterations.to_string());
         rec.push(format!("{:e}", r.final_error));
         rec.push(format!("{}", r.contraction_norm));
+        rec.push(format!("{:e}", r.true_error_ms));
         w.write_record(&rec)?;
     }
     w.into_inner().context("csv")
@@ -166,9 +172,11 @@ pub fn parse_rows(bytes: &[u8], label: &str) -> Result<(Vec<String>, Vec<SweepRo
         .iter()
         .map(str::to_string)
         .collect();
+    // `true_error_ms` was added after the first release: files without it still read.
+    let extra = usize::from(header.last().is_some_and(|h| h == "true_error_ms"));
     let nk = header
         .len()
-        .checked_sub(6)
+        .checked_sub(6 + extra)
         .with_context(|| format!("{label}: too few columns"))?;
     let keys = header[1..1 + nk].to_vec();
     let mut rows = Vec::new();
@@ -187,6 +195,11 @@ pub fn parse_rows(bytes: &[u8], label: &str) -> Result<(Vec<String>, Vec<SweepRo
             iterations: get(3 + nk).parse().with_context(bad)?,
             final_error: get(4 + nk).parse().with_context(bad)?,
             contraction_norm: get(5 + nk).parse().with_context(bad)?,
+            true_error_ms: if extra == 1 {
+                get(6 + nk).parse().with_context(bad)?
+            } else {
+                f64::NAN
+            },
         });
     }
     Ok((keys, rows))
@@ -217,6 +230,10 @@ fn rows_json(keys: &[String], rows: &[SweepRow]) -> Result<Vec<u8>> {
             m.insert(
                 "contraction_norm".into(),
                 serde_json::json!(finite_or_null(r.contraction_norm)),
+            );
+            m.insert(
+                "true_error_ms".into(),
+                serde_json::json!(finite_or_null(r.true_error_ms)),
             );
             serde_json::Value::Object(m)
         })

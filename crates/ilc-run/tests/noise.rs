@@ -1,0 +1,184 @@
+//! `[noise]`, `[disturbance]` and Monte Carlo through the CLI, against the closed form of
+//! ../shared/spec/beyond-the-seed.md §2: on the seed G_a G_n⁻¹ = 0.8·I, so ILC-QP with gain γ
+//! drives every sample of the true error by ε⁺ = (1 − 0.8γ) ε + 0.8γ n, whose stationary mean
+//! square is 2N σ² (0.8γ)² / (1 − (1 − 0.8γ)²).
+mod common;
+use common::{arg, assert_exit, ilc_env, in_workspace, read, read_json, run_named, workspace};
+use serde_json::Value;
+use std::path::Path;
+
+/// `ilc run CONFIG --out DIR` with `env`, exit 0: the summary.
+fn run(config: &str, out: &Path, env: &[(&str, &str)]) -> Value {
+    let o = ilc_env(
+        &workspace(),
+        &["run", config, "--out", arg(out), "--no-plots", "--quiet"],
+        env,
+    );
+    assert_exit(&o, 0);
+    read_json(&out.join("summary.json"))
+}
+
+fn list(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .unwrap_or_else(|| panic!("not a list: {v}"))
+        .iter()
+        .map(|x| x.as_f64().unwrap_or(f64::NAN))
+        .collect()
+}
+
+/// The closed-form stationary E‖ε‖² of ILC-QP with gain γ on the seed (m = 0.8, N = 200).
+fn floor(sigma: f64, gain: f64) -> f64 {
+    let a = 0.8 * gain;
+    2.0 * 200.0 * sigma * sigma * a * a / (1.0 - (1.0 - a) * (1.0 - a))
+}
+
+#[test]
+fn ilc_qp_reaches_the_closed_form_noise_floor_and_threads_do_not_matter() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let v = run("configs/seed-noise.toml", &tmp.path().join("a"), &[]);
+    for (name, gain, want) in [("qp", 1.0, 0.026667), ("qp-slow", 0.25, 0.0044444)] {
+        assert!((floor(0.01, gain) - want).abs() < 1e-6 * want.max(1.0));
+        let r = run_named(&v, name);
+        // No tolerance set: a noisy run stops on max_iterations.
+        assert_eq!(r["status"], "max_iterations", "{name}");
+        assert_eq!(r["iterations"], 60, "{name}");
+        let mc = &r["monte_carlo"];
+        assert_eq!(mc["seeds"], 100);
+        let ms = list(&mc["true_error_ms"]);
+        assert_eq!(
+            ms.len(),
+            61,
+            "{name}: entry k for the input after k updates"
+        );
+        let got = ms[60];
+        assert!(
+            (got - want).abs() < 0.03 * want,
+            "{name}: true_error_ms[60] = {got}, closed form {want}"
+        );
+        // The law sees the noise on top of the true error.
+        let (t, m) = (list(&mc["true_error_p50"]), list(&mc["measured_error_p50"]));
+        assert!(
+            m[60] > t[60],
+            "{name}: measured median {} ≤ true {}",
+            m[60],
+            t[60]
+        );
+        let (p05, p95) = (list(&mc["true_error_p05"]), list(&mc["true_error_p95"]));
+        assert!(
+            p05[60] < t[60] && t[60] < p95[60],
+            "{name}: quantiles out of order"
+        );
+    }
+    // The slower gain buys the lower floor.
+    let fast = list(&run_named(&v, "qp")["monte_carlo"]["true_error_ms"]);
+    let slow = list(&run_named(&v, "qp-slow")["monte_carlo"]["true_error_ms"]);
+    assert!(slow[60] < 0.25 * fast[60] && slow[3] > fast[3]);
+    // One thread and two threads: the same bits.
+    for threads in ["1", "2"] {
+        let w = run(
+            "configs/seed-noise.toml",
+            &tmp.path().join(format!("t{threads}")),
+            &[("RAYON_NUM_THREADS", threads)],
+        );
+        for r in v["runs"].as_array().expect("runs") {
+            let name = r["name"].as_str().expect("name");
+            assert_eq!(
+                r["monte_carlo"],
+                run_named(&w, name)["monte_carlo"],
+                "{name} with {threads} thread(s)"
+            );
+            assert_eq!(r["error_norms"], run_named(&w, name)["error_norms"]);
+        }
+    }
+}
+
+/// A disturbance that repeats every trial: ILC-QP cancels it to the noise floor, MPC (which
+/// feeds back the state and cannot see an output disturbance) keeps all of it.
+#[test]
+fn ilc_cancels_a_repeating_disturbance_and_mpc_does_not() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let with = run("configs/seed-disturbance.toml", &tmp.path().join("d"), &[]);
+    let without = run("configs/seed-noise.toml", &tmp.path().join("n"), &[]);
+    // ‖d‖², independently from the file.
+    let text = String::from_utf8(read(&workspace().join("configs/data/disturbance-3hz.csv")))
+        .expect("utf-8");
+    let d2: f64 = text
+        .lines()
+        .skip(1)
+        .flat_map(|l| {
+            l.split(',')
+                .map(|c| c.trim().parse::<f64>().expect("number"))
+        })
+        .map(|x| x * x)
+        .sum();
+    assert!((d2 - 0.5).abs() < 0.01, "‖d‖² = {d2}");
+    let last = |v: &Value, name: &str| {
+        *list(&run_named(v, name)["monte_carlo"]["true_error_ms"])
+            .last()
+            .expect("an entry")
+    };
+    let qp = last(&with, "qp");
+    assert!(
+        (qp - floor(0.01, 1.0)).abs() < 0.05 * floor(0.01, 1.0),
+        "ILC-QP with the disturbance: {qp}, noise floor {}",
+        floor(0.01, 1.0)
+    );
+    let (mpc_d, mpc_n) = (last(&with, "mpc"), last(&without, "mpc"));
+    assert!(
+        mpc_d - mpc_n > 0.8 * d2,
+        "MPC: {mpc_d} with the disturbance, {mpc_n} without; ‖d‖² = {d2}"
+    );
+}
+
+/// `seeds = 10` run as one sweep and as 4 shards merged: the same `sweep.csv`, whose
+/// `true_error_ms` column is filled.
+#[test]
+fn a_noisy_sweep_gives_the_same_bits_in_shards() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let text =
+        std::fs::read_to_string(workspace().join("configs/seed-noise.toml")).expect("config");
+    let cut = text
+        .find("[[run]]\nname = \"qp-slow\"")
+        .expect("qp-slow run");
+    let config = tmp.path().join("noisy.toml");
+    std::fs::write(&config, text[..cut].replace("seeds = 100", "seeds = 10")).expect("write");
+    let grid = "plant.actual.velocity_gain=0.6:1.0:0.1";
+    let sweep = |out: &Path, extra: &[&str]| {
+        let mut args = vec![
+            "sweep",
+            arg(&config),
+            "--set",
+            grid,
+            "--out",
+            arg(out),
+            "--quiet",
+            "--no-plots",
+        ];
+        args.extend_from_slice(extra);
+        assert_exit(&ilc_env(&workspace(), &args, &[]), 0);
+    };
+    let whole = tmp.path().join("whole");
+    sweep(&whole, &[]);
+    let shards = tmp.path().join("shards");
+    for i in 0..4 {
+        sweep(&shards, &["--shard", &format!("{i}/4")]);
+    }
+    assert_exit(&in_workspace(&["merge", arg(&shards), "--no-plots"]), 0);
+    for f in ["sweep.csv", "sweep.json"] {
+        assert!(
+            read(&whole.join(f)) == read(&shards.join(f)),
+            "merged {f} differs from the whole sweep"
+        );
+    }
+    let csv = String::from_utf8(read(&whole.join("sweep.csv"))).expect("utf-8");
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    assert_eq!(rows.len(), 5);
+    for row in rows {
+        let ms: f64 = row
+            .rsplit(',')
+            .next()
+            .and_then(|c| c.parse().ok())
+            .expect("true_error_ms");
+        assert!(ms.is_finite() && ms > 0.0 && ms < 0.1, "{row}");
+    }
+}
