@@ -297,6 +297,113 @@ impl<M: NonlinearModel> LearningLaw for NonlinearGradient<M> {
     }
 }
 
+/// Constrained ILC on a nonlinear plant: the QP of [`crate::ConstrainedParams`] with J(u_k),
+/// the nominal Jacobian at the current input, in place of G. Per update
+/// v = argmin (v − u)ᵀW(v − u) + α vᵀF, W = q JᵀJ + r I, F = q Jᵀ(−e) + r u,
+/// s.t. |v| ≤ u_max per channel; u ← v. Dense (J is formed; one clarabel solve per update),
+/// for moderate N; with bounds that do not bind and α = 2 it is the norm-optimal step.
+#[cfg(feature = "qp")]
+#[derive(Debug)]
+pub struct NonlinearConstrained<M: NonlinearModel> {
+    along: Along<M>,
+    q: f64,
+    r: f64,
+    alpha: f64,
+    upper: Vec<f64>,
+    settings: ilc_opt::QpSettings,
+}
+
+#[cfg(feature = "qp")]
+impl<M: NonlinearModel> NonlinearConstrained<M> {
+    /// The law for the nominal `model` over `n_steps` from `x0` with weights q, r > 0, step
+    /// 0 < α ≤ 2 and the bound `u_max` per input channel (one entry: every channel).
+    ///
+    /// # Errors
+    /// [`LawError::InvalidParameter`] for a weight, α or bound out of range,
+    /// [`LawError::Model`] for an `x0` of the wrong length.
+    pub fn new(
+        model: M,
+        x0: &[f64],
+        n_steps: usize,
+        (q, r, alpha): (f64, f64, f64),
+        u_max: &[f64],
+    ) -> Result<Self, LawError> {
+        let (q, r) = (positive("q", q)?, positive("r", r)?);
+        if !(alpha > 0.0 && alpha <= 2.0) {
+            return Err(LawError::InvalidParameter {
+                what: "alpha",
+                expected: "0 < α ≤ 2",
+                value: alpha,
+            });
+        }
+        let m = model.dims().1;
+        if u_max.is_empty() || (u_max.len() != 1 && u_max.len() != m) {
+            return Err(LawError::Unsupported(format!(
+                "u_max has {} entries: one per input channel ({m}) or one for all",
+                u_max.len()
+            )));
+        }
+        for &b in u_max {
+            positive("u_max", b)?;
+        }
+        let upper = (0..n_steps * m)
+            .map(|i| u_max[(i % m) % u_max.len()])
+            .collect();
+        Ok(Self {
+            along: Along::new(model, x0, n_steps)?,
+            q,
+            r,
+            alpha,
+            upper,
+            settings: crate::ConstrainedParams::qp_settings(),
+        })
+    }
+}
+
+#[cfg(feature = "qp")]
+impl<M: NonlinearModel> LearningLaw for NonlinearConstrained<M> {
+    fn update(
+        &mut self,
+        trial: &TrialView<'_>,
+        _plant: &mut dyn Plant,
+        next: &mut [f64],
+    ) -> Result<UpdateInfo, LawError> {
+        let j = self.along.linearize(trial, next)?.dense();
+        let (q, r, alpha) = (self.q, self.r, self.alpha);
+        let mut w = faer::Scale(q) * (j.transpose() * &j);
+        for i in 0..w.nrows() {
+            w[(i, i)] += r;
+        }
+        let u = faer::MatRef::from_column_major_slice(trial.u, trial.u.len(), 1);
+        let e = faer::MatRef::from_column_major_slice(trial.e, trial.e.len(), 1);
+        // ½ vᵀ(2W)v + (αF − 2Wu)ᵀv with F = −q Jᵀe + r u.
+        let f = faer::Scale(-q) * (j.transpose() * e) + faer::Scale(r) * u;
+        let lin = faer::Scale(alpha) * &f - faer::Scale(2.0) * (&w * u);
+        let p = faer::Scale(2.0) * &w;
+        let lower: Vec<f64> = self.upper.iter().map(|b| -b).collect();
+        let problem = ilc_opt::QpProblem::new(
+            ilc_opt::QpMatrix::from_dense(p.as_ref()),
+            lin.col_as_slice(0).to_vec(),
+        )
+        .with_bounds(lower, self.upper.clone());
+        let sol = problem.solve(&self.settings)?;
+        if !sol.status.has_solution() {
+            return Err(LawError::QpNotSolved {
+                status: sol.status,
+                iterations: sol.iterations,
+                culprit: None,
+            });
+        }
+        for ((n, x), b) in next.iter_mut().zip(&sol.x).zip(&self.upper) {
+            *n = x.clamp(-b, *b);
+        }
+        Ok(UpdateInfo {
+            qp_iterations: Some(sol.iterations),
+            ..UpdateInfo::default()
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -339,5 +446,74 @@ mod tests {
             "{err}"
         );
         assert!(err.contains("v = 0"), "{err}");
+    }
+    /// With bounds that do not bind and α = 2, the constrained QP (clarabel, interior point)
+    /// gives the closed-form minimizer of q‖e − J(v − u)‖² + r‖v‖²,
+    /// v = u + (q JᵀJ + r I)⁻¹(q Jᵀe − r u), by a Cholesky solve; with bounds that bind,
+    /// every entry stays within them and the objective is no better than the closed form's.
+    #[cfg(feature = "qp")]
+    #[test]
+    fn the_constrained_step_is_the_regularized_minimizer() {
+        use faer::linalg::solvers::Solve;
+        use ilc_model::nonlinear::NonlinearPlant;
+        let model = Unicycle::new(0.05, 1.0, 1.0).unwrap();
+        let x0 = [0.0, 0.0, 1.0];
+        let n = 25;
+        let u: Vec<f64> = (0..2 * n)
+            .map(|i| 0.5 + 0.2 * (i as f64 * 0.3).cos())
+            .collect();
+        let e: Vec<f64> = (0..2 * n).map(|i| 0.3 * (i as f64 * 0.11).sin()).collect();
+        let (q, r) = (1.0, 1e-3);
+        let view = TrialView {
+            iteration: 0,
+            u: &u,
+            y: &e,
+            e: &e,
+            error_norm: 1.0,
+        };
+        let mut plant = NonlinearPlant::new(model, n, &x0).unwrap();
+        let (ltv, _) = linearize(&model, &x0, &u).unwrap();
+        let j = ltv.dense();
+        let mut w = faer::Scale(q) * (j.transpose() * &j);
+        for i in 0..w.nrows() {
+            w[(i, i)] += r;
+        }
+        let um = faer::MatRef::from_column_major_slice(&u, u.len(), 1);
+        let em = faer::MatRef::from_column_major_slice(&e, e.len(), 1);
+        let rhs = faer::Scale(q) * (j.transpose() * em) - faer::Scale(r) * um;
+        let step = w.llt(faer::Side::Lower).unwrap().solve(&rhs);
+        let closed: Vec<f64> = u
+            .iter()
+            .zip(step.col_as_slice(0))
+            .map(|(a, b)| a + b)
+            .collect();
+        let mut loose = NonlinearConstrained::new(model, &x0, n, (q, r, 2.0), &[50.0]).unwrap();
+        let mut next = vec![0.0; 2 * n];
+        loose.update(&view, &mut plant, &mut next).unwrap();
+        let scale = closed.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+        for (a, b) in next.iter().zip(&closed) {
+            assert!((a - b).abs() < 1e-6 * scale, "QP {a} vs closed form {b}");
+        }
+        let bound = 0.55;
+        let mut tight =
+            NonlinearConstrained::new(model, &x0, n, (q, r, 2.0), &[bound, bound]).unwrap();
+        tight.update(&view, &mut plant, &mut next).unwrap();
+        assert!(next.iter().all(|v| v.abs() <= bound));
+        assert!(
+            closed.iter().any(|v| v.abs() > bound),
+            "the bound must bind"
+        );
+        let objective = |v: &[f64]| {
+            let dv: Vec<f64> = v.iter().zip(&u).map(|(a, b)| a - b).collect();
+            let mut jdv = vec![0.0; 2 * n];
+            ltv.apply(&dv, &mut jdv).unwrap();
+            q * e
+                .iter()
+                .zip(&jdv)
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum::<f64>()
+                + r * v.iter().map(|x| x * x).sum::<f64>()
+        };
+        assert!(objective(&next) >= objective(&closed) - 1e-12);
     }
 }

@@ -698,6 +698,12 @@ fn cases() -> Vec<Case> {
             "kind = \"newton\"",
             "kind = \"gradient\"",
         ),
+        unicycle(
+            "constrained with `du_max` on a nonlinear plant",
+            "`du_max = 0.1` on `unicycle`",
+            "kind = \"newton\"",
+            "kind = \"constrained\"\nu_max = 1.0\ndu_max = 0.1\nprevious_input = \"free\"",
+        ),
         case(
             "Newton on a linear plant",
             "`kind = \"newton\"` on `double_integrator`",

@@ -88,6 +88,19 @@ fn newton_and_norm_optimal_reproduce_the_spec_from_the_config() {
         let e = errors(&v, name);
         assert!(e.windows(2).all(|w| w[1] < w[0]), "{name}: {e:?}");
     }
+    // The constrained law keeps every input within u_max = 0.75 although the unconstrained
+    // solution needs v = 0.79: it settles at the best it can do with that, near 0.68.
+    let e = errors(&v, "constrained");
+    let max_u: Vec<f64> = run_field(&v, "constrained", "max_abs_input")
+        .as_array()
+        .expect("max_abs_input")
+        .iter()
+        .filter_map(serde_json::Value::as_f64)
+        .collect();
+    assert!(max_u.iter().all(|&x| x <= 0.75), "{max_u:?}");
+    let last = *e.last().expect("a trial");
+    assert!(last < 0.70 && last > 0.5, "constrained ends at {last}");
+    assert!(e[..5].windows(2).all(|w| w[1] < w[0]), "{e:?}");
     assert!(v["contraction"].is_null(), "{}", v["contraction"]);
     let why = v["contraction_error"].as_str().expect("contraction_error");
     assert!(why.contains("nonlinear"), "{why}");

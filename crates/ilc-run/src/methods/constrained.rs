@@ -15,6 +15,9 @@
 //!
 //! `summary.json` gets `qp_solves` (per update: `status`, `iterations`, `seconds`).
 //!
+//! On a nonlinear plant G is the nominal Jacobian J(u_k), re-linearized every update (a dense
+//! QP per update, [`NonlinearConstrained`]); only `u_max` is supported there.
+//!
 //! A u_0 outside `u_max` (or `du_max`) is refused at design, naming the samples; a QP that
 //! does not solve ends the run (`status` failed, `qp_status`) with the history so far.
 use super::{learn_with, Dims, Failure, Finished, Info, Method, MethodKind, Observe};
@@ -22,6 +25,7 @@ use crate::check::{ConfigError, Ctx};
 use crate::record::{RunResult, RunStatus};
 use crate::scenario::Scenario;
 use crate::source::KeyPath;
+use ilc_laws::newton::NonlinearConstrained;
 use ilc_laws::{ConstrainedParams, PreviousInput, Status, StopRules};
 use ilc_model::Contraction;
 use serde::Deserialize;
@@ -228,6 +232,12 @@ impl Method for Constrained {
     fn input_bound(&self) -> Option<Vec<f64>> {
         Some(self.params.u_max.clone())
     }
+    fn plant_support(&self, nonlinear: bool) -> Result<(), String> {
+        if nonlinear && (self.params.du_max.is_some() || self.params.y_max.is_some()) {
+            return Err("on a nonlinear plant the constrained law bounds the input only (`u_max`): `du_max` and `y_max` are not built for the re-linearized QP".into());
+        }
+        Ok(())
+    }
     fn verdict(&self, r: &RunResult, _: &[RunResult]) -> Option<String> {
         let qp: Vec<Solve> = r.extra("qp_solves").unwrap_or_default();
         let iters: u32 = qp.iter().map(|q| q.iterations).sum();
@@ -258,6 +268,24 @@ impl Method for Constrained {
         _: Option<usize>,
         observe: Observe<'_>,
     ) -> Result<Finished, Failure> {
+        if let Some(pair) = &s.nonlinear {
+            let p = &self.params;
+            let (finished, _) = learn_with(
+                s,
+                stop,
+                |_| {
+                    NonlinearConstrained::new(
+                        pair.nominal.clone(),
+                        &s.x0,
+                        s.spec.steps,
+                        (p.q, p.r, p.alpha),
+                        &p.u_max,
+                    )
+                },
+                observe,
+            )?;
+            return Ok(finished);
+        }
         let (mut finished, law) = learn_with(
             s,
             stop,
