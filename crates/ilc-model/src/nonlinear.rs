@@ -403,6 +403,30 @@ impl LtvLifted {
     pub fn dense(&self) -> Mat<f64> {
         self.to_dense()
     }
+    /// This system followed in time by `later`: N₁ + N₂ steps, the state carrying over from
+    /// step N₁ − 1 into `later`'s first step (the Jacobian of a trial made of two segments,
+    /// `later` linearized from where this one ends).
+    ///
+    /// # Errors
+    /// [`ModelError::Dimension`] when the two have different (states, inputs, outputs).
+    pub fn concat(&self, later: &LtvLifted) -> Result<LtvLifted, ModelError> {
+        if self.dims != later.dims {
+            return Err(ModelError::Dimension {
+                what: "the later LTV segment",
+                rows: later.dims.0,
+                cols: later.dims.1,
+                expected: format!("(states, inputs, outputs) = {:?}", self.dims),
+            });
+        }
+        let join = |a: &[f64], b: &[f64]| [a, b].concat();
+        Ok(LtvLifted {
+            dims: self.dims,
+            a: join(&self.a, &later.a),
+            b: join(&self.b, &later.b),
+            c: join(&self.c, &later.c),
+            steps: self.steps + later.steps,
+        })
+    }
     /// (A_t, B_t, C_{t+1}) of step t, row-major.
     pub fn step_matrices(&self, t: usize) -> (&[f64], &[f64], &[f64]) {
         let (n, m, p) = self.dims;
@@ -711,5 +735,42 @@ mod tests {
             let dense: f64 = (0..2 * n).map(|k| j[(row, k)] * v[k]).sum();
             assert!((dense - jv[row]).abs() < 1e-12);
         }
+    }
+    /// Linearizing a trial whole equals linearizing its two halves (the second from the state
+    /// where the first ends) and concatenating them: the cross block of J (later outputs,
+    /// earlier inputs) comes from the state carried over.
+    #[test]
+    fn concatenated_segments_equal_the_whole_linearization() {
+        let model = robot();
+        let x0 = [0.2, -0.1, 0.4];
+        let (n1, n2) = (7, 9);
+        let u: Vec<f64> = (0..2 * (n1 + n2))
+            .map(|i| 0.6 + 0.3 * (i as f64 * 0.7).sin())
+            .collect();
+        let (whole, _) = linearize(&model, &x0, &u).unwrap();
+        let (first, _) = linearize(&model, &x0, &u[..2 * n1]).unwrap();
+        let (_, xs) = simulate(&model, &x0, &u[..2 * n1]).unwrap();
+        let (second, _) = linearize(&model, &xs[3 * n1..3 * n1 + 3], &u[2 * n1..]).unwrap();
+        let joined = first.concat(&second).unwrap();
+        let (a, b) = (whole.dense(), joined.dense());
+        assert_eq!((b.nrows(), b.ncols()), (2 * (n1 + n2), 2 * (n1 + n2)));
+        let mut cross = 0.0_f64;
+        for i in 0..a.nrows() {
+            for j in 0..a.ncols() {
+                assert!((a[(i, j)] - b[(i, j)]).abs() < 1e-12, "({i}, {j})");
+                if i >= 2 * n1 && j < 2 * n1 {
+                    cross = cross.max(b[(i, j)].abs());
+                }
+            }
+        }
+        assert!(
+            cross > 1e-3,
+            "the state must carry over: cross block {cross}"
+        );
+        let other = LtvLifted {
+            dims: (2, 1, 1),
+            ..first.clone()
+        };
+        assert!(first.concat(&other).is_err());
     }
 }

@@ -182,3 +182,50 @@ fn a_noisy_sweep_gives_the_same_bits_in_shards() {
         assert!(ms.is_finite() && ms > 0.0 && ms < 0.1, "{row}");
     }
 }
+
+/// Input noise w ~ σ_u and initial-state noise δ ~ σ_x0, each alone, have closed forms too.
+/// With η_k the noise's output (G_a w_k, or the free response F δ_k), the true error of ILC-QP
+/// follows ε⁺ = (1 − a) ε + η_k − η_{k+1}, a = 0.8γ, whose stationary mean square is
+/// tr Cov(η) · (1 + a/(2 − a)) = σ² ‖M‖_F² · 2/(2 − a) with M = G_a or F. ‖M‖_F² from the
+/// seed's Markov parameters: h_k = 0.8 dt² (k + ½) per axis for G_a; F = [1, 0.8 dt (k + 1)]
+/// per axis (position and velocity at x_0). 200 seeds.
+#[test]
+fn input_and_initial_state_noise_reach_their_closed_forms() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let text =
+        std::fs::read_to_string(workspace().join("configs/seed-noise.toml")).expect("config");
+    let cut = text
+        .find("[[run]]\nname = \"qp-slow\"")
+        .expect("qp-slow run");
+    let (n, dt, a) = (200_usize, 0.05_f64, 0.8_f64);
+    let g_frob: f64 = 2.0
+        * (0..n)
+            .map(|k| (n - k) as f64 * (0.8 * dt * dt * (k as f64 + 0.5)).powi(2))
+            .sum::<f64>();
+    let f_frob: f64 = 2.0
+        * (0..n)
+            .map(|k| 1.0 + (0.8 * dt * (k as f64 + 1.0)).powi(2))
+            .sum::<f64>();
+    for (what, sigma, frob) in [("input", 0.01, g_frob), ("initial_state", 0.001, f_frob)] {
+        let config = tmp.path().join(format!("{what}.toml"));
+        let body = text[..cut]
+            .replace(
+                "measurement = 0.01",
+                &format!("measurement = 0.0\n{what} = {sigma}"),
+            )
+            .replace("seeds = 100", "seeds = 200");
+        std::fs::write(&config, body).expect("write");
+        let v = run(arg(&config), &tmp.path().join(what), &[]);
+        let ms = list(&run_named(&v, "qp")["monte_carlo"]["true_error_ms"]);
+        let want = sigma * sigma * frob * 2.0 / (2.0 - a);
+        // A few large singular directions of G_a (and F) carry most of ‖M‖_F², so one
+        // seed's ‖ε‖² has few degrees of freedom: average the stationary iterations 31..60
+        // (nearly independent: the error forgets by 1 − a = 0.2 per iteration) over the seeds.
+        let got = ms[31..].iter().sum::<f64>() / ms[31..].len() as f64;
+        eprintln!("{what} noise σ = {sigma}: true_error_ms {got:.6}, closed form {want:.6}");
+        assert!(
+            (got - want).abs() < 0.05 * want,
+            "{what} noise: true_error_ms = {got}, closed form {want}"
+        );
+    }
+}
