@@ -117,11 +117,17 @@ pub fn report_md(
         );
     }
     let _ = writeln!(s, "\n## Table 1, recomputed\n");
+    let noisy = scenario.spec.noise.is_some();
     let _ = writeln!(
         s,
-        "| controller | run | model required | iterations to ‖e‖₂ ≤ tol | final ‖e‖₂ | max \\|u\\| (last input, per channel) | trials | time [s] | presentation: model | presentation: convergence |"
+        "| controller | run | model required | iterations to ‖e‖₂ ≤ tol | final ‖e‖₂ | max \\|u\\| (last input, per channel) | trials | time [s] | presentation: model | presentation: convergence |{}",
+        if noisy { " true ‖e‖₂ floor (mean ± std over seeds) |" } else { "" }
     );
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(
+        s,
+        "|---|---|---|---|---|---|---|---|---|---|{}",
+        if noisy { "---|" } else { "" }
+    );
     for (spec, r) in specs.iter().zip(runs) {
         let m = &spec.method;
         let (cm, cc) = m.info().claim.map_or(("—", "— (not in Table 1)"), |c| {
@@ -129,7 +135,7 @@ pub fn report_md(
         });
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {:.4e} | {} | {} | {:.4} | {} | {} |",
+            "| {} | {} | {} | {} | {:.4e} | {} | {} | {:.4} | {} | {} |{}",
             m.info().label,
             r.name,
             m.model_required(),
@@ -139,7 +145,19 @@ pub fn report_md(
             r.trials(),
             r.seconds.total,
             cm,
-            cc
+            cc,
+            if noisy {
+                r.extra::<crate::noise::MonteCarlo>("monte_carlo")
+                    .map(|mc| {
+                        format!(
+                            " {:.4e} ± {:.2e} |",
+                            mc.final_true_error_mean, mc.final_true_error_std
+                        )
+                    })
+                    .unwrap_or_else(|| " — |".into())
+            } else {
+                String::new()
+            }
         );
     }
     if let Some(noise) = &scenario.spec.noise {
