@@ -28,6 +28,25 @@ pub fn cmd_check(path: &Path, exact_certificates: bool) -> Result<i32> {
     for w in &c.warnings {
         println!("warning: {w}");
     }
+    if let Some(n) = &c.scenario.noise {
+        println!(
+            "noise: σ_y = {}, σ_u = {}, σ_x0 = {}{}; {} seed(s) per run from seed {}{}",
+            n.measurement,
+            n.input,
+            n.initial_state,
+            n.disturbance
+                .as_ref()
+                .map(|d| format!(", disturbance from {}", d.path.display()))
+                .unwrap_or_default(),
+            n.seeds,
+            n.seed,
+            if n.is_random() {
+                "; runs without a tolerance stop on max_iterations"
+            } else {
+                ""
+            }
+        );
+    }
     let certificate = scenario.certificate();
     match &certificate {
         Ok((k, a)) => println!(
