@@ -350,6 +350,8 @@ pub struct MonteCarlo {
     pub seeds: usize,
     /// Mean over seeds of ‖r − y_true,k‖².
     pub true_error_ms: Vec<f64>,
+    /// Mean over seeds of ‖r − y_true,k‖₂.
+    pub true_error_mean: Vec<f64>,
     /// The 5 % quantile over seeds of ‖r − y_true,k‖₂.
     pub true_error_p05: Vec<f64>,
     /// The median of ‖r − y_true,k‖₂.
@@ -360,6 +362,8 @@ pub struct MonteCarlo {
     pub measured_error_p50: Vec<f64>,
     /// Mean over seeds of ‖r − y_measured,k‖².
     pub measured_error_ms: Vec<f64>,
+    /// Mean over seeds of ‖r − y_measured,k‖₂.
+    pub measured_error_mean: Vec<f64>,
     /// How many seeds reached iteration k (S unless some stopped early).
     pub seeds_reached: Vec<usize>,
     /// The last iteration's true ‖e‖₂ over the seeds: mean …
@@ -385,11 +389,13 @@ impl MonteCarlo {
         let mut mc = MonteCarlo {
             seeds: streams.len(),
             true_error_ms: Vec::with_capacity(longest),
+            true_error_mean: Vec::with_capacity(longest),
             true_error_p05: Vec::with_capacity(longest),
             true_error_p50: Vec::with_capacity(longest),
             true_error_p95: Vec::with_capacity(longest),
             measured_error_p50: Vec::with_capacity(longest),
             measured_error_ms: Vec::with_capacity(longest),
+            measured_error_mean: Vec::with_capacity(longest),
             seeds_reached: Vec::with_capacity(longest),
             final_true_error_mean: f64::NAN,
             final_true_error_std: f64::NAN,
@@ -406,6 +412,10 @@ impl MonteCarlo {
                 .push(at.iter().map(|r| r.true_sq).sum::<f64>() / count);
             mc.measured_error_ms
                 .push(at.iter().map(|r| r.measured_sq).sum::<f64>() / count);
+            mc.true_error_mean
+                .push(at.iter().map(|r| r.true_sq.sqrt()).sum::<f64>() / count);
+            mc.measured_error_mean
+                .push(at.iter().map(|r| r.measured_sq.sqrt()).sum::<f64>() / count);
             let t = sorted(at.iter().map(|r| r.true_sq.sqrt()).collect());
             mc.true_error_p05.push(quantile(&t, 0.05));
             mc.true_error_p50.push(quantile(&t, 0.50));
