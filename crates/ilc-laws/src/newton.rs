@@ -301,7 +301,9 @@ impl<M: NonlinearModel> LearningLaw for NonlinearGradient<M> {
 /// the nominal Jacobian at the current input, in place of G. Per update
 /// v = argmin (v − u)ᵀW(v − u) + α vᵀF, W = q JᵀJ + r I, F = q Jᵀ(−e) + r u,
 /// s.t. |v| ≤ u_max per channel; u ← v. Dense (J is formed; one clarabel solve per update),
-/// for moderate N; with bounds that do not bind and α = 2 it is the norm-optimal step.
+/// for moderate N. With bounds that do not bind and α = 2 the step minimizes
+/// q‖e − J(v − u)‖² + r‖v‖²: v = u + W⁻¹(q Jᵀe − r u). Unlike [`NonlinearNormOptimal`],
+/// which weighs the change r‖v − u‖², it weighs the input itself.
 #[cfg(feature = "qp")]
 #[derive(Debug)]
 pub struct NonlinearConstrained<M: NonlinearModel> {
@@ -311,6 +313,7 @@ pub struct NonlinearConstrained<M: NonlinearModel> {
     alpha: f64,
     upper: Vec<f64>,
     settings: ilc_opt::QpSettings,
+    log: Vec<crate::QpRecord>,
 }
 
 #[cfg(feature = "qp")]
@@ -356,7 +359,35 @@ impl<M: NonlinearModel> NonlinearConstrained<M> {
             alpha,
             upper,
             settings: crate::ConstrainedParams::qp_settings(),
+            log: Vec::new(),
         })
+    }
+    /// Every QP solve so far: status, interior-point iterations, clarabel's time.
+    pub fn qp_log(&self) -> &[crate::QpRecord] {
+        &self.log
+    }
+    /// Refuses a starting input outside `u_max`, naming the first samples.
+    ///
+    /// # Errors
+    /// [`LawError::OutsideBounds`].
+    pub fn check_start(&self, u0: &[f64]) -> Result<(), LawError> {
+        let m = self.along.model.dims().1;
+        let bad: Vec<String> = u0
+            .iter()
+            .zip(&self.upper)
+            .enumerate()
+            .filter(|(_, (u, b))| u.abs() > **b)
+            .take(5)
+            .map(|(i, (u, b))| format!("sample {} channel {}: {u} (bound {b})", i / m, i % m))
+            .collect();
+        if bad.is_empty() {
+            Ok(())
+        } else {
+            Err(LawError::OutsideBounds {
+                bound: "u_max",
+                samples: bad.join(", "),
+            })
+        }
     }
 }
 
@@ -387,6 +418,11 @@ impl<M: NonlinearModel> LearningLaw for NonlinearConstrained<M> {
         )
         .with_bounds(lower, self.upper.clone());
         let sol = problem.solve(&self.settings)?;
+        self.log.push(crate::QpRecord {
+            status: sol.status,
+            iterations: sol.iterations,
+            seconds: sol.solve_time,
+        });
         if !sol.status.has_solution() {
             return Err(LawError::QpNotSolved {
                 status: sol.status,

@@ -120,7 +120,9 @@ fn monte_carlo(
     observe: &mut dyn FnMut(usize, f64),
 ) -> RunResult {
     let started = Instant::now();
-    let outcomes: Vec<(RunResult, Vec<TrialRecord>)> = (0..noise.seeds)
+    // Only stream 0's result is kept whole (it is the run's representative); the others keep
+    // their main trials' records, so memory does not grow with S times a trace.
+    let outcomes: Vec<(Option<RunResult>, Vec<TrialRecord>)> = (0..noise.seeds)
         .into_par_iter()
         .map(|i| {
             faer::set_global_parallelism(faer::Par::Seq);
@@ -130,16 +132,13 @@ fn monte_carlo(
                 Ok(view) => single(&view, spec, &mut |_, _| {}, Instant::now()),
                 Err(e) => failed(spec, Stage::Scenario, e.to_string()),
             };
-            let log = log.lock().map(|l| l.clone()).unwrap_or_default();
-            (r, log)
+            let main = log.lock().map(|l| main_trials(&r, &l)).unwrap_or_default();
+            ((i == 0).then_some(r), main)
         })
         .collect();
-    let streams: Vec<Vec<TrialRecord>> = outcomes
-        .iter()
-        .map(|(r, log)| main_trials(r, log))
-        .collect();
+    let streams: Vec<Vec<TrialRecord>> = outcomes.iter().map(|(_, m)| m.clone()).collect();
     let mc = MonteCarlo::from_streams(&streams);
-    let Some((mut first, _)) = outcomes.into_iter().next() else {
+    let Some(mut first) = outcomes.into_iter().next().and_then(|(r, _)| r) else {
         return failed(spec, Stage::Scenario, "no Monte Carlo seeds".into());
     };
     for (k, e) in first.error_norms().iter().enumerate() {

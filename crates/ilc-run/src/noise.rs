@@ -31,6 +31,9 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
+/// The most Monte Carlo streams per run: each keeps its main trials' errors until the run ends.
+pub const MAX_SEEDS: usize = 100_000;
+
 /// A validated `[noise]` + `[disturbance]`.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct NoiseSpec {
@@ -124,8 +127,11 @@ pub fn parse(
         }
     };
     let seeds = k.seeds.unwrap_or(1);
-    if seeds < 1 {
-        return Err(ctx.err(&path.key("seeds"), format!("must be ≥ 1, got {seeds}")));
+    if !(1..=MAX_SEEDS as i64).contains(&seeds) {
+        return Err(ctx.err(
+            &path.key("seeds"),
+            format!("must be in 1..={MAX_SEEDS}, got {seeds}"),
+        ));
     }
     let seed = k.seed.unwrap_or(0);
     if seed < 0 {
@@ -343,33 +349,81 @@ impl Plant for NoisyTrials {
 }
 
 /// What `summary.json` reports of a noisy run: `runs[].monte_carlo`. Entry k of each list
-/// is for the input after k updates (MPC: trial k), over the seeds that reached it.
+/// is for the input after k updates (MPC: trial k), over the seeds whose trial k was finite
+/// (`seeds_reached` of them; `non_finite` counts the others, e.g. diverged seeds). A
+/// statistic over no seed is NaN, written as `null`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MonteCarlo {
     /// S.
     pub seeds: usize,
     /// Mean over seeds of ‖r − y_true,k‖².
+    #[serde(with = "nan_vec")]
     pub true_error_ms: Vec<f64>,
     /// Mean over seeds of ‖r − y_true,k‖₂.
+    #[serde(with = "nan_vec")]
     pub true_error_mean: Vec<f64>,
     /// The 5 % quantile over seeds of ‖r − y_true,k‖₂.
+    #[serde(with = "nan_vec")]
     pub true_error_p05: Vec<f64>,
     /// The median of ‖r − y_true,k‖₂.
+    #[serde(with = "nan_vec")]
     pub true_error_p50: Vec<f64>,
     /// The 95 % quantile of ‖r − y_true,k‖₂.
+    #[serde(with = "nan_vec")]
     pub true_error_p95: Vec<f64>,
-    /// The median of the measured ‖r − y_measured,k‖₂ (what the law saw).
+    /// The 5 % quantile of the measured ‖r − y_measured,k‖₂ (what the law saw).
+    #[serde(with = "nan_vec")]
+    pub measured_error_p05: Vec<f64>,
+    /// The median of the measured ‖r − y_measured,k‖₂.
+    #[serde(with = "nan_vec")]
     pub measured_error_p50: Vec<f64>,
+    /// The 95 % quantile of the measured ‖r − y_measured,k‖₂.
+    #[serde(with = "nan_vec")]
+    pub measured_error_p95: Vec<f64>,
     /// Mean over seeds of ‖r − y_measured,k‖².
+    #[serde(with = "nan_vec")]
     pub measured_error_ms: Vec<f64>,
     /// Mean over seeds of ‖r − y_measured,k‖₂.
+    #[serde(with = "nan_vec")]
     pub measured_error_mean: Vec<f64>,
-    /// How many seeds reached iteration k (S unless some stopped early).
+    /// How many seeds reached iteration k with a finite error.
     pub seeds_reached: Vec<usize>,
-    /// The last iteration's true ‖e‖₂ over the seeds: mean …
+    /// How many seeds reached iteration k with a non-finite error (left out of the rest).
+    pub non_finite: Vec<usize>,
+    /// The last iteration's true ‖e‖₂ over the seeds (finite ones): mean …
+    #[serde(with = "nan_f64")]
     pub final_true_error_mean: f64,
     /// … and standard deviation (the floor's spread).
+    #[serde(with = "nan_f64")]
     pub final_true_error_std: f64,
+}
+
+/// f64 vectors with NaN/∞ as `null` (JSON has no non-finite numbers), read back as NaN.
+mod nan_vec {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &[f64], s: S) -> Result<S::Ok, S::Error> {
+        s.collect_seq(v.iter().map(|x| x.is_finite().then_some(*x)))
+    }
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
+        let v: Vec<Option<f64>> = Vec::deserialize(d)?;
+        Ok(v.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect())
+    }
+}
+
+/// An f64 with NaN/∞ as `null`, read back as NaN.
+mod nan_f64 {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+        match v.is_finite() {
+            true => s.serialize_some(v),
+            false => s.serialize_none(),
+        }
+    }
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+    }
 }
 
 /// The q-quantile of sorted values, linearly interpolated (numpy's default).
@@ -386,46 +440,59 @@ impl MonteCarlo {
     /// The statistics of S streams, each given as its main trials' records in order.
     pub fn from_streams(streams: &[Vec<TrialRecord>]) -> Self {
         let longest = streams.iter().map(Vec::len).max().unwrap_or(0);
+        let list = || Vec::with_capacity(longest);
         let mut mc = MonteCarlo {
             seeds: streams.len(),
-            true_error_ms: Vec::with_capacity(longest),
-            true_error_mean: Vec::with_capacity(longest),
-            true_error_p05: Vec::with_capacity(longest),
-            true_error_p50: Vec::with_capacity(longest),
-            true_error_p95: Vec::with_capacity(longest),
-            measured_error_p50: Vec::with_capacity(longest),
-            measured_error_ms: Vec::with_capacity(longest),
-            measured_error_mean: Vec::with_capacity(longest),
+            true_error_ms: list(),
+            true_error_mean: list(),
+            true_error_p05: list(),
+            true_error_p50: list(),
+            true_error_p95: list(),
+            measured_error_p05: list(),
+            measured_error_p50: list(),
+            measured_error_p95: list(),
+            measured_error_ms: list(),
+            measured_error_mean: list(),
             seeds_reached: Vec::with_capacity(longest),
+            non_finite: Vec::with_capacity(longest),
             final_true_error_mean: f64::NAN,
             final_true_error_std: f64::NAN,
         };
-        let sorted = |mut v: Vec<f64>| {
-            v.sort_by(f64::total_cmp);
-            v
-        };
+        let finite = |r: &TrialRecord| r.true_sq.is_finite() && r.measured_sq.is_finite();
         for k in 0..longest {
-            let at: Vec<TrialRecord> = streams.iter().filter_map(|s| s.get(k).copied()).collect();
-            let count = at.len() as f64;
+            let reached: Vec<TrialRecord> =
+                streams.iter().filter_map(|s| s.get(k).copied()).collect();
+            let at: Vec<TrialRecord> = reached.iter().copied().filter(finite).collect();
             mc.seeds_reached.push(at.len());
-            mc.true_error_ms
-                .push(at.iter().map(|r| r.true_sq).sum::<f64>() / count);
-            mc.measured_error_ms
-                .push(at.iter().map(|r| r.measured_sq).sum::<f64>() / count);
-            mc.true_error_mean
-                .push(at.iter().map(|r| r.true_sq.sqrt()).sum::<f64>() / count);
-            mc.measured_error_mean
-                .push(at.iter().map(|r| r.measured_sq.sqrt()).sum::<f64>() / count);
-            let t = sorted(at.iter().map(|r| r.true_sq.sqrt()).collect());
+            mc.non_finite.push(reached.len() - at.len());
+            let mean = |f: &dyn Fn(&TrialRecord) -> f64| -> f64 {
+                if at.is_empty() {
+                    f64::NAN
+                } else {
+                    at.iter().map(f).sum::<f64>() / at.len() as f64
+                }
+            };
+            mc.true_error_ms.push(mean(&|r| r.true_sq));
+            mc.true_error_mean.push(mean(&|r| r.true_sq.sqrt()));
+            mc.measured_error_ms.push(mean(&|r| r.measured_sq));
+            mc.measured_error_mean.push(mean(&|r| r.measured_sq.sqrt()));
+            let sorted = |f: &dyn Fn(&TrialRecord) -> f64| {
+                let mut v: Vec<f64> = at.iter().map(f).collect();
+                v.sort_by(f64::total_cmp);
+                v
+            };
+            let t = sorted(&|r| r.true_sq.sqrt());
             mc.true_error_p05.push(quantile(&t, 0.05));
             mc.true_error_p50.push(quantile(&t, 0.50));
             mc.true_error_p95.push(quantile(&t, 0.95));
-            let m = sorted(at.iter().map(|r| r.measured_sq.sqrt()).collect());
+            let m = sorted(&|r| r.measured_sq.sqrt());
+            mc.measured_error_p05.push(quantile(&m, 0.05));
             mc.measured_error_p50.push(quantile(&m, 0.50));
+            mc.measured_error_p95.push(quantile(&m, 0.95));
         }
         let last: Vec<f64> = streams
             .iter()
-            .filter_map(|s| s.last().map(|r| r.true_sq.sqrt()))
+            .filter_map(|s| s.last().filter(|r| finite(r)).map(|r| r.true_sq.sqrt()))
             .collect();
         if !last.is_empty() {
             let n = last.len() as f64;
@@ -450,6 +517,34 @@ mod tests {
         assert!((quantile(&v, 0.05) - 1.2).abs() < 1e-12);
         assert!((quantile(&v, 0.5) - 3.0).abs() < 1e-12);
         assert!((quantile(&v, 0.95) - 8.8).abs() < 1e-12);
+    }
+
+    /// A diverged seed (∞ or NaN) is counted, left out of the statistics, and the JSON has
+    /// no non-finite number (it reads back).
+    #[test]
+    fn non_finite_seeds_are_counted_not_averaged() {
+        let rec = |t: f64| TrialRecord {
+            true_sq: t,
+            measured_sq: t,
+        };
+        let mc = MonteCarlo::from_streams(&[
+            vec![rec(4.0), rec(1.0)],
+            vec![rec(4.0), rec(f64::INFINITY)],
+            vec![rec(16.0), rec(f64::NAN)],
+        ]);
+        assert_eq!(mc.seeds_reached, vec![3, 1]);
+        assert_eq!(mc.non_finite, vec![0, 2]);
+        assert!((mc.true_error_ms[0] - 8.0).abs() < 1e-12);
+        assert!((mc.true_error_ms[1] - 1.0).abs() < 1e-15);
+        assert!((mc.final_true_error_mean - 1.0).abs() < 1e-15);
+        let text = serde_json::to_string(&mc).expect("json");
+        let back: MonteCarlo = serde_json::from_str(&text).expect("reads back");
+        assert_eq!(back.true_error_p50, mc.true_error_p50);
+        let none = MonteCarlo::from_streams(&[vec![rec(f64::NAN)]]);
+        let text = serde_json::to_string(&none).expect("json");
+        assert!(text.contains("null"), "{text}");
+        let back: MonteCarlo = serde_json::from_str(&text).expect("reads back");
+        assert!(back.true_error_ms[0].is_nan() && back.final_true_error_mean.is_nan());
     }
 
     #[test]

@@ -232,6 +232,9 @@ impl Method for Constrained {
     fn input_bound(&self) -> Option<Vec<f64>> {
         Some(self.params.u_max.clone())
     }
+    fn model_required(&self) -> &'static str {
+        "nominal lifted G (on a nonlinear plant: J(u) per update) + limits"
+    }
     fn plant_support(&self, nonlinear: bool) -> Result<(), String> {
         if nonlinear && (self.params.du_max.is_some() || self.params.y_max.is_some()) {
             return Err("on a nonlinear plant the constrained law bounds the input only (`u_max`): `du_max` and `y_max` are not built for the re-linearized QP".into());
@@ -270,20 +273,24 @@ impl Method for Constrained {
     ) -> Result<Finished, Failure> {
         if let Some(pair) = &s.nonlinear {
             let p = &self.params;
-            let (finished, _) = learn_with(
+            let (mut finished, law) = learn_with(
                 s,
                 stop,
                 |_| {
-                    NonlinearConstrained::new(
+                    let law = NonlinearConstrained::new(
                         pair.nominal.clone(),
                         &s.x0,
                         s.spec.steps,
                         (p.q, p.r, p.alpha),
                         &p.u_max,
-                    )
+                    )?;
+                    law.check_start(&s.initial.u0)?;
+                    Ok(law)
                 },
                 observe,
             )?;
+            let log = serde_json::to_value(law.qp_log()).unwrap_or_default();
+            finished.extras.insert("qp_solves".into(), log);
             return Ok(finished);
         }
         let (mut finished, law) = learn_with(

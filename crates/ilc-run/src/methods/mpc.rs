@@ -298,5 +298,9 @@ fn noisy_trial(
         true_sq,
         measured_sq: squared(&trial.outputs),
     });
+    // The trial's own errors were of the undisturbed, noise-free outputs: of the measured now.
+    trial.errors = r.iter().zip(&trial.outputs).map(|(r, y)| r - y).collect();
+    trial.error_norm_inf = trial.errors.iter().fold(0.0_f64, |m, e| m.max(e.abs()));
+    trial.error_norm_2 = trial.errors.iter().map(|e| e * e).sum::<f64>().sqrt();
     Ok(trial)
 }
