@@ -1,9 +1,10 @@
-//! The `ilc` command line: `run`, `check`, `sweep`, `merge`.
+//! The `ilc` command line: `run`, `check`, `sweep`, `merge`, `learn`.
 //!
 //! Exit codes: 0 when every run completed (not converging is a result), 2 for invalid input
 //! (reported before anything is written), 1 for an internal failure.
 use crate::batch;
 use crate::certify;
+use crate::learn;
 use crate::schema::InputError;
 use crate::sweep;
 use anyhow::Result;
@@ -92,6 +93,51 @@ pub enum Command {
         #[arg(long)]
         no_plots: bool,
     },
+    /// Learn from trials run on a real machine, one file per trial (the folder is the whole
+    /// state: see `ilc learn init --help`).
+    Learn {
+        /// What to do.
+        #[command(subcommand)]
+        action: LearnAction,
+    },
+}
+
+/// `ilc learn` subcommands.
+#[derive(Debug, Subcommand)]
+pub enum LearnAction {
+    /// Design the run's law on the nominal model and write the first input `DIR/u_000.csv`
+    /// (and `.npy`): run it on the machine and save the measured output as `DIR/y_000.csv`.
+    Init {
+        /// Config file.
+        config: PathBuf,
+        /// The `[[run]]` to learn with (a learning law).
+        #[arg(long)]
+        run: String,
+        /// The new folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Skip the convergence figure.
+        #[arg(long)]
+        no_plots: bool,
+    },
+    /// Read every measured output in DIR and write the next input (`u_k.csv`, or
+    /// `probe_k.csv` for a law's extra experiment), `history.csv`, `summary.json` and the
+    /// convergence figure.
+    Step {
+        /// The folder made by `ilc learn init`.
+        dir: PathBuf,
+        /// Skip the convergence figure.
+        #[arg(long)]
+        no_plots: bool,
+    },
+    /// Print the iteration, the errors so far and the file expected next (writes nothing).
+    Status {
+        /// The folder made by `ilc learn init`.
+        dir: PathBuf,
+        /// Print the summary as JSON instead.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 /// Parses the arguments and runs; returns the process exit code.
@@ -161,5 +207,31 @@ fn dispatch(cli: Cli) -> Result<i32> {
             no_plots,
         ),
         Command::Merge { dir, no_plots } => sweep::cmd_merge(&dir, no_plots),
+        Command::Learn { action } => learn_command(action),
     }
+}
+
+fn learn_command(action: LearnAction) -> Result<i32> {
+    use std::io::Write as _;
+    let state = match action {
+        LearnAction::Init {
+            config,
+            run,
+            out,
+            no_plots,
+        } => learn::init(&config, &run, &out, !no_plots)?,
+        LearnAction::Step { dir, no_plots } => learn::step(&dir, !no_plots)?,
+        LearnAction::Status { dir, json } => {
+            let state = learn::status(&dir)?;
+            if json {
+                let mut out = std::io::stdout();
+                out.write_all(&state.summary_json()?)?;
+                writeln!(out)?;
+                return Ok(0);
+            }
+            state
+        }
+    };
+    print!("{}", state.describe());
+    Ok(0)
 }

@@ -8,6 +8,7 @@ pub mod check;
 pub mod cli;
 pub mod engine;
 pub mod figures;
+pub mod learn;
 pub mod methods;
 pub mod overrides;
 pub mod plants;

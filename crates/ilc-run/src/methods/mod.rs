@@ -329,7 +329,11 @@ pub fn learn_with<L: LearningLaw>(
         reason: e,
         setup,
     };
-    let mut plant = scenario.actual_plant().map_err(|e| trial(e.to_string()))?;
+    // `ilc learn` puts the machine (its recorded trials) in place of the simulated plant.
+    let mut plant = match crate::learn::take_machine() {
+        Some(machine) => machine,
+        None => scenario.actual_plant().map_err(|e| trial(e.to_string()))?,
+    };
     // On a nonlinear plant every iteration's trajectory is kept, where that is at most
     // EVERY_SNAPSHOT_MAX numbers: its x-y figure shows them all.
     let per_trial = scenario.nominal.n_inputs() + scenario.nominal.n_outputs();

@@ -1,0 +1,675 @@
+//! `ilc learn init | step | status`: learning from trials measured on a real machine, one
+//! file per trial.
+//!
+//! The folder is the whole state: `config.toml` (a copy of the config), `learn.json` (the run
+//! and the fingerprint), the inputs `ilc learn` wrote (`u_k.csv`, `probe_k.csv`, and `.npy`
+//! copies) and the outputs the user measured (`y_k.csv`, `y_probe_k.csv`). `step` re-designs
+//! the run's law on the nominal model and replays the recorded trials through the same trial
+//! loop as `ilc run` (the laws are deterministic, see [`machine`]); it stops at the first
+//! experiment without a measured output and writes its input. So a crash, a reboot or a copy
+//! to another computer loses nothing, and `history.csv`, `summary.json` and the convergence
+//! figure are derived files, rewritten by every `step`.
+//!
+//! Every output file is checked before anything is written: its shape (a header, one row per
+//! output step, one column per output), finite numbers, and, when it carries the input's
+//! `# ilc learn:` line, the folder's fingerprint and the input it measured. A bad file is
+//! refused (exit 2) and nothing in the folder changes.
+use crate::engine;
+use crate::figures::{self, Look, Panel, Series, PALETTE};
+use crate::methods::RunSpec;
+use crate::record::{RunResult, RunStatus};
+use crate::results::{self, fnv1a64_hex, write_atomic};
+use crate::scenario::Scenario;
+use crate::schema::{load_str, InputError, Loaded};
+use anyhow::{Context, Result};
+use ilc_laws::Snapshot;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+
+pub mod files;
+pub mod machine;
+
+pub use machine::{take_machine, with_machine, Label};
+
+/// `learn.json`: what the folder learns.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Meta {
+    /// Format version (1).
+    pub format: u32,
+    /// The config file `init` read (for information; the copy `config.toml` is used).
+    pub config: String,
+    /// The `[[run]]` learned.
+    pub run: String,
+    /// FNV-1a of the run name and the config text: every file written carries it.
+    pub fingerprint: String,
+    /// Where relative paths in the config are resolved (None: the folder itself). Set when
+    /// the config names files beside it (e.g. a CSV reference) that the folder does not have.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub anchor: Option<String>,
+}
+
+const FORMAT: u32 = 1;
+const META: &str = "learn.json";
+const CONFIG: &str = "config.toml";
+
+/// The next experiment to run on the machine.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Next {
+    /// What it is.
+    #[serde(skip)]
+    pub label: Label,
+    /// The input file to run (in the folder).
+    pub input: String,
+    /// The output file to save (in the folder).
+    pub output: String,
+    /// Whether it is a law's extra experiment (a probe) rather than the next trial.
+    pub probe: bool,
+    /// Whether the input file is written already (false: `status` saw new outputs that
+    /// `step` has not yet used).
+    pub written: bool,
+}
+
+/// The state of a folder after replaying everything measured.
+#[derive(Debug, Clone)]
+pub struct State {
+    /// The folder.
+    pub dir: PathBuf,
+    /// `learn.json`.
+    pub meta: Meta,
+    /// The experiment's name.
+    pub name: String,
+    /// The run's kind.
+    pub kind: &'static str,
+    /// The run so far, as `ilc run` reports it (the error of every measured trial).
+    pub result: RunResult,
+    /// What to run next (None: the run has ended, see `result.status`).
+    pub next: Option<Next>,
+    /// The pending input (lifted), to write.
+    pub next_u: Option<Vec<f64>>,
+    /// Measured trials and probes.
+    pub measured: (usize, usize),
+    /// Inputs channels m, input rows N, output channels p, output rows, first output step.
+    shape: Shape,
+    dt: f64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Shape {
+    m: usize,
+    rows_in: usize,
+    p: usize,
+    rows_out: usize,
+    first_step: usize,
+}
+
+impl State {
+    /// `awaiting_output` (a trial is next), `awaiting_probe` (a law's extra experiment is
+    /// next), or how the run ended: `converged`, `max_iterations`, `diverged`, `stalled`,
+    /// `failed`.
+    pub fn status(&self) -> &'static str {
+        match &self.next {
+            Some(n) if n.probe => "awaiting_probe",
+            Some(_) => "awaiting_output",
+            None => self.result.status.as_str(),
+        }
+    }
+
+    /// The last measured trial's input (the learned input once the run has ended).
+    pub fn last_input(&self) -> Option<String> {
+        let k = self.result.trace.history.error_2.len().checked_sub(1)?;
+        Some(format!("{}.csv", Label::Trial(k).input_stem()))
+    }
+
+    /// `summary.json`.
+    pub fn summary_json(&self) -> Result<Vec<u8>> {
+        #[derive(Serialize)]
+        struct Summary<'a> {
+            tool: &'static str,
+            format: u32,
+            name: &'a str,
+            config: &'static str,
+            run: &'a str,
+            kind: &'static str,
+            fingerprint: &'a str,
+            status: &'static str,
+            measured_trials: usize,
+            measured_probes: usize,
+            next: Option<&'a Next>,
+            last_input: Option<String>,
+            result: serde_json::Value,
+        }
+        // The replay stops the loop at the pending experiment, which is no outcome: the run's
+        // status is the folder's.
+        let mut result = serde_json::to_value(&self.result).context("encoding the run")?;
+        if let Some(obj) = result.as_object_mut() {
+            obj.insert("status".into(), self.status().into());
+            if self.next.is_some() {
+                obj.remove("failed_stage");
+            }
+        }
+        serde_json::to_vec_pretty(&Summary {
+            tool: "ilc learn",
+            format: FORMAT,
+            name: &self.name,
+            config: CONFIG,
+            run: &self.meta.run,
+            kind: self.kind,
+            fingerprint: &self.meta.fingerprint,
+            status: self.status(),
+            measured_trials: self.measured.0,
+            measured_probes: self.measured.1,
+            next: self.next.as_ref(),
+            last_input: self.last_input(),
+            result,
+        })
+        .context("encoding summary.json")
+    }
+
+    /// The lines `ilc learn status` prints.
+    pub fn describe(&self) -> String {
+        let mut s = format!(
+            "{} / {} ({}), fingerprint {}\n",
+            self.name, self.meta.run, self.kind, self.meta.fingerprint
+        );
+        let e = self.result.error_norms();
+        s.push_str(&format!(
+            "measured: {} trial{}, {} probe{}\n",
+            self.measured.0,
+            if self.measured.0 == 1 { "" } else { "s" },
+            self.measured.1,
+            if self.measured.1 == 1 { "" } else { "s" }
+        ));
+        if !e.is_empty() {
+            let from = e.len().saturating_sub(10);
+            s.push_str(&format!(
+                "‖e‖₂ by iteration{}:\n",
+                if from > 0 { " (the last 10)" } else { "" }
+            ));
+            for (k, v) in e.iter().enumerate().skip(from) {
+                s.push_str(&format!("  {k:>4}  {v:.6e}\n"));
+            }
+        }
+        s.push_str(&format!("status: {}", self.status()));
+        if let Some(m) = self.result.message() {
+            s.push_str(&format!(" ({m})"));
+        }
+        s.push('\n');
+        match &self.next {
+            Some(n) if !n.written => s.push_str(&format!(
+                "new measurements: run `ilc learn step {}` to compute {}\n",
+                self.dir.display(),
+                n.input
+            )),
+            Some(n) => s.push_str(&format!(
+                "next: run {} on the machine{}, save the output as {}, then `ilc learn step {}`\n",
+                n.input,
+                if n.probe {
+                    " (the law's extra experiment)"
+                } else {
+                    ""
+                },
+                n.output,
+                self.dir.display()
+            )),
+            None => {
+                if let Some(u) = self.last_input() {
+                    s.push_str(&format!("learned input: {u} (the last trial's)\n"));
+                }
+            }
+        }
+        s
+    }
+}
+
+fn input_err(msg: impl Into<String>) -> anyhow::Error {
+    InputError(msg.into()).into()
+}
+
+fn fingerprint(run: &str, text: &str) -> String {
+    fnv1a64_hex(&format!("ilc learn\n{run}\n{text}"))
+}
+
+/// The run's spec in a loaded config; a learning law's only.
+fn find_run<'a>(loaded: &'a Loaded, run: &str, where_: &str) -> Result<&'a RunSpec> {
+    let runs = &loaded.config.runs;
+    let spec = runs.iter().find(|r| r.name == run).ok_or_else(|| {
+        input_err(format!(
+            "{where_}: no [[run]] named {run:?} (the config has: {})",
+            runs.iter()
+                .map(|r| r.name.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ))
+    })?;
+    if !spec.method.learns() {
+        return Err(input_err(format!(
+            "{where_}: run {run:?} is kind = {:?}, which does not learn across trials; `ilc learn` runs a learning law",
+            spec.method.kind()
+        )));
+    }
+    Ok(spec)
+}
+
+/// `ilc learn init CONFIG --run NAME --out DIR`: validates the config and the run, then
+/// creates DIR (built beside it and renamed into place) with the config's copy and `u_000`.
+///
+/// # Errors
+/// [`InputError`] for an invalid config, an unknown or non-learning run, or a DIR that
+/// exists and is not empty; I/O errors.
+pub fn init(config: &Path, run: &str, out: &Path, plots: bool) -> Result<State> {
+    let text = std::fs::read_to_string(config)
+        .map_err(|e| input_err(format!("{}: cannot read: {e}", config.display())))?;
+    let loaded = load_str(config, text.clone()).map_err(InputError::from)?;
+    find_run(&loaded, run, &config.display().to_string())?;
+    match std::fs::read_dir(out) {
+        Ok(mut entries) => {
+            if entries.next().is_some() {
+                return Err(input_err(format!(
+                    "{}: already exists and is not empty; `ilc learn init` starts a new folder (continue an existing one with `ilc learn step`)",
+                    out.display()
+                )));
+            }
+        }
+        Err(_) if out.exists() => {
+            return Err(input_err(format!(
+                "{}: exists and is not a folder",
+                out.display()
+            )))
+        }
+        Err(_) => {}
+    }
+    // Relative paths in the config resolve beside the copy when the files are there (or
+    // none are named), else beside the original.
+    let anchor = if load_str(&out.join(CONFIG), text.clone()).is_ok() {
+        None
+    } else {
+        Some(
+            std::fs::canonicalize(config)
+                .unwrap_or_else(|_| config.to_path_buf())
+                .display()
+                .to_string(),
+        )
+    };
+    let meta = Meta {
+        format: FORMAT,
+        config: config.display().to_string(),
+        run: run.to_string(),
+        fingerprint: fingerprint(run, &text),
+        anchor,
+    };
+    let parent = results::store::parent_of(out);
+    std::fs::create_dir_all(&parent).with_context(|| format!("creating {}", parent.display()))?;
+    let base = out
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "learn".into());
+    let stage = parent.join(format!(".{base}.init-{}", std::process::id()));
+    let built = (|| -> Result<()> {
+        if stage.exists() {
+            std::fs::remove_dir_all(&stage)?;
+        }
+        std::fs::create_dir_all(&stage)?;
+        write_atomic(&stage.join(CONFIG), text.as_bytes())?;
+        let json = serde_json::to_vec_pretty(&meta).context("encoding learn.json")?;
+        write_atomic(&stage.join(META), &json)?;
+        let state = written(evaluate(&stage)?);
+        write_state(&stage, &state, plots)?;
+        if out.exists() {
+            std::fs::remove_dir(out).with_context(|| format!("replacing {}", out.display()))?;
+        }
+        std::fs::rename(&stage, out).with_context(|| format!("renaming to {}", out.display()))
+    })();
+    if let Err(e) = built {
+        std::fs::remove_dir_all(&stage).ok();
+        return Err(e);
+    }
+    evaluate(out)
+}
+
+/// `ilc learn step DIR`: replays every measurement in DIR and writes the next input (if the
+/// run goes on), `history.csv`, `summary.json` and the convergence figure.
+///
+/// # Errors
+/// [`InputError`] for a bad or foreign measurement, an edited config or input (nothing is
+/// written then); I/O errors.
+pub fn step(dir: &Path, plots: bool) -> Result<State> {
+    let state = written(evaluate(dir)?);
+    remove_leftovers(dir);
+    write_state(dir, &state, plots)?;
+    Ok(state)
+}
+
+/// The state once its pending input is written (what the summary describes).
+fn written(state: State) -> State {
+    State {
+        next: state.next.clone().map(|n| Next { written: true, ..n }),
+        ..state
+    }
+}
+
+/// `ilc learn status DIR`: the state, computed from the files, writing nothing.
+///
+/// # Errors
+/// As [`step`].
+pub fn status(dir: &Path) -> Result<State> {
+    evaluate(dir)
+}
+
+/// Temporary files of a writer that was killed (`.<name>.tmp-<pid>…`).
+fn remove_leftovers(dir: &Path) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if name.starts_with('.') && name.contains(".tmp-") {
+            std::fs::remove_file(e.path()).ok();
+        }
+    }
+}
+
+fn write_state(dir: &Path, state: &State, plots: bool) -> Result<()> {
+    let sh = state.shape;
+    if let (Some(next), Some(u)) = (&state.next, &state.next_u) {
+        let stem = next.label.input_stem();
+        write_atomic(
+            &dir.join(format!("{stem}.npy")),
+            &results::npy_2d(u, sh.rows_in, sh.m)?,
+        )?;
+        // The CSV last: its presence is what the replay checks.
+        let csv = files::input_csv(
+            &files::tag_line(&state.meta.fingerprint, &state.meta.run, &stem),
+            &next.output,
+            u,
+            sh.m,
+            state.dt,
+            sh.rows_out,
+            sh.p,
+            sh.first_step,
+        );
+        let path = dir.join(&next.input);
+        if std::fs::read(&path).ok().as_deref() != Some(csv.as_slice()) {
+            write_atomic(&path, &csv)?;
+        }
+    }
+    write_atomic(
+        &dir.join("history.csv"),
+        &results::history_csv(&state.result),
+    )?;
+    if plots {
+        let e = state.result.error_norms();
+        let points: Vec<(f64, f64)> = e.iter().enumerate().map(|(k, v)| (k as f64, *v)).collect();
+        let panel = Panel {
+            title: format!("{}: ‖e_k‖₂ measured on the machine", state.meta.run),
+            x_label: "iteration k".into(),
+            y_label: "‖e_k‖₂".into(),
+            series: vec![
+                Series {
+                    label: state.meta.run.clone(),
+                    points,
+                    color: PALETTE[0],
+                    look: Look::LinePoints,
+                },
+                Series {
+                    label: "tolerance".into(),
+                    points: vec![
+                        (0.0, state.result.tolerance),
+                        ((e.len().max(2) - 1) as f64, state.result.tolerance),
+                    ],
+                    color: figures::PALETTE[1],
+                    look: Look::Dashed,
+                },
+            ],
+            log_y: true,
+            equal: false,
+        };
+        figures::save(dir, "convergence", 1, &[panel])?;
+    }
+    // Last: a summary names files that exist.
+    write_atomic(&dir.join("summary.json"), &state.summary_json()?)?;
+    Ok(())
+}
+
+/// The folder's files, read and checked.
+struct Book {
+    trials: Vec<machine::Recorded>,
+    probes: BTreeMap<(usize, usize), machine::Recorded>,
+}
+
+fn read_book(dir: &Path, meta: &Meta, sh: Shape) -> Result<Book> {
+    let shown = dir.display();
+    let entries =
+        std::fs::read_dir(dir).map_err(|e| input_err(format!("{shown}: cannot be read: {e}")))?;
+    let mut inputs: BTreeMap<Label, PathBuf> = BTreeMap::new();
+    let mut outputs: BTreeMap<Label, PathBuf> = BTreeMap::new();
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let Some(stem) = name.strip_suffix(".csv") else {
+            continue;
+        };
+        if let Some(rest) = stem.strip_prefix("y_") {
+            let as_input = if rest.starts_with("probe_") {
+                rest.to_string()
+            } else {
+                format!("u_{rest}")
+            };
+            match Label::from_input_stem(&as_input) {
+                Some(l) => outputs.insert(l, e.path()),
+                None => {
+                    return Err(input_err(format!(
+                        "{shown}/{name}: not an output name `ilc learn` asks for (y_000.csv, y_001.csv, …, y_probe_000.csv, …); rename or remove it"
+                    )))
+                }
+            };
+        } else if let Some(l) = Label::from_input_stem(stem) {
+            inputs.insert(l, e.path());
+        }
+    }
+    let read = |label: Label, path: &Path, output: bool| -> Result<Vec<f64>> {
+        let (rows, cols, what) = if output {
+            (sh.rows_out, sh.p, "output step")
+        } else {
+            (sh.rows_in, sh.m, "input step")
+        };
+        let s = files::read_signal(path, rows, cols, what)
+            .map_err(|m| input_err(format!("{shown}/{m}")))?;
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        files::check_tag(&name, &s, &meta.fingerprint, &label.input_stem())
+            .map_err(|m| input_err(format!("{shown}/{m}")))?;
+        Ok(s.values)
+    };
+    let mut book = Book {
+        trials: Vec::new(),
+        probes: BTreeMap::new(),
+    };
+    for (label, path) in &outputs {
+        if !inputs.contains_key(label) {
+            return Err(input_err(format!(
+                "{}: there is no {}.csv it could be the output of; `ilc learn status {shown}` says which output is expected",
+                path.display(),
+                label.input_stem()
+            )));
+        }
+    }
+    for (label, path) in &inputs {
+        let u = read(*label, path, false)?;
+        let y = outputs
+            .get(label)
+            .map(|p| read(*label, p, true))
+            .transpose()?;
+        let rec = machine::Recorded { u, y };
+        match *label {
+            Label::Trial(k) => {
+                if k != book.trials.len() {
+                    return Err(input_err(format!(
+                        "{}: {}.csv is missing before it; the inputs must be u_000.csv, u_001.csv, … without gaps",
+                        path.display(),
+                        Label::Trial(book.trials.len()).input_stem()
+                    )));
+                }
+                book.trials.push(rec);
+            }
+            Label::Probe(k, j) => {
+                book.probes.insert((k, j), rec);
+            }
+        }
+    }
+    Ok(book)
+}
+
+/// Reads the folder and replays it: the state, nothing written.
+fn evaluate(dir: &Path) -> Result<State> {
+    let shown = dir.display();
+    let meta_path = dir.join(META);
+    let meta_text = std::fs::read(&meta_path).map_err(|e| {
+        input_err(format!(
+            "{shown}: not an `ilc learn` folder ({META}: {e}); start one with `ilc learn init CONFIG --run NAME --out {shown}`"
+        ))
+    })?;
+    let meta: Meta = serde_json::from_slice(&meta_text)
+        .map_err(|e| input_err(format!("{}: {e}", meta_path.display())))?;
+    if meta.format != FORMAT {
+        return Err(input_err(format!(
+            "{}: format {} (this ilc reads format {FORMAT})",
+            meta_path.display(),
+            meta.format
+        )));
+    }
+    let config_path = dir.join(CONFIG);
+    let text = std::fs::read_to_string(&config_path)
+        .map_err(|e| input_err(format!("{}: cannot read: {e}", config_path.display())))?;
+    let fp = fingerprint(&meta.run, &text);
+    if fp != meta.fingerprint {
+        return Err(input_err(format!(
+            "{}: edited after `ilc learn init` (fingerprint {fp}, the folder's is {}); the measured trials belong to the original config: restore it, or start a new folder",
+            config_path.display(),
+            meta.fingerprint
+        )));
+    }
+    let anchor = meta
+        .anchor
+        .as_ref()
+        .map_or_else(|| config_path.clone(), PathBuf::from);
+    let loaded = load_str(&anchor, text).map_err(|e| {
+        input_err(format!(
+            "{} (the copy of {} in {shown}): {e}",
+            CONFIG, meta.config
+        ))
+    })?;
+    let spec = find_run(&loaded, &meta.run, &config_path.display().to_string())?.clone();
+    let scenario = crate::batch::build_scenario(&loaded)?;
+    let own = scenario
+        .for_signal(spec.signal)
+        .map_err(|e| input_err(format!("{}: {e}", config_path.display())))?;
+    let s: &Scenario = own.as_ref().unwrap_or(&scenario);
+    let m = s.nominal_model.n_inputs();
+    let p = s.nominal_model.n_outputs();
+    let reference = s.reference.lifted().to_vec();
+    let n_inputs = s.nominal.n_inputs();
+    let shape = Shape {
+        m,
+        rows_in: n_inputs / m.max(1),
+        p,
+        rows_out: reference.len() / p.max(1),
+        first_step: s.reference.window().step(0),
+    };
+    let book = read_book(dir, &meta, shape)?;
+    let measured = (
+        book.trials.iter().filter(|r| r.y.is_some()).count(),
+        book.probes.values().filter(|r| r.y.is_some()).count(),
+    );
+    let log: machine::Shared = Arc::new(Mutex::new(machine::Log::default()));
+    let replay = machine::Replay {
+        trials: book.trials.clone(),
+        probes: book.probes.clone(),
+        reference,
+        n_inputs,
+        tolerance: 1e-9,
+        log: Arc::clone(&log),
+    };
+    let observe_log = Arc::clone(&log);
+    let mut observe = move |k: usize, e: f64| machine::Replay::observe(&observe_log, k, e);
+    let mut result = with_machine(Box::new(replay), || {
+        engine::run_one(&scenario, &spec, &mut observe)
+    });
+    let log = machine::lock(&log);
+    if let Some(m) = &log.mismatch {
+        return Err(input_err(format!("{shown}/{m}")));
+    }
+    let n = log.errors.len();
+    let label = log.pending_label();
+    let next = label.map(|l| Next {
+        label: l,
+        input: format!("{}.csv", l.input_stem()),
+        output: format!("{}.csv", l.output_stem()),
+        probe: matches!(l, Label::Probe(..)),
+        written: log.pending.as_ref().is_some_and(|p| p.recorded),
+    });
+    let next_u = log.pending.as_ref().map(|p| p.u.clone());
+    truncate(&mut result, n, &book.trials);
+    if next.is_some() {
+        // The loop was stopped at the pending experiment: not an outcome.
+        if let RunStatus::Law(_) = result.status {
+            result.trace.message = None;
+        }
+    }
+    Ok(State {
+        dir: dir.to_path_buf(),
+        name: loaded.config.name.clone(),
+        kind: spec.method.kind(),
+        meta,
+        result,
+        next,
+        next_u,
+        measured,
+        shape,
+        dt: loaded.config.scenario.dt,
+    })
+}
+
+/// Keeps the first `n` trials of the replayed result (a trial answered with y = r by the
+/// replay is not a measurement); wall times are not the machine's, so they are dropped.
+fn truncate(r: &mut RunResult, n: usize, trials: &[machine::Recorded]) {
+    let h = &mut r.trace.history;
+    h.error_2.truncate(n);
+    h.error_inf.truncate(n);
+    h.trials.truncate(n);
+    h.step.truncate(n);
+    h.seconds.clear();
+    r.trace.iterations = n.saturating_sub(1);
+    r.trace.trials = h.trials.last().copied().unwrap_or(0);
+    r.trace.snapshots.retain(|s| s.iteration < n);
+    if let Some(k) = n.checked_sub(1) {
+        if r.trace.snapshots.last().map(|s| s.iteration) != Some(k) {
+            if let Some(rec) = trials.get(k) {
+                r.trace.snapshots.push(Snapshot {
+                    iteration: k,
+                    u: rec.u.clone(),
+                    y: rec.y.clone().unwrap_or_default(),
+                });
+            }
+        }
+    }
+    r.seconds = crate::record::Seconds::default();
+    for v in r.extras.values_mut() {
+        drop_seconds(v);
+    }
+}
+
+/// Removes the `seconds` of a method's numbers (e.g. each QP solve's time): they time the
+/// replay, not the machine, and would make every `step` write a different summary.
+fn drop_seconds(v: &mut serde_json::Value) {
+    match v {
+        serde_json::Value::Object(map) => {
+            map.remove("seconds");
+            map.values_mut().for_each(drop_seconds);
+        }
+        serde_json::Value::Array(items) => items.iter_mut().for_each(drop_seconds),
+        _ => {}
+    }
+}

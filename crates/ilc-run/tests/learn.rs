@@ -1,0 +1,421 @@
+//! `ilc learn`: the file-based loop driven by a stand-in for the machine (the config's
+//! simulated actual plant, reading each input file and writing the output file the folder
+//! asks for) gives exactly the error history of `ilc run` on the same config, for every
+//! learning law of the seed (the model-free gradient with its probe trials) and a
+//! constrained run; bad measurements are refused with nothing changed; a `step` killed at
+//! random moments leaves a folder that reads and gives the same result.
+mod common;
+
+use common::{arg, assert_contains, assert_exit, ilc, read_json, run_named, show, stderr};
+use ilc_model::Plant;
+use serde_json::Value;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// The seed, with the gradient's cap lowered (every `step` replays all trials, so 4000
+/// trials would make the test quadratic) and a constrained run added.
+fn seed_config(dir: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(common::workspace().join("configs/seed.toml")).unwrap();
+    let text = text.replace("max_iterations = 2000", "max_iterations = 40");
+    assert!(text.contains("max_iterations = 40"));
+    let text = format!(
+        "{text}\n[[run]]\nname = \"ilc-con\"\nkind = \"constrained\"\nq = 1.0\nr = 1e-6\nalpha = 2.0\nu_max = 2.0\nmax_iterations = 30\n"
+    );
+    let path = dir.join("seed-learn.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// The machine: the config's actual plant, simulated.
+struct Machine {
+    plant: Box<dyn Plant>,
+    m: usize,
+    p: usize,
+    dt: f64,
+}
+
+impl Machine {
+    fn new(config: &Path) -> Self {
+        let loaded = ilc_run::schema::load(config).unwrap();
+        let scenario = ilc_run::batch::build_scenario(&loaded).unwrap();
+        Machine {
+            plant: scenario.actual_plant().unwrap(),
+            m: scenario.nominal_model.n_inputs(),
+            p: scenario.nominal_model.n_outputs(),
+            dt: loaded.config.scenario.dt,
+        }
+    }
+
+    /// Reads `input` (comment lines, a header, then `t,u1,…`), runs it, and writes `output`
+    /// with the input's first comment line, a header `t,y1,…` and full-precision numbers.
+    fn run(&mut self, dir: &Path, input: &str, output: &str) {
+        let text = std::fs::read_to_string(dir.join(input)).unwrap();
+        let tag = text.lines().next().unwrap().to_string();
+        assert!(tag.starts_with("# ilc learn:"), "{tag}");
+        let mut rows = text.lines().filter(|l| !l.starts_with('#'));
+        let header = rows.next().unwrap();
+        assert_eq!(header.split(',').count(), self.m + 1, "{header}");
+        let u: Vec<f64> = rows
+            .flat_map(|l| l.split(',').skip(1).map(|c| c.parse::<f64>().unwrap()))
+            .collect();
+        let mut y = vec![0.0; self.plant.n_outputs()];
+        self.plant.run(&u, &mut y).unwrap();
+        let mut out = format!("{tag}\nt");
+        for j in 1..=self.p {
+            out.push_str(&format!(",y{j}"));
+        }
+        out.push('\n');
+        for (i, row) in y.chunks(self.p).enumerate() {
+            out.push_str(&format!("{:?}", (i + 1) as f64 * self.dt));
+            for v in row {
+                out.push_str(&format!(",{v:?}"));
+            }
+            out.push('\n');
+        }
+        std::fs::write(dir.join(output), out).unwrap();
+    }
+}
+
+fn next(dir: &Path) -> Option<(String, String, bool)> {
+    let s = read_json(&dir.join("summary.json"));
+    let n = &s["next"];
+    if n.is_null() {
+        return None;
+    }
+    Some((
+        n["input"].as_str().unwrap().into(),
+        n["output"].as_str().unwrap().into(),
+        n["probe"].as_bool().unwrap(),
+    ))
+}
+
+/// Plays the machine until the folder asks for nothing more; returns the probes run.
+fn drive(dir: &Path, machine: &mut Machine, cli: bool) -> usize {
+    let mut probes = 0;
+    while let Some((input, output, probe)) = next(dir) {
+        machine.run(dir, &input, &output);
+        probes += usize::from(probe);
+        if cli {
+            let o = ilc(dir, &["learn", "step", "."]);
+            assert_exit(&o, 0);
+        } else {
+            ilc_run::learn::step(dir, false).unwrap();
+        }
+    }
+    probes
+}
+
+fn errors(run: &Value) -> Vec<f64> {
+    run["error_norms"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect()
+}
+
+#[test]
+fn the_learn_loop_reproduces_ilc_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let config = seed_config(tmp.path());
+    let o = ilc(
+        tmp.path(),
+        &["run", arg(&config), "--out", "run", "--no-plots", "--quiet"],
+    );
+    assert_exit(&o, 0);
+    let summary = read_json(&tmp.path().join("run/summary.json"));
+    for (name, cli) in [
+        ("ilc-qp", true),
+        ("ilc-lqr", false),
+        ("ilc-mf", false),
+        ("ilc-pd", false),
+        ("ilc-con", false),
+    ] {
+        let dir = tmp.path().join(name);
+        let o = ilc(
+            tmp.path(),
+            &["learn", "init", arg(&config), "--run", name, "--out", name],
+        );
+        assert_exit(&o, 0);
+        assert!(dir.join("u_000.csv").is_file() && dir.join("u_000.npy").is_file());
+        let mut machine = Machine::new(&config);
+        let probes = drive(&dir, &mut machine, cli);
+        let want = run_named(&summary, name);
+        let got = read_json(&dir.join("summary.json"));
+        let (w, g) = (errors(want), errors(&got["result"]));
+        assert_eq!(w.len(), g.len(), "{name}: {w:?} vs {g:?}");
+        let gap = w
+            .iter()
+            .zip(&g)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        eprintln!(
+            "{name}: {} trials, {probes} probes, max |Δ‖e_k‖₂| = {gap:e}",
+            w.len()
+        );
+        assert!(gap <= 1e-12, "{name}: max |Δ‖e‖| = {gap:e}");
+        assert_eq!(got["status"], want["status"], "{name}");
+        assert_eq!(got["result"]["iterations"], want["iterations"], "{name}");
+        assert_eq!(got["result"]["trials"], want["trials"], "{name}");
+        if name == "ilc-mf" {
+            // One probe (the time-reversed error) per update.
+            assert_eq!(probes, want["iterations"].as_u64().unwrap() as usize);
+            assert!(dir.join("probe_000.csv").is_file() && dir.join("y_probe_000.csv").is_file());
+        } else {
+            assert_eq!(probes, 0, "{name}");
+        }
+        // history.csv has `ilc run`'s columns and one row per measured trial.
+        let h = std::fs::read_to_string(dir.join("history.csv")).unwrap();
+        let ours =
+            std::fs::read_to_string(tmp.path().join(format!("run/{name}/history.csv"))).unwrap();
+        assert_eq!(h.lines().next(), ours.lines().next());
+        assert_eq!(h.lines().count(), w.len() + 1);
+        // The status command agrees, and a step with nothing new changes nothing.
+        let o = ilc(&dir, &["learn", "status", "."]);
+        assert_exit(&o, 0);
+        assert_contains(
+            &common::stdout(&o),
+            &format!("status: {}", want["status"].as_str().unwrap()),
+        );
+        let before = files(&dir);
+        assert_exit(&ilc(&dir, &["learn", "step", ".", "--no-plots"]), 0);
+        same_files(&before, &files(&dir), &format!("{name}: a repeated step"));
+    }
+}
+
+/// Every file of a folder but the figures, by name.
+fn files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| !n.ends_with(".png") && !n.ends_with(".svg"))
+        .map(|n| {
+            let bytes = std::fs::read(dir.join(&n)).unwrap();
+            (n, bytes)
+        })
+        .collect()
+}
+
+/// Asserts that two folders' files are the same, naming the first difference.
+fn same_files(a: &BTreeMap<String, Vec<u8>>, b: &BTreeMap<String, Vec<u8>>, what: &str) {
+    assert_eq!(
+        a.keys().collect::<Vec<_>>(),
+        b.keys().collect::<Vec<_>>(),
+        "{what}"
+    );
+    for (name, bytes) in a {
+        if bytes != &b[name] {
+            let (x, y) = (
+                String::from_utf8_lossy(bytes),
+                String::from_utf8_lossy(&b[name]),
+            );
+            let line = x.lines().zip(y.lines()).find(|(p, q)| p != q);
+            panic!("{what}: {name} differs: {line:?}");
+        }
+    }
+}
+
+/// A folder of the QP run with u_000 measured, u_001 asked for.
+fn started(tmp: &Path) -> (PathBuf, Machine) {
+    let config = seed_config(tmp);
+    let o = ilc(
+        tmp,
+        &[
+            "learn",
+            "init",
+            arg(&config),
+            "--run",
+            "ilc-qp",
+            "--out",
+            "qp",
+        ],
+    );
+    assert_exit(&o, 0);
+    let dir = tmp.join("qp");
+    let mut machine = Machine::new(&config);
+    machine.run(&dir, "u_000.csv", "y_000.csv");
+    assert_exit(&ilc(&dir, &["learn", "step", "."]), 0);
+    (dir, machine)
+}
+
+#[test]
+fn bad_measurements_are_refused_and_nothing_changes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (dir, mut machine) = started(tmp.path());
+    machine.run(&dir, "u_001.csv", "y_001.csv");
+    let good = std::fs::read_to_string(dir.join("y_001.csv")).unwrap();
+    let lines: Vec<&str> = good.lines().collect();
+    let cases: Vec<(&str, String, &str)> = vec![
+        (
+            "a row short",
+            lines[..lines.len() - 1].join("\n"),
+            "y_001.csv: 199 data rows, expected 200 (one per output step)",
+        ),
+        (
+            "a column short",
+            lines
+                .iter()
+                .map(|l| l.rsplit_once(',').map_or(*l, |(a, _)| a))
+                .collect::<Vec<_>>()
+                .join("\n"),
+            "y_001.csv: 2 columns (t, y1), expected 2 columns (one per output), optionally after a `t` column",
+        ),
+        (
+            "NaN",
+            good.replacen(&lines[5][lines[5].find(',').unwrap()..], ",NaN,0.5", 1),
+            "y_001.csv: line 6, column 2 (`y1`): not finite: NaN",
+        ),
+        (
+            "another folder's",
+            good.replacen("fingerprint=", "fingerprint=0", 1),
+            "is not this folder's",
+        ),
+        (
+            "another input's",
+            good.replacen("input=u_001", "input=u_000", 1),
+            "says it is the output of u_000.csv, not of u_001.csv",
+        ),
+    ];
+    for (what, text, message) in cases {
+        std::fs::write(dir.join("y_001.csv"), &text).unwrap();
+        let before = files(&dir);
+        let o = ilc(&dir, &["learn", "step", "."]);
+        assert_exit(&o, 2);
+        assert_contains(&stderr(&o), message);
+        assert!(!stderr(&o).contains("panicked"), "{what}: {}", show(&o));
+        same_files(&before, &files(&dir), what);
+    }
+    // A y without its u, and an edited config.
+    std::fs::write(dir.join("y_001.csv"), &good).unwrap();
+    std::fs::write(dir.join("y_007.csv"), &good).unwrap();
+    let o = ilc(&dir, &["learn", "step", "."]);
+    assert_exit(&o, 2);
+    assert_contains(
+        &stderr(&o),
+        "there is no u_007.csv it could be the output of",
+    );
+    std::fs::remove_file(dir.join("y_007.csv")).unwrap();
+    let config = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    std::fs::write(
+        dir.join("config.toml"),
+        config.replace("gain = 1.0", "gain = 0.9") + "\n",
+    )
+    .unwrap();
+    let o = ilc(&dir, &["learn", "step", "."]);
+    assert_exit(&o, 2);
+    assert_contains(&stderr(&o), "config.toml: edited after `ilc learn init`");
+    std::fs::write(dir.join("config.toml"), config).unwrap();
+    assert_exit(&ilc(&dir, &["learn", "step", "."]), 0);
+    assert!(dir.join("u_002.csv").is_file());
+}
+
+#[test]
+fn init_refuses_what_it_cannot_learn() {
+    let tmp = tempfile::tempdir().unwrap();
+    let config = seed_config(tmp.path());
+    let o = ilc(
+        tmp.path(),
+        &["learn", "init", arg(&config), "--run", "mpc", "--out", "x"],
+    );
+    assert_exit(&o, 2);
+    assert_contains(
+        &stderr(&o),
+        "run \"mpc\" is kind = \"mpc\", which does not learn across trials",
+    );
+    let o = ilc(
+        tmp.path(),
+        &["learn", "init", arg(&config), "--run", "nope", "--out", "x"],
+    );
+    assert_exit(&o, 2);
+    assert_contains(
+        &stderr(&o),
+        "no [[run]] named \"nope\" (the config has: mpc, ilc-qp",
+    );
+    assert!(!tmp.path().join("x").exists());
+    std::fs::create_dir(tmp.path().join("x")).unwrap();
+    std::fs::write(tmp.path().join("x/keep"), "").unwrap();
+    let o = ilc(
+        tmp.path(),
+        &[
+            "learn",
+            "init",
+            arg(&config),
+            "--run",
+            "ilc-qp",
+            "--out",
+            "x",
+        ],
+    );
+    assert_exit(&o, 2);
+    assert_contains(&stderr(&o), "already exists and is not empty");
+    let o = ilc(tmp.path(), &["learn", "step", "x"]);
+    assert_exit(&o, 2);
+    assert_contains(&stderr(&o), "not an `ilc learn` folder");
+}
+
+/// A small deterministic generator (xorshift), for the kill delays.
+fn delays(n: usize, max_us: u64) -> Vec<u64> {
+    let mut s = 0x9e37_79b9_7f4a_7c15_u64;
+    (0..n)
+        .map(|_| {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            s % max_us
+        })
+        .collect()
+}
+
+#[test]
+fn a_killed_step_leaves_the_folder_readable() {
+    let tmp = tempfile::tempdir().unwrap();
+    let config = seed_config(tmp.path());
+    // The LQR run 30 trials in: each step replays them all and writes the figure.
+    let o = ilc(
+        tmp.path(),
+        &[
+            "learn",
+            "init",
+            arg(&config),
+            "--run",
+            "ilc-lqr",
+            "--out",
+            "a",
+        ],
+    );
+    assert_exit(&o, 0);
+    let a = tmp.path().join("a");
+    let mut machine = Machine::new(&config);
+    for _ in 0..30 {
+        let (input, output, _) = next(&a).unwrap();
+        machine.run(&a, &input, &output);
+        ilc_run::learn::step(&a, true).unwrap();
+    }
+    let (input, output, _) = next(&a).unwrap();
+    machine.run(&a, &input, &output);
+    // b: a copy; a is stepped to the end once, b is killed at random moments first.
+    let b = tmp.path().join("b");
+    std::fs::create_dir(&b).unwrap();
+    for (name, bytes) in files(&a) {
+        std::fs::write(b.join(name), bytes).unwrap();
+    }
+    let started = std::time::Instant::now();
+    assert_exit(&ilc(&a, &["learn", "step", "."]), 0);
+    let full = started.elapsed().as_micros() as u64;
+    let mut killed = 0;
+    for d in delays(25, (full * 3 / 2).max(1000)) {
+        let mut child = common::spawn(&b, &["learn", "step", "."]);
+        std::thread::sleep(std::time::Duration::from_micros(d));
+        if child.try_wait().unwrap().is_none() {
+            child.kill().unwrap();
+            killed += 1;
+        }
+        child.wait().unwrap();
+        let o = ilc(&b, &["learn", "status", "."]);
+        assert_exit(&o, 0);
+    }
+    assert!(killed >= 5, "only {killed} of 25 steps were killed");
+    assert_exit(&ilc(&b, &["learn", "step", "."]), 0);
+    same_files(&files(&a), &files(&b), "after the killed steps");
+}
