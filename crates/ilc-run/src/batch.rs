@@ -396,3 +396,72 @@ pub fn build_scenario(loaded: &Loaded) -> Result<Scenario, InputError> {
     Scenario::build(loaded.config.scenario.clone())
         .map_err(|e| InputError(format!("{}: {e}", loaded.source.locate(&e.key))))
 }
+
+/// `ilc.run` of the Python package (and any library caller): the summary of a config as
+/// JSON. Without `out` nothing is written (the runs, the certificate and `summary.json`'s
+/// content computed in memory); with `out` it is `ilc run CONFIG --out OUT --quiet` and the
+/// summary written there.
+///
+/// # Errors
+/// [`InputError`] for an invalid config or output folder; I/O errors.
+pub fn summary_value(config: &Path, out: Option<&Path>) -> Result<serde_json::Value> {
+    if let Some(out) = out {
+        let configs = [config.to_path_buf()];
+        run_command(&RunOptions {
+            configs: &configs,
+            out: Some(out),
+            quiet: true,
+            no_plots: false,
+            set: &[],
+            max_iterations: None,
+            force: false,
+            resume: false,
+            exact_certificates: false,
+        })?;
+        let path = out.join("summary.json");
+        let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
+        return serde_json::from_slice(&bytes)
+            .with_context(|| format!("reading {}", path.display()));
+    }
+    let started = Instant::now();
+    let loaded = load_with_overrides(config, &[])?;
+    let cfg = &loaded.config;
+    let scenario = build_scenario(&loaded)?;
+    let (contraction, results) = rayon::join(
+        || {
+            faer::set_global_parallelism(faer::Par::Seq);
+            scenario.certificate()
+        },
+        || engine::run_all(&scenario, &cfg.runs, |_| Box::new(|_, _| {})),
+    );
+    let (contraction, contraction_error) = match contraction {
+        Ok((c, accuracy)) => (
+            Some(ContractionSummary {
+                accuracy: Some(accuracy),
+                ..ContractionSummary::from(c)
+            }),
+            None,
+        ),
+        Err(e) => (None, Some(format!("{e:#}"))),
+    };
+    let summary = Summary {
+        name: &cfg.name,
+        config: config.display().to_string(),
+        dt: cfg.scenario.dt,
+        steps: cfg.scenario.steps,
+        initial_input: Some(&scenario.initial),
+        scenario_error: None,
+        contraction,
+        contraction_error,
+        runs: &results,
+        failed_runs: results
+            .iter()
+            .filter(|r| !r.ok())
+            .map(|r| r.name.as_str())
+            .collect(),
+        resumed_runs: Vec::new(),
+        warnings: &cfg.warnings,
+        wall_seconds: started.elapsed().as_secs_f64(),
+    };
+    serde_json::to_value(&summary).context("encoding the summary")
+}
