@@ -1,0 +1,47 @@
+"""Iterative learning control from Python.
+
+The native module ``ilc._ilc`` (Rust, PyO3) does the work; this layer re-exports it and
+parses ``run``'s summary into a dict. Every error is a ``ValueError`` with the Rust message.
+
+>>> import ilc
+>>> ilc.run("configs/seed.toml")["runs"][1]["iterations"]   # doctest: +SKIP
+4
+"""
+import json as _json
+import os as _os
+
+from ._ilc import (
+    Law,
+    Nominal,
+    SimulatedPlant,
+    StateSpace,
+    TrialLoop,
+    law,
+    lift,
+    simulate_plant,
+)
+from ._ilc import run_json as _run_json
+
+__all__ = [
+    "Law",
+    "Nominal",
+    "SimulatedPlant",
+    "StateSpace",
+    "TrialLoop",
+    "law",
+    "lift",
+    "run",
+    "simulate_plant",
+]
+
+
+def run(config, out=None):
+    """Runs every ``[[run]]`` of a config and returns the summary (``summary.json``) as a dict.
+
+    Without ``out`` nothing is written; with ``out`` the results folder of ``ilc run CONFIG
+    --out OUT`` is written too (it must not exist or be empty). Relative paths are relative to
+    the current directory. Raises ``ValueError`` with the message of ``ilc run`` for an invalid
+    config (file, line, key and what was expected).
+    """
+    text = _run_json(_os.fspath(config), None if out is None else _os.fspath(out))
+    return _json.loads(text)

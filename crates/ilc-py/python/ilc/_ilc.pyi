@@ -1,0 +1,106 @@
+"""Type stubs of the native module ``ilc._ilc``."""
+from os import PathLike
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
+
+import numpy as np
+import numpy.typing as npt
+
+ArrayLike = npt.ArrayLike
+Array = npt.NDArray[np.float64]
+
+def run_json(config: Union[str, PathLike[str]], out: Optional[Union[str, PathLike[str]]] = None) -> str:
+    """The summary of ``ilc run CONFIG`` as JSON text (``ilc.run`` parses it)."""
+
+class StateSpace:
+    """x⁺ = A x + B u (discrete, ``dt`` given) or ẋ = A x + B u (continuous), y = C x + D u."""
+
+    def __init__(
+        self,
+        a: ArrayLike,
+        b: ArrayLike,
+        c: ArrayLike,
+        d: Optional[ArrayLike] = None,
+        dt: Optional[float] = None,
+    ) -> None: ...
+    @staticmethod
+    def double_integrator_2d(velocity_gain: float = 1.0) -> "StateSpace":
+        """The seed's planar double integrator (continuous; 4 states, 2 inputs, 2 outputs)."""
+    def discretize(self, dt: float, method: str = "zoh") -> "StateSpace":
+        """The discrete model for sample time ``dt`` (``"zoh"`` or ``"euler"``)."""
+    @property
+    def n_states(self) -> int: ...
+    @property
+    def n_inputs(self) -> int: ...
+    @property
+    def n_outputs(self) -> int: ...
+    @property
+    def dt(self) -> Optional[float]: ...
+
+def lift(sys: StateSpace, n: int, x0: Optional[Sequence[float]] = None) -> Tuple[Array, Array]:
+    """(G, d): the dense lifted matrix (N·p × N·m, time-major) and the free response of x0,
+    so that the lifted output over the trial's window is y = G u + d."""
+
+class Nominal:
+    """The nominal model a law is designed on: a discrete model, the trial length N and x0."""
+
+    def __init__(self, sys: StateSpace, n: int, x0: Optional[Sequence[float]] = None) -> None: ...
+    @property
+    def n_steps(self) -> int: ...
+    @property
+    def n_inputs(self) -> int: ...
+    @property
+    def n_outputs(self) -> int: ...
+    @property
+    def first_output_step(self) -> int:
+        """The first output step of the trial's window (the relative degree)."""
+
+Plant = Callable[[Array], ArrayLike]
+
+class Law:
+    """A learning law designed by ``ilc.law``."""
+
+    def update(
+        self,
+        u: ArrayLike,
+        y: ArrayLike,
+        reference: ArrayLike,
+        plant: Optional[Plant] = None,
+    ) -> Array:
+        """u_{k+1} (an (N, m) array) from the trial's input u_k ((N, m) or flat), its measured
+        output y_k and the reference ((N, p) or flat). ``plant`` is needed only by a law that
+        runs an extra experiment (the model-free gradient)."""
+    @property
+    def kind(self) -> str: ...
+    @property
+    def iteration(self) -> int: ...
+
+def law(kind: str, nominal: Nominal, **keys: Any) -> Law:
+    """A law by kind with the keys of its ``[[run]]`` table: ``qp`` (gain, solver),
+    ``norm_optimal`` (q, r), ``lqr`` (q, r, method), ``gradient`` (step, alpha, fallback_step,
+    model). Unknown keys and invalid values raise ``ValueError``."""
+
+class TrialLoop:
+    """Run, measure, update, until ‖e‖₂ ≤ tolerance or another stopping rule."""
+
+    def __init__(
+        self,
+        tolerance: float = 0.01,
+        max_iterations: int = 100,
+        divergence_factor: Optional[float] = None,
+        stall_window: Optional[int] = None,
+    ) -> None: ...
+    def run(self, law: Law, plant: Plant, reference: ArrayLike, u0: ArrayLike) -> Dict[str, Any]:
+        """Runs ``law`` on ``plant`` (any callable u → y) from ``u0``. Returns ``status``
+        (``"converged"``, ``"max_iterations"``, ``"diverged"``, ``"stalled"``, ``"failed"``),
+        ``iterations``, ``trials``, ``error_norms`` (‖e_k‖₂), ``message`` and the last ``u``
+        and ``y``. An exception raised by the plant is re-raised."""
+
+class SimulatedPlant:
+    """A simulated discrete model as a plant callable: u ((N, m) or flat) → y ((N, p))."""
+
+    def __call__(self, u: ArrayLike) -> Array: ...
+    @property
+    def trials(self) -> int: ...
+
+def simulate_plant(sys: StateSpace, n: int, x0: Optional[Sequence[float]] = None) -> SimulatedPlant:
+    """The simulated plant of a discrete model over N steps from x0."""
