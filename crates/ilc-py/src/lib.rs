@@ -52,7 +52,8 @@ fn matrix(what: &str, obj: &Bound<'_, PyAny>) -> PyResult<faer::Mat<f64>> {
         [n] => (1, *n),
         _ => {
             return Err(value_error(format!(
-                "{what}: shape {shape:?}, expected a matrix (2-D)"
+                "{what}: shape {}, expected a matrix (2-D)",
+                py_shape(&shape)
             )))
         }
     };
@@ -447,20 +448,35 @@ fn copy_flat(what: &str, a: &PyReadonlyArrayDyn<'_, f64>, out: &mut [f64]) -> Py
     let len = a.as_array().len();
     if len != out.len() {
         return Err(value_error(format!(
-            "{what}: shape {:?} ({len} numbers), expected {} numbers",
-            a.shape(),
+            "{what}: shape {} ({len} numbers), expected {} numbers",
+            py_shape(a.shape()),
             out.len()
         )));
     }
-    match a.as_slice() {
-        Ok(s) => out.copy_from_slice(s),
-        Err(_) => {
+    match a.as_slice().ok().filter(|_| a.is_c_contiguous()) {
+        Some(s) => out.copy_from_slice(s),
+        None => {
             for (o, v) in out.iter_mut().zip(a.as_array().iter()) {
                 *o = *v;
             }
         }
     }
     Ok(())
+}
+
+/// A shape as Python writes it: `(200, 2)`, `(400,)`.
+fn py_shape(shape: &[usize]) -> String {
+    match shape {
+        [n] => format!("({n},)"),
+        _ => format!(
+            "({})",
+            shape
+                .iter()
+                .map(usize::to_string)
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    }
 }
 
 /// Reads a signal of `rows` × `cols` numbers: shape (rows, cols), or flat (rows·cols,).
@@ -476,12 +492,16 @@ fn signal<'a>(
     let ok = shape == [rows, cols] || shape == [rows * cols] || (cols == 1 && shape == [rows]);
     if !ok {
         return Err(value_error(format!(
-            "{what}: shape {shape:?}, expected ({rows}, {cols}) or ({},)",
+            "{what}: shape {}, expected ({rows}, {cols}) or ({},)",
+            py_shape(shape),
             rows * cols
         )));
     }
-    if let Ok(s) = a.as_slice() {
-        return Ok(s);
+    // In place only for C order: a Fortran-ordered array is contiguous too, in the other order.
+    if a.is_c_contiguous() {
+        if let Ok(s) = a.as_slice() {
+            return Ok(s);
+        }
     }
     buf.clear();
     buf.extend(a.as_array().iter().copied());
