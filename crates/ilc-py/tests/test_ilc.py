@@ -222,3 +222,19 @@ def test_an_exception_in_the_plant_is_reraised():
 
     with pytest.raises(RuntimeError, match="limit switch hit"):
         ilc.TrialLoop().run(ilc.law("qp", nom), plant=machine, reference=circle(1), u0=np.zeros((N, 2)))
+
+
+def test_the_quickstart_prints_table_1(tmp_path):
+    import subprocess
+    import sys
+
+    script = ROOT / "crates" / "ilc-py" / "examples" / "quickstart.py"
+    out = subprocess.run(
+        [sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, check=True
+    ).stdout
+    rows = {line.split()[0]: line.split() for line in out.splitlines()[1:6]}
+    assert rows["ilc-qp"][1:4] == ["qp", "converged", "4"]
+    assert rows["ilc-pd"][1:4] == ["filter", "converged", "4"]
+    assert rows["ilc-lqr"][1:4] == ["lqr", "converged", "100"]
+    assert rows["mpc"][2] == "no_learning"
+    assert "ILC-QP (gain 0.5) on a Python plant: converged" in out
