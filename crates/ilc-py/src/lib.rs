@@ -11,9 +11,9 @@
 #![deny(unsafe_op_in_unsafe_fn)]
 
 use ilc_laws::{
-    Design, GradientParams, InverseParams, InverseSolver, LearningLaw, LqrMethod, LqrParams,
-    NominalGradientParams, NormOptimalParams, Plant, PlantError, StepRule, StopRules, TrialLoop,
-    TrialView,
+    Design, FilterParams, GradientParams, InverseParams, InverseSolver, LearningFunction,
+    LearningLaw, LqrMethod, LqrParams, NominalGradientParams, NormOptimalParams, Plant, PlantError,
+    QFilter, StepRule, StopRules, TrialLoop, TrialView,
 };
 use ilc_model::{Discretization, StateSpace, TimeDomain};
 use numpy::ndarray::Array2;
@@ -281,7 +281,7 @@ impl<'py> Keys<'_, 'py> {
 }
 
 /// The kinds `ilc.law` designs, with their keys (those of `[[run]]` in a config).
-const KINDS: &str = "qp (gain, solver), norm_optimal (q, r), lqr (q, r, method), gradient (step, alpha, fallback_step, model)";
+const KINDS: &str = "qp (gain, solver), norm_optimal (q, r), lqr (q, r, method), gradient (step, alpha, fallback_step, model), filter (learning, gamma, kp, kd, q_filter, order, cutoff_hz, time_constant)";
 
 fn design(
     kind: &str,
@@ -394,6 +394,49 @@ fn design(
                     )))
                 }
             }
+        }
+        "filter" => {
+            let learning = k.get::<String>("learning")?;
+            let q_filter = k.get::<String>("q_filter")?;
+            let learning = match learning.as_deref().unwrap_or("d2") {
+                "d2" => LearningFunction::D2 {
+                    gamma: k.positive("gamma", Some(1.0))?,
+                },
+                "p" => LearningFunction::P {
+                    kp: k.positive("kp", None)?,
+                },
+                "pd" => LearningFunction::Pd {
+                    kp: k.positive("kp", None)?,
+                    kd: k.positive("kd", None)?,
+                },
+                "inverse" => LearningFunction::Inverse {
+                    gamma: k.positive("gamma", Some(1.0))?,
+                },
+                o => {
+                    return Err(value_error(format!(
+                        "law \"filter\": `learning` = {o:?}, expected \"d2\", \"p\", \"pd\" or \"inverse\""
+                    )))
+                }
+            };
+            let q_filter = match q_filter.as_deref().unwrap_or("none") {
+                "none" => QFilter::Identity,
+                "butterworth" => QFilter::Butterworth {
+                    order: k.get::<usize>("order")?.unwrap_or(2),
+                    cutoff_hz: k.positive("cutoff_hz", None)?,
+                },
+                "first_order" => QFilter::FirstOrder {
+                    time_constant: k.positive("time_constant", None)?,
+                },
+                o => {
+                    return Err(value_error(format!(
+                        "law \"filter\": `q_filter` = {o:?}, expected \"none\", \"butterworth\" or \"first_order\""
+                    )))
+                }
+            };
+            k.finish("learning, gamma, kp, kd, q_filter, order, cutoff_hz, time_constant")?;
+            FilterParams { learning, q_filter }
+                .design(nominal)
+                .map(|l| Box::new(l) as Box<dyn LearningLaw>)
         }
         other => {
             return Err(value_error(format!(

@@ -95,6 +95,7 @@ def test_a_python_callable_plant_reproduces_ilc_run(tmp_path):
     for name, law, cap in [
         ("ilc-qp", ilc.law("qp", nom), 100),
         ("ilc-lqr", ilc.law("lqr", nom, q=10.0, r=0.1), 1000),
+        ("ilc-pd", ilc.law("filter", nom, learning="d2", gamma=1.0, q_filter="none"), 100),
     ]:
         sim = ilc.simulate_plant(actual, N)
         calls = []

@@ -77,7 +77,8 @@ class Law:
 def law(kind: str, nominal: Nominal, **keys: Any) -> Law:
     """A law by kind with the keys of its ``[[run]]`` table: ``qp`` (gain, solver),
     ``norm_optimal`` (q, r), ``lqr`` (q, r, method), ``gradient`` (step, alpha, fallback_step,
-    model). Unknown keys and invalid values raise ``ValueError``."""
+    model), ``filter`` (learning, gamma, kp, kd, q_filter, order, cutoff_hz, time_constant).
+    Unknown keys and invalid values raise ``ValueError``."""
 
 class TrialLoop:
     """Run, measure, update, until ‖e‖₂ ≤ tolerance or another stopping rule."""
