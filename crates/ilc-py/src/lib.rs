@@ -11,9 +11,9 @@
 #![deny(unsafe_op_in_unsafe_fn)]
 
 use ilc_laws::{
-    Design, FilterParams, GradientParams, InverseParams, InverseSolver, LearningFunction,
-    LearningLaw, LqrMethod, LqrParams, NominalGradientParams, NormOptimalParams, Plant, PlantError,
-    QFilter, StepRule, StopRules, TrialLoop, TrialView,
+    ConstrainedParams, Design, FilterParams, GradientParams, InverseParams, InverseSolver,
+    LearningFunction, LearningLaw, LqrMethod, LqrParams, NominalGradientParams, NormOptimalParams,
+    Plant, PlantError, QFilter, StepRule, StopRules, TrialLoop, TrialView,
 };
 use ilc_model::{Discretization, StateSpace, TimeDomain};
 use numpy::ndarray::Array2;
@@ -281,7 +281,7 @@ impl<'py> Keys<'_, 'py> {
 }
 
 /// The kinds `ilc.law` designs, with their keys (those of `[[run]]` in a config).
-const KINDS: &str = "qp (gain, solver), norm_optimal (q, r), lqr (q, r, method), gradient (step, alpha, fallback_step, model), filter (learning, gamma, kp, kd, q_filter, order, cutoff_hz, time_constant)";
+const KINDS: &str = "qp (gain, solver), norm_optimal (q, r), lqr (q, r, method), gradient (step, alpha, fallback_step, model), filter (learning, gamma, kp, kd, q_filter, order, cutoff_hz, time_constant), constrained (q, r, alpha, u_max, du_max, y_max)";
 
 fn design(
     kind: &str,
@@ -394,6 +394,45 @@ fn design(
                     )))
                 }
             }
+        }
+        "constrained" => {
+            let q = k.positive("q", Some(1.0))?;
+            let r = k.positive("r", Some(1e-6))?;
+            let alpha = k.positive("alpha", Some(2.0))?;
+            let mut bounds = |key: &str, required: bool| -> PyResult<Option<Vec<f64>>> {
+                let v = match k.get::<f64>(key) {
+                    Ok(Some(x)) => Some(vec![x]),
+                    Ok(None) => None,
+                    Err(_) => k.get::<Vec<f64>>(key)?,
+                };
+                match v {
+                    None if required => Err(value_error(format!(
+                        "law \"constrained\": `{key}` is required (a bound > 0, or one per channel)"
+                    ))),
+                    Some(v) if v.is_empty() || v.iter().any(|x| !(x.is_finite() && *x > 0.0)) => {
+                        Err(value_error(format!(
+                            "law \"constrained\": `{key}` = {v:?}: every bound must be a finite number > 0"
+                        )))
+                    }
+                    v => Ok(v),
+                }
+            };
+            let u_max = bounds("u_max", true)?.unwrap_or_default();
+            let du_max = bounds("du_max", false)?;
+            let y_max = bounds("y_max", false)?;
+            k.finish("q, r, alpha, u_max, du_max, y_max")?;
+            // The runner's QP settings, so that a law from Python is the one `ilc run` runs.
+            ConstrainedParams {
+                q,
+                r,
+                alpha,
+                u_max,
+                du_max,
+                y_max,
+                ..ConstrainedParams::default()
+            }
+            .design_with_offset(nominal, None, &ConstrainedParams::qp_settings())
+            .map(|l| Box::new(l) as Box<dyn LearningLaw>)
         }
         "filter" => {
             let learning = k.get::<String>("learning")?;

@@ -113,6 +113,37 @@ def test_a_python_callable_plant_reproduces_ilc_run(tmp_path):
         assert calls == [(N, 2)] * want["trials"]
 
 
+def test_the_constrained_law_from_python_is_the_runners(tmp_path):
+    """A constrained [[run]] added to the seed, run by ``ilc.run``, and the same law from
+    Python on a callable plant: the same error history, and every input within |u| <= 2."""
+    config = tmp_path / "seed-con.toml"
+    config.write_text(
+        SEED.read_text()
+        + '\n[[run]]\nname = "con"\nkind = "constrained"\nq = 1.0\nr = 1e-6\nalpha = 2.0\nu_max = 2.0\nmax_iterations = 20\n'
+    )
+    s = ilc.run(config, out=tmp_path / "out")
+    want = by_name(s, "con")
+    u0 = np.load(tmp_path / "out" / "u0.npy")
+    r = np.load(tmp_path / "out" / "y_ref.npy")
+    nominal, actual = seed_models()
+    law = ilc.law("constrained", ilc.Nominal(nominal, N), q=1.0, r=1e-6, alpha=2.0, u_max=2.0)
+    sim = ilc.simulate_plant(actual, N)
+    inputs = []
+
+    def machine(u):
+        inputs.append(np.abs(u).max())
+        return sim(u)
+
+    out = ilc.TrialLoop(tolerance=0.01, max_iterations=20).run(law, plant=machine, reference=r, u0=u0)
+    assert out["status"] == want["status"]
+    np.testing.assert_allclose(out["error_norms"], want["error_norms"], rtol=0, atol=1e-12)
+    assert max(inputs[1:]) <= 2.0 + 1e-9
+    with pytest.raises(ValueError, match="`u_max` is required"):
+        ilc.law("constrained", ilc.Nominal(nominal, N))
+    with pytest.raises(ValueError, match="every bound must be a finite number > 0"):
+        ilc.law("constrained", ilc.Nominal(nominal, N), u_max=[2.0, -1.0])
+
+
 def test_a_numpy_plant_follows_the_closed_form():
     """y = G u + d computed by numpy from ilc.lift: ||e_k|| = 0.2^k ||e_0|| (to the rounding
     that the inverse of the double integrator's G amplifies, ~1e-8 relative)."""

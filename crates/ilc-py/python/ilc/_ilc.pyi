@@ -77,7 +77,8 @@ class Law:
 def law(kind: str, nominal: Nominal, **keys: Any) -> Law:
     """A law by kind with the keys of its ``[[run]]`` table: ``qp`` (gain, solver),
     ``norm_optimal`` (q, r), ``lqr`` (q, r, method), ``gradient`` (step, alpha, fallback_step,
-    model), ``filter`` (learning, gamma, kp, kd, q_filter, order, cutoff_hz, time_constant).
+    model), ``filter`` (learning, gamma, kp, kd, q_filter, order, cutoff_hz, time_constant),
+    ``constrained`` (q, r, alpha, u_max, du_max, y_max: a bound or one per channel).
     Unknown keys and invalid values raise ``ValueError``."""
 
 class TrialLoop:
