@@ -332,6 +332,25 @@ fn bad_measurements_are_refused_and_nothing_changes() {
             message: "not an output name `ilc learn` asks for",
         },
         Bad {
+            class: "a numpy output of the wrong shape",
+            input: "`y_001.npy` of shape (200, 3), no `y_001.csv`",
+            spoil: Box::new(|d: &Path| {
+                std::fs::remove_file(d.join("y_001.csv")).unwrap();
+                let bytes = ilc_run::results::npy_2d(&[0.5; 600], 200, 3).unwrap();
+                std::fs::write(d.join("y_001.npy"), bytes).unwrap()
+            }),
+            message: "y_001.npy: shape (200, 3), expected (200, 2)",
+        },
+        Bad {
+            class: "two outputs of one input",
+            input: "`y_001.csv` and `y_001.npy`",
+            spoil: Box::new(|d: &Path| {
+                let bytes = ilc_run::results::npy_2d(&[0.5; 400], 200, 2).unwrap();
+                std::fs::write(d.join("y_001.npy"), bytes).unwrap()
+            }),
+            message: "are the output of u_001.csv; keep one",
+        },
+        Bad {
             class: "an edited input",
             input: "`u_001.csv` changed by hand",
             spoil: {
@@ -412,6 +431,38 @@ fn bad_measurements_are_refused_and_nothing_changes() {
             "docs/learn.md is stale: run `ILC_BLESS=1 cargo test -p ilc-run --test learn`"
         );
     }
+}
+
+/// An output saved by numpy (`y_k.npy`) is read like its CSV: the same next input.
+#[test]
+fn a_numpy_output_is_the_same_measurement() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (dir, mut machine) = started(tmp.path());
+    machine.run(&dir, "u_001.csv", "y_001.csv");
+    let copy = tmp.path().join("copy");
+    std::fs::create_dir(&copy).unwrap();
+    for (name, bytes) in files(&dir) {
+        std::fs::write(copy.join(name), bytes).unwrap();
+    }
+    // The copy gets the same output as y_001.npy (from the CSV's exact numbers).
+    let text = std::fs::read_to_string(copy.join("y_001.csv")).unwrap();
+    let y: Vec<f64> = text
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .skip(1)
+        .flat_map(|l| l.split(',').skip(1).map(|c| c.parse::<f64>().unwrap()))
+        .collect();
+    std::fs::remove_file(copy.join("y_001.csv")).unwrap();
+    std::fs::write(
+        copy.join("y_001.npy"),
+        ilc_run::results::npy_2d(&y, 200, 2).unwrap(),
+    )
+    .unwrap();
+    assert_exit(&ilc(&dir, &["learn", "step", "."]), 0);
+    assert_exit(&ilc(&copy, &["learn", "step", "."]), 0);
+    let (a, b) = (files(&dir), files(&copy));
+    assert_eq!(a["u_002.csv"], b["u_002.csv"]);
+    assert_eq!(a["history.csv"], b["history.csv"]);
 }
 
 #[test]

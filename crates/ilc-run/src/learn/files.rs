@@ -169,6 +169,49 @@ pub fn read_signal(file: &Path, rows: usize, cols: usize, what: &str) -> Result<
     Ok(Signal { values, comments })
 }
 
+/// Reads a measured output saved by numpy (`np.save`): float64, C order, shape (rows, cols)
+/// or (rows·cols,), finite. It has no tag line, so nothing checks where it belongs.
+///
+/// # Errors
+/// An unreadable or malformed file, another dtype, Fortran order, the wrong shape, a
+/// non-finite value.
+pub fn read_npy(file: &Path, rows: usize, cols: usize) -> Result<Vec<f64>, String> {
+    let name = file
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let bytes = std::fs::read(file).map_err(|e| format!("{name}: cannot read: {e}"))?;
+    let npy =
+        npyz::NpyFile::new(&bytes[..]).map_err(|e| format!("{name}: not a .npy file: {e}"))?;
+    let shape: Vec<u64> = npy.shape().to_vec();
+    let (r, c) = (rows as u64, cols as u64);
+    if shape != [r, c] && shape != [r * c] {
+        let shown: Vec<String> = shape.iter().map(u64::to_string).collect();
+        return Err(format!(
+            "{name}: shape ({}{}), expected ({rows}, {cols}) (one row per output step, one column per output)",
+            shown.join(", "),
+            if shown.len() == 1 { "," } else { "" }
+        ));
+    }
+    if npy.order() != npyz::Order::C && shape.len() == 2 && rows > 1 && cols > 1 {
+        return Err(format!(
+            "{name}: Fortran order; save a C-ordered array (np.ascontiguousarray)"
+        ));
+    }
+    let values = npy
+        .into_vec::<f64>()
+        .map_err(|e| format!("{name}: expected float64 numbers: {e}"))?;
+    if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+        return Err(format!(
+            "{name}: row {}, column {}: not finite: {} (a measurement must be a finite number)",
+            i / cols.max(1) + 1,
+            i % cols.max(1) + 1,
+            values[i]
+        ));
+    }
+    Ok(values)
+}
+
 /// Checks the `# ilc learn:` tag of an output file, if it has one, against the folder's
 /// `fingerprint` and the input `stem` it should be the output of.
 ///

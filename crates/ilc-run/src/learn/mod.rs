@@ -446,8 +446,11 @@ fn read_book(dir: &Path, meta: &Meta, sh: Shape) -> Result<Book> {
     let mut outputs: BTreeMap<Label, PathBuf> = BTreeMap::new();
     for e in entries.flatten() {
         let name = e.file_name().to_string_lossy().into_owned();
-        let Some(stem) = name.strip_suffix(".csv") else {
-            continue;
+        let stem = match (name.strip_suffix(".csv"), name.strip_suffix(".npy")) {
+            (Some(stem), _) => stem,
+            // Outputs may be saved by numpy; the inputs' .npy are copies of their CSV.
+            (None, Some(stem)) if stem.starts_with("y_") => stem,
+            _ => continue,
         };
         if let Some(rest) = stem.strip_prefix("y_") {
             let as_input = if rest.starts_with("probe_") {
@@ -456,10 +459,18 @@ fn read_book(dir: &Path, meta: &Meta, sh: Shape) -> Result<Book> {
                 format!("u_{rest}")
             };
             match Label::from_input_stem(&as_input) {
-                Some(l) => outputs.insert(l, e.path()),
+                Some(l) => {
+                    if let Some(other) = outputs.insert(l, e.path()) {
+                        return Err(input_err(format!(
+                            "{shown}: both {} and {name} are the output of {}.csv; keep one",
+                            other.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
+                            l.input_stem()
+                        )));
+                    }
+                }
                 None => {
                     return Err(input_err(format!(
-                        "{shown}/{name}: not an output name `ilc learn` asks for (y_000.csv, y_001.csv, …, y_probe_000.csv, …); rename or remove it"
+                        "{shown}/{name}: not an output name `ilc learn` asks for (y_000.csv, y_001.csv, …, y_probe_000.csv, …, or .npy); rename or remove it"
                     )))
                 }
             };
@@ -473,6 +484,10 @@ fn read_book(dir: &Path, meta: &Meta, sh: Shape) -> Result<Book> {
         } else {
             (sh.rows_in, sh.m, "input step")
         };
+        if output && path.extension().is_some_and(|x| x == "npy") {
+            return files::read_npy(path, rows, cols)
+                .map_err(|m| input_err(format!("{shown}/{m}")));
+        }
         let s = files::read_signal(path, rows, cols, what)
             .map_err(|m| input_err(format!("{shown}/{m}")))?;
         let name = path
