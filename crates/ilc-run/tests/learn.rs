@@ -465,6 +465,48 @@ fn a_numpy_output_is_the_same_measurement() {
     assert_eq!(a["history.csv"], b["history.csv"]);
 }
 
+/// `[noise]` and `[disturbance]` describe the simulated plant only: `ilc learn` reads the config
+/// without them (the machine's measurements carry their own noise), so the loop on a noiseless
+/// machine gives the noiseless `ilc run` history.
+#[test]
+fn simulation_only_tables_are_left_to_the_simulation() {
+    let tmp = tempfile::tempdir().unwrap();
+    let config = seed_config(tmp.path());
+    let o = ilc(
+        tmp.path(),
+        &["run", arg(&config), "--out", "run", "--no-plots", "--quiet"],
+    );
+    assert_exit(&o, 0);
+    let want = errors(run_named(
+        &read_json(&tmp.path().join("run/summary.json")),
+        "ilc-qp",
+    ));
+    let text = std::fs::read_to_string(&config).unwrap();
+    let noisy = tmp.path().join("noisy.toml");
+    std::fs::write(
+        &noisy,
+        format!("{text}\n[noise]\nmeasurement = 0.05\nseeds = 8\n"),
+    )
+    .unwrap();
+    let o = ilc(
+        tmp.path(),
+        &[
+            "learn",
+            "init",
+            arg(&noisy),
+            "--run",
+            "ilc-qp",
+            "--out",
+            "qp",
+        ],
+    );
+    assert_exit(&o, 0);
+    let dir = tmp.path().join("qp");
+    drive(&dir, &mut Machine::new(&config), false);
+    let got = errors(&read_json(&dir.join("summary.json"))["result"]);
+    assert_eq!(want, got);
+}
+
 #[test]
 fn init_refuses_what_it_cannot_learn() {
     let tmp = tempfile::tempdir().unwrap();

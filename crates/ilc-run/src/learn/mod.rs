@@ -20,7 +20,8 @@ use crate::methods::RunSpec;
 use crate::record::{RunResult, RunStatus};
 use crate::results::{self, fnv1a64_hex, write_atomic};
 use crate::scenario::Scenario;
-use crate::schema::{load_str, InputError, Loaded};
+use crate::schema::{from_tree, load_str, InputError, Loaded};
+use crate::source::Source;
 use anyhow::{Context, Result};
 use ilc_laws::Snapshot;
 use serde::{Deserialize, Serialize};
@@ -223,6 +224,32 @@ impl State {
     }
 }
 
+/// Tables that describe only the simulated actual plant's randomness (measurement, input and
+/// initial-state noise, a repeating disturbance): on a machine the measurements carry their
+/// own, so `ilc learn` reads a config without them (and the runner does not draw Monte Carlo
+/// streams of a trial that the machine runs once).
+pub const SIMULATION_ONLY: &[&str] = &["noise", "disturbance"];
+
+/// Reads a config for `ilc learn`: as `ilc run` does, less [`SIMULATION_ONLY`].
+fn load_config(path: &Path, text: String) -> Result<Loaded, InputError> {
+    let tree: Option<toml::Table> = toml::from_str(&text).ok();
+    match tree {
+        Some(mut tree) if SIMULATION_ONLY.iter().any(|k| tree.contains_key(*k)) => {
+            for k in SIMULATION_ONLY {
+                tree.remove(*k);
+            }
+            let source = Source::new(path, text);
+            let config = from_tree(&tree, &source)?;
+            Ok(Loaded {
+                config,
+                tree,
+                source,
+            })
+        }
+        _ => Ok(load_str(path, text)?),
+    }
+}
+
 fn input_err(msg: impl Into<String>) -> anyhow::Error {
     InputError(msg.into()).into()
 }
@@ -261,7 +288,7 @@ fn find_run<'a>(loaded: &'a Loaded, run: &str, where_: &str) -> Result<&'a RunSp
 pub fn init(config: &Path, run: &str, out: &Path, plots: bool) -> Result<State> {
     let text = std::fs::read_to_string(config)
         .map_err(|e| input_err(format!("{}: cannot read: {e}", config.display())))?;
-    let loaded = load_str(config, text.clone()).map_err(InputError::from)?;
+    let loaded = load_config(config, text.clone())?;
     find_run(&loaded, run, &config.display().to_string())?;
     match std::fs::read_dir(out) {
         Ok(mut entries) => {
@@ -282,7 +309,7 @@ pub fn init(config: &Path, run: &str, out: &Path, plots: bool) -> Result<State> 
     }
     // Relative paths in the config resolve beside the copy when the files are there (or
     // none are named), else beside the original.
-    let anchor = if load_str(&out.join(CONFIG), text.clone()).is_ok() {
+    let anchor = if load_config(&out.join(CONFIG), text.clone()).is_ok() {
         None
     } else {
         Some(
@@ -570,7 +597,7 @@ fn evaluate(dir: &Path) -> Result<State> {
         .anchor
         .as_ref()
         .map_or_else(|| config_path.clone(), PathBuf::from);
-    let loaded = load_str(&anchor, text).map_err(|e| {
+    let loaded = load_config(&anchor, text).map_err(|e| {
         input_err(format!(
             "{} (the copy of {} in {shown}): {e}",
             CONFIG, meta.config
