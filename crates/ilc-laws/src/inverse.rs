@@ -486,6 +486,16 @@ impl Default for NormOptimalParams {
     }
 }
 
+/// q GᵀG + s I: the Hessian of the norm-optimal and constrained laws (s = r, plus the
+/// effort weight where there is one).
+pub(crate) fn weighted_gram(g: faer::MatRef<'_, f64>, q: f64, s: f64) -> faer::Mat<f64> {
+    let mut h = Scale(q) * (g.transpose() * g);
+    for i in 0..h.nrows() {
+        h[(i, i)] += s;
+    }
+    h
+}
+
 /// Norm-optimal ILC designed for a nominal model (a Cholesky factor of qGᵀG + rI).
 pub struct NormOptimalLaw {
     /// G of the nominal model (n_outputs × n_inputs).
@@ -520,11 +530,7 @@ impl Design for NormOptimalParams {
             });
         }
         let g = nominal.dense()?.matrix().to_owned();
-        let mut h = Scale(q) * (g.transpose() * &g);
-        for i in 0..h.nrows() {
-            h[(i, i)] += r + effort;
-        }
-        let llt = h
+        let llt = weighted_gram(g.as_ref(), q, r + effort)
             .llt(Side::Lower)
             .map_err(|e| LawError::Factorization(format!("qGᵀG + rI: {e:?}")))?;
         Ok(Box::new(NormOptimalLaw { g, llt, q, effort }))

@@ -235,10 +235,7 @@ impl<M: NonlinearModel> LearningLaw for NonlinearNormOptimal<M> {
     ) -> Result<UpdateInfo, LawError> {
         let ltv = self.along.linearize(trial, next)?;
         let j = ltv.dense();
-        let mut h = faer::Scale(self.q) * (j.transpose() * &j);
-        for i in 0..h.nrows() {
-            h[(i, i)] += self.r;
-        }
+        let h = crate::inverse::weighted_gram(j.as_ref(), self.q, self.r);
         let e = faer::MatRef::from_column_major_slice(trial.e, trial.e.len(), 1);
         let rhs = faer::Scale(self.q) * (j.transpose() * e);
         let du = h
@@ -401,10 +398,7 @@ impl<M: NonlinearModel> LearningLaw for NonlinearConstrained<M> {
     ) -> Result<UpdateInfo, LawError> {
         let j = self.along.linearize(trial, next)?.dense();
         let (q, r, alpha) = (self.q, self.r, self.alpha);
-        let mut w = faer::Scale(q) * (j.transpose() * &j);
-        for i in 0..w.nrows() {
-            w[(i, i)] += r;
-        }
+        let w = crate::inverse::weighted_gram(j.as_ref(), q, r);
         let u = faer::MatRef::from_column_major_slice(trial.u, trial.u.len(), 1);
         let e = faer::MatRef::from_column_major_slice(trial.e, trial.e.len(), 1);
         // ½ vᵀ(2W)v + (αF − 2Wu)ᵀv with F = −q Jᵀe + r u.

@@ -305,16 +305,7 @@ fn run_config(path: &Path, loaded: &Loaded, dir: &Path, o: &RunOptions<'_>) -> R
         bar.finish_with_message(format!("{} ‖e‖₂ = {:.3e}", r.status, r.final_error()));
     }
     let _ = multi.clear();
-    let (contraction, contraction_error) = match contraction {
-        Ok((c, accuracy)) => (
-            Some(ContractionSummary {
-                accuracy: Some(accuracy),
-                ..ContractionSummary::from(c)
-            }),
-            None,
-        ),
-        Err(e) => (None, Some(format!("{e:#}"))),
-    };
+    let (contraction, contraction_error) = certificate_fields(contraction);
     if !o.no_plots {
         if let Err(e) = figures::scenario_figures(&work, &scenario, runs, &results) {
             write_errors.push(format!("figures: {e:#}"));
@@ -329,23 +320,15 @@ fn run_config(path: &Path, loaded: &Loaded, dir: &Path, o: &RunOptions<'_>) -> R
     );
     results::write_atomic(&work.join("report.md"), report.as_bytes())?;
     let summary = Summary {
-        name: &config.name,
-        config: path.display().to_string(),
-        dt: config.scenario.dt,
-        steps: config.scenario.steps,
-        initial_input: Some(&scenario.initial),
-        scenario_error: None,
-        contraction,
-        contraction_error,
-        runs: &results,
-        failed_runs: results
-            .iter()
-            .filter(|r| !r.ok())
-            .map(|r| r.name.as_str())
-            .collect(),
         resumed_runs: resumed.iter().map(|&i| runs[i].name.as_str()).collect(),
-        warnings: &config.warnings,
-        wall_seconds: started.elapsed().as_secs_f64(),
+        ..summary_of(
+            config,
+            path,
+            &scenario,
+            (contraction, contraction_error),
+            &results,
+            started,
+        )
     };
     finish(&work, dir, replacing, &summary)?;
     if !o.quiet {
@@ -434,7 +417,23 @@ pub fn summary_value(config: &Path, out: Option<&Path>) -> Result<serde_json::Va
         },
         || engine::run_all(&scenario, &cfg.runs, |_| Box::new(|_, _| {})),
     );
-    let (contraction, contraction_error) = match contraction {
+    let (contraction, contraction_error) = certificate_fields(contraction);
+    let summary = summary_of(
+        cfg,
+        config,
+        &scenario,
+        (contraction, contraction_error),
+        &results,
+        started,
+    );
+    serde_json::to_value(&summary).context("encoding the summary")
+}
+
+/// The certificate as `summary.json` has it: the values with their accuracy, or why not.
+fn certificate_fields(
+    c: Result<(ilc_model::Contraction, crate::scenario::Accuracy)>,
+) -> (Option<ContractionSummary>, Option<String>) {
+    match c {
         Ok((c, accuracy)) => (
             Some(ContractionSummary {
                 accuracy: Some(accuracy),
@@ -443,25 +442,35 @@ pub fn summary_value(config: &Path, out: Option<&Path>) -> Result<serde_json::Va
             None,
         ),
         Err(e) => (None, Some(format!("{e:#}"))),
-    };
-    let summary = Summary {
-        name: &cfg.name,
-        config: config.display().to_string(),
-        dt: cfg.scenario.dt,
-        steps: cfg.scenario.steps,
+    }
+}
+
+/// `summary.json` of a completed batch (no resumed runs; the caller adds them).
+fn summary_of<'a>(
+    config: &'a crate::schema::Config,
+    path: &Path,
+    scenario: &'a Scenario,
+    (contraction, contraction_error): (Option<ContractionSummary>, Option<String>),
+    results: &'a [RunResult],
+    started: Instant,
+) -> Summary<'a> {
+    Summary {
+        name: &config.name,
+        config: path.display().to_string(),
+        dt: config.scenario.dt,
+        steps: config.scenario.steps,
         initial_input: Some(&scenario.initial),
         scenario_error: None,
         contraction,
         contraction_error,
-        runs: &results,
+        runs: results,
         failed_runs: results
             .iter()
             .filter(|r| !r.ok())
             .map(|r| r.name.as_str())
             .collect(),
         resumed_runs: Vec::new(),
-        warnings: &cfg.warnings,
+        warnings: &config.warnings,
         wall_seconds: started.elapsed().as_secs_f64(),
-    };
-    serde_json::to_value(&summary).context("encoding the summary")
+    }
 }

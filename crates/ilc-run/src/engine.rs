@@ -122,7 +122,7 @@ fn monte_carlo(
     let started = Instant::now();
     // Only stream 0's result is kept whole (it is the run's representative); the others keep
     // their main trials' records, so memory does not grow with S times a trace.
-    let outcomes: Vec<(Option<RunResult>, Vec<TrialRecord>)> = (0..noise.seeds)
+    let (results, streams): (Vec<Option<RunResult>>, Vec<Vec<TrialRecord>>) = (0..noise.seeds)
         .into_par_iter()
         .map(|i| {
             faer::set_global_parallelism(faer::Par::Seq);
@@ -135,10 +135,9 @@ fn monte_carlo(
             let main = log.lock().map(|l| main_trials(&r, &l)).unwrap_or_default();
             ((i == 0).then_some(r), main)
         })
-        .collect();
-    let streams: Vec<Vec<TrialRecord>> = outcomes.iter().map(|(_, m)| m.clone()).collect();
+        .unzip();
     let mc = MonteCarlo::from_streams(&streams);
-    let Some(mut first) = outcomes.into_iter().next().and_then(|(r, _)| r) else {
+    let Some(mut first) = results.into_iter().next().flatten() else {
         return failed(spec, Stage::Scenario, "no Monte Carlo seeds".into());
     };
     for (k, e) in first.error_norms().iter().enumerate() {

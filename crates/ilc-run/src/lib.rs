@@ -6,6 +6,7 @@ pub mod batch;
 pub mod certify;
 pub mod check;
 pub mod cli;
+pub mod encoding;
 pub mod engine;
 pub mod figures;
 pub mod learn;

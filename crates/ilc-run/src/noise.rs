@@ -214,19 +214,12 @@ pub struct Stream {
     pub log: TrialLog,
 }
 
-/// FNV-1a, 64 bit: a stable hash of the run name (std's hasher may change between releases).
-fn fnv1a64(text: &str) -> u64 {
-    text.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
-    })
-}
-
 impl Stream {
     /// Stream `index` of run `run` under `spec`.
     pub fn new(spec: Arc<NoiseSpec>, run: &str, index: usize) -> Self {
         let mut key = [0u8; 32];
         key[..8].copy_from_slice(&spec.seed.to_le_bytes());
-        key[8..16].copy_from_slice(&fnv1a64(run).to_le_bytes());
+        key[8..16].copy_from_slice(&crate::encoding::fnv1a64(run).to_le_bytes());
         key[16..24].copy_from_slice(&(index as u64).to_le_bytes());
         Self {
             spec,
@@ -307,7 +300,8 @@ impl NoisyTrials {
     }
 }
 
-fn squared_error(r: &[f64], y: &[f64]) -> f64 {
+/// ‖r − y‖².
+pub fn squared_error(r: &[f64], y: &[f64]) -> f64 {
     r.iter().zip(y).map(|(r, y)| (r - y) * (r - y)).sum()
 }
 
@@ -357,73 +351,45 @@ pub struct MonteCarlo {
     /// S.
     pub seeds: usize,
     /// Mean over seeds of ‖r − y_true,k‖².
-    #[serde(with = "nan_vec")]
+    #[serde(with = "crate::encoding::nan_vec")]
     pub true_error_ms: Vec<f64>,
     /// Mean over seeds of ‖r − y_true,k‖₂.
-    #[serde(with = "nan_vec")]
+    #[serde(with = "crate::encoding::nan_vec")]
     pub true_error_mean: Vec<f64>,
     /// The 5 % quantile over seeds of ‖r − y_true,k‖₂.
-    #[serde(with = "nan_vec")]
+    #[serde(with = "crate::encoding::nan_vec")]
     pub true_error_p05: Vec<f64>,
     /// The median of ‖r − y_true,k‖₂.
-    #[serde(with = "nan_vec")]
+    #[serde(with = "crate::encoding::nan_vec")]
     pub true_error_p50: Vec<f64>,
     /// The 95 % quantile of ‖r − y_true,k‖₂.
-    #[serde(with = "nan_vec")]
+    #[serde(with = "crate::encoding::nan_vec")]
     pub true_error_p95: Vec<f64>,
     /// The 5 % quantile of the measured ‖r − y_measured,k‖₂ (what the law saw).
-    #[serde(with = "nan_vec")]
+    #[serde(with = "crate::encoding::nan_vec")]
     pub measured_error_p05: Vec<f64>,
     /// The median of the measured ‖r − y_measured,k‖₂.
-    #[serde(with = "nan_vec")]
+    #[serde(with = "crate::encoding::nan_vec")]
     pub measured_error_p50: Vec<f64>,
     /// The 95 % quantile of the measured ‖r − y_measured,k‖₂.
-    #[serde(with = "nan_vec")]
+    #[serde(with = "crate::encoding::nan_vec")]
     pub measured_error_p95: Vec<f64>,
     /// Mean over seeds of ‖r − y_measured,k‖².
-    #[serde(with = "nan_vec")]
+    #[serde(with = "crate::encoding::nan_vec")]
     pub measured_error_ms: Vec<f64>,
     /// Mean over seeds of ‖r − y_measured,k‖₂.
-    #[serde(with = "nan_vec")]
+    #[serde(with = "crate::encoding::nan_vec")]
     pub measured_error_mean: Vec<f64>,
     /// How many seeds reached iteration k with a finite error.
     pub seeds_reached: Vec<usize>,
     /// How many seeds reached iteration k with a non-finite error (left out of the rest).
     pub non_finite: Vec<usize>,
     /// The last iteration's true ‖e‖₂ over the seeds (finite ones): mean …
-    #[serde(with = "nan_f64")]
+    #[serde(with = "crate::encoding::nan_f64")]
     pub final_true_error_mean: f64,
     /// … and standard deviation (the floor's spread).
-    #[serde(with = "nan_f64")]
+    #[serde(with = "crate::encoding::nan_f64")]
     pub final_true_error_std: f64,
-}
-
-/// f64 vectors with NaN/∞ as `null` (JSON has no non-finite numbers), read back as NaN.
-mod nan_vec {
-    use serde::{Deserialize, Deserializer, Serializer};
-
-    pub fn serialize<S: Serializer>(v: &[f64], s: S) -> Result<S::Ok, S::Error> {
-        s.collect_seq(v.iter().map(|x| x.is_finite().then_some(*x)))
-    }
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
-        let v: Vec<Option<f64>> = Vec::deserialize(d)?;
-        Ok(v.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect())
-    }
-}
-
-/// An f64 with NaN/∞ as `null`, read back as NaN.
-mod nan_f64 {
-    use serde::{Deserialize, Deserializer, Serializer};
-
-    pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
-        match v.is_finite() {
-            true => s.serialize_some(v),
-            false => s.serialize_none(),
-        }
-    }
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
-        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
-    }
 }
 
 /// The q-quantile of sorted values, linearly interpolated (numpy's default).

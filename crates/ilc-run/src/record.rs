@@ -307,21 +307,8 @@ impl Serialize for RunResult {
 /// An optional vector with NaN/∞ entries as `null`.
 fn nan_vec_opt<S: serde::Serializer>(v: &Option<Vec<f64>>, s: S) -> Result<S::Ok, S::Error> {
     match v {
-        Some(v) => nan_vec::serialize(v, s),
+        Some(v) => crate::encoding::nan_vec::serialize(v, s),
         None => s.serialize_none(),
-    }
-}
-
-/// f64 vectors with NaN/∞ as `null` (JSON has no non-finite numbers), read back as NaN.
-mod nan_vec {
-    use serde::{Deserialize, Deserializer, Serializer};
-
-    pub fn serialize<S: Serializer>(v: &[f64], s: S) -> Result<S::Ok, S::Error> {
-        s.collect_seq(v.iter().map(|x| x.is_finite().then_some(*x)))
-    }
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
-        let v: Vec<Option<f64>> = Vec::deserialize(d)?;
-        Ok(v.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect())
     }
 }
 
@@ -331,9 +318,9 @@ mod history_nan {
 
     #[derive(Serialize, Deserialize)]
     struct Stored {
-        #[serde(with = "super::nan_vec")]
+        #[serde(with = "crate::encoding::nan_vec")]
         error_2: Vec<f64>,
-        #[serde(with = "super::nan_vec")]
+        #[serde(with = "crate::encoding::nan_vec")]
         error_inf: Vec<f64>,
         trials: Vec<usize>,
         step: Vec<Option<f64>>,
@@ -369,9 +356,9 @@ mod snapshots_nan {
     #[derive(Serialize, Deserialize)]
     struct Stored {
         iteration: usize,
-        #[serde(with = "super::nan_vec")]
+        #[serde(with = "crate::encoding::nan_vec")]
         u: Vec<f64>,
-        #[serde(with = "super::nan_vec")]
+        #[serde(with = "crate::encoding::nan_vec")]
         y: Vec<f64>,
     }
 

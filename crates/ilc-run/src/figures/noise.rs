@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 fn label(specs: &[RunSpec], r: &RunResult) -> String {
     specs.iter().find(|s| s.name == r.name).map_or_else(
         || r.name.clone(),
-        |s| format!("{} ({})", s.method.info().legend, r.name),
+        |s| format!("{} ({})", s.method.shown().legend, r.name),
     )
 }
 

@@ -12,7 +12,7 @@ fn law_label(specs: &[RunSpec], r: &RunResult) -> String {
     let k = specs
         .iter()
         .find(|s| s.name == r.name)
-        .map_or(r.kind, |s| s.method.info().legend);
+        .map_or(r.kind, |s| s.method.shown().legend);
     format!("{k} ({})", r.name)
 }
 

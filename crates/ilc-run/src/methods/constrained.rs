@@ -119,7 +119,7 @@ impl MethodKind for Constrained {
         kind: "constrained",
         label: "Constrained ILC",
         legend: "ILC-CON",
-        model_required: "nominal lifted G + limits",
+        model_required: "nominal lifted G (on a nonlinear plant: J(u) per update) + limits",
         claim: None,
         learns: true,
     };
@@ -231,9 +231,6 @@ impl Method for Constrained {
     }
     fn input_bound(&self) -> Option<Vec<f64>> {
         Some(self.params.u_max.clone())
-    }
-    fn model_required(&self) -> &'static str {
-        "nominal lifted G (on a nonlinear plant: J(u) per update) + limits"
     }
     fn plant_support(&self, nonlinear: bool) -> Result<(), String> {
         if nonlinear && (self.params.du_max.is_some() || self.params.y_max.is_some()) {

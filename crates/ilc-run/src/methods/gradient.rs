@@ -53,6 +53,17 @@ pub enum StepName {
     Safeguarded,
 }
 
+/// `model = "nominal"`: the gradient from the model, not measured — another method than the
+/// presentation's ILC-MF, so neither its name nor its Table 1 claim.
+const NOMINAL_INFO: Info = Info {
+    kind: "gradient",
+    label: "ILC gradient (nominal model)",
+    legend: "ILC-grad",
+    model_required: "nominal model (its gradient Gᵀe)",
+    claim: None,
+    learns: true,
+};
+
 /// The keys of `kind = "gradient"`.
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -129,11 +140,11 @@ impl Method for Gradient {
     fn cost_hint(&self, stop: &StopRules) -> usize {
         2 * stop.max_iterations
     }
-    fn model_required(&self) -> &'static str {
+    fn shown(&self) -> &'static Info {
         if self.nominal {
-            "nominal model (its gradient Gᵀe)"
+            &NOMINAL_INFO
         } else {
-            Self::INFO.model_required
+            &Self::INFO
         }
     }
     fn plant_support(&self, nonlinear: bool) -> Result<(), String> {
@@ -163,6 +174,10 @@ impl Method for Gradient {
         )]
     }
     fn verdict(&self, r: &RunResult, _: &[RunResult]) -> Option<String> {
+        if self.nominal {
+            // Not the presentation's model-free law: the report's generic sentence.
+            return None;
+        }
         let e = r.error_norms();
         let after200 = e.get(200).copied();
         let reached = e.iter().any(|&x| x <= r.tolerance);
@@ -194,23 +209,17 @@ impl Method for Gradient {
         _: Option<usize>,
         observe: Observe<'_>,
     ) -> Result<Finished, Failure> {
-        match (self.nominal, self.params.step) {
-            (true, StepRule::Fixed { alpha }) if s.nonlinear.is_some() => {
-                let pair = s.nonlinear.as_ref().map(|p| p.nominal.clone());
-                learn(
-                    s,
-                    stop,
-                    |_| {
-                        let model = pair.ok_or_else(|| {
-                            ilc_laws::LawError::Unsupported("no nonlinear model".into())
-                        })?;
-                        NonlinearGradient::new(model, &s.x0, s.spec.steps, alpha)
-                            .map(|law| Box::new(law) as Box<dyn LearningLaw>)
-                    },
-                    observe,
-                )
-            }
-            (true, StepRule::Fixed { alpha }) => learn(
+        match (self.nominal, self.params.step, &s.nonlinear) {
+            (true, StepRule::Fixed { alpha }, Some(pair)) => learn(
+                s,
+                stop,
+                |_| {
+                    NonlinearGradient::new(pair.nominal.clone(), &s.x0, s.spec.steps, alpha)
+                        .map(|law| Box::new(law) as Box<dyn LearningLaw>)
+                },
+                observe,
+            ),
+            (true, StepRule::Fixed { alpha }, None) => learn(
                 s,
                 stop,
                 |n| NominalGradientParams { alpha }.design(n),

@@ -237,10 +237,11 @@ pub trait Method: Described + fmt::Debug + Send + Sync {
         let _ = model;
         Ok(Vec::new())
     }
-    /// The report's "model required" column for these parameters (the kind's own by
-    /// default).
-    fn model_required(&self) -> &'static str {
-        self.info().model_required
+    /// The names shown for these parameters: the report's label, claim and "model
+    /// required", the figures' legend. The kind's [`MethodKind::INFO`] unless the parameters
+    /// make it another method (the gradient with `model = "nominal"` is not model-free).
+    fn shown(&self) -> &'static Info {
+        self.info()
     }
     /// Whether the method runs on a nonlinear plant (`nonlinear = true`, e.g. `unicycle`) or a
     /// linear one, checked when the config is read. The default: linear plants only.

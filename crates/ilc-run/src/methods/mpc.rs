@@ -291,12 +291,11 @@ fn noisy_trial(
             .zip(&d.lifted)
             .for_each(|(y, d)| *y += d);
     }
-    let squared = |y: &[f64]| -> f64 { r.iter().zip(y).map(|(r, y)| (r - y) * (r - y)).sum() };
-    let true_sq = squared(&trial.outputs);
+    let true_sq = crate::noise::squared_error(r, &trial.outputs);
     crate::noise::add_noise(env.rng, noise.measurement, &mut trial.outputs);
     stream.record(crate::noise::TrialRecord {
         true_sq,
-        measured_sq: squared(&trial.outputs),
+        measured_sq: crate::noise::squared_error(r, &trial.outputs),
     });
     // The trial's own errors were of the undisturbed, noise-free outputs: of the measured now.
     trial.errors = r.iter().zip(&trial.outputs).map(|(r, y)| r - y).collect();

@@ -247,10 +247,7 @@ pub fn write_run_files_in(
 /// FNV-1a, 64 bit, as 16 hex digits: a stable fingerprint (std's `DefaultHasher` may change
 /// between releases).
 pub fn fnv1a64_hex(text: &str) -> String {
-    let h = text.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
-    });
-    format!("{h:016x}")
+    format!("{:016x}", crate::encoding::fnv1a64(text))
 }
 
 /// One row of `sweep.csv`.

@@ -130,15 +130,15 @@ pub fn report_md(
     );
     for (spec, r) in specs.iter().zip(runs) {
         let m = &spec.method;
-        let (cm, cc) = m.info().claim.map_or(("—", "— (not in Table 1)"), |c| {
+        let (cm, cc) = m.shown().claim.map_or(("—", "— (not in Table 1)"), |c| {
             (c.model, c.convergence)
         });
         let _ = writeln!(
             s,
             "| {} | {} | {} | {} | {:.4e} | {} | {} | {:.4} | {} | {} |{}",
-            m.info().label,
+            m.shown().label,
             r.name,
-            m.model_required(),
+            m.shown().model_required,
             iterations_text(r),
             r.final_error(),
             max_input_text(r),
@@ -204,7 +204,7 @@ pub fn report_md(
         let _ = writeln!(
             s,
             "- **{}** (`{}`): {}",
-            spec.method.info().label,
+            spec.method.shown().label,
             r.name,
             verdict(spec, r, runs)
         );
@@ -245,7 +245,7 @@ pub fn table(specs: &[RunSpec], runs: &[RunResult]) -> String {
     for (spec, r) in specs.iter().zip(runs) {
         rows.push([
             format!("{} ({})", r.name, r.kind),
-            spec.method.model_required().into(),
+            spec.method.shown().model_required.into(),
             r.status.as_str().into(),
             r.iterations().to_string(),
             r.trials().to_string(),
