@@ -31,7 +31,7 @@ use crate::{Design, LawError, LearningLaw, Nominal, Plant, TrialView, UpdateInfo
 use faer::linalg::solvers::{Llt, PartialPivLu};
 use faer::prelude::*;
 use faer::{c64, Mat, MatRef, Side};
-use ilc_model::kernel::{dot_onto, row_major};
+use ilc_model::kernel::row_major;
 use ilc_model::StateSpace;
 use serde::{Deserialize, Serialize};
 
@@ -102,20 +102,19 @@ enum InversePath {
 /// The small matrices are stored row-major in flat vectors and the state lives in a scratch
 /// buffer, so a solve allocates nothing: O(N·(n² + n·m + m²)) flops in tight loops.
 pub(crate) struct Recursion {
-    /// A, row-major n×n.
-    a: Vec<f64>,
-    /// B_r, row-major n×m.
-    b_r: Vec<f64>,
-    /// C A, row-major p×n.
-    ca: Vec<f64>,
-    /// (C B_r)⁻¹, row-major m×p: an m×m matrix, checked well conditioned at design.
+    /// The recursion's own dynamics F = A − B_r L C A, row-major n×n (L = (C B_r)⁻¹).
+    f: Vec<f64>,
+    /// B_r L, row-major n×m.
+    b_l: Vec<f64>,
+    /// L C A, row-major m×n.
+    l_ca: Vec<f64>,
+    /// L = (C B_r)⁻¹, row-major m×m: checked well conditioned at design.
     lead_inv: Vec<f64>,
     n_steps: usize,
     dims: (usize, usize),
-    /// Scratch: the state w, its successor, and e_j − C A w.
+    /// Scratch: the state w and its successor.
     w: Vec<f64>,
     w_next: Vec<f64>,
-    rhs: Vec<f64>,
 }
 
 impl Recursion {
@@ -132,43 +131,61 @@ impl Recursion {
         let (b_r, lead_inv) = lead(sys, r)?;
         let m = lead_inv.nrows();
         let n = sys.n_states();
+        // u_j = L (e_j − C A w_j) and w_{j+1} = A w_j + B_r u_j, folded into one affine step
+        let l_ca = &lead_inv * (sys.c() * sys.a());
+        let b_l = &b_r * &lead_inv;
+        let f = sys.a() - &b_r * &l_ca;
         Ok(Self {
-            a: row_major(sys.a()),
-            ca: row_major((sys.c() * sys.a()).as_ref()),
+            f: row_major(f.as_ref()),
+            b_l: row_major(b_l.as_ref()),
+            l_ca: row_major(l_ca.as_ref()),
             lead_inv: row_major(lead_inv.as_ref()),
-            b_r: row_major(b_r.as_ref()),
             n_steps: nominal.n_steps(),
             dims: (n, m),
             w: vec![0.0; n],
             w_next: vec![0.0; n],
-            rhs: vec![0.0; m],
         })
     }
 
     /// du = G⁻¹ e by the recursion; `e` and `du` have N·m entries.
+    ///
+    /// Indexed loops over row slices: with n and m of a few states, iterator chains cost more
+    /// than the arithmetic (this is the hot loop of ILC-QP, the filter law and the matrix-free
+    /// certificates).
     pub(crate) fn solve(&mut self, e: &[f64], du: &mut [f64]) {
         let (n, m) = self.dims;
-        self.w.fill(0.0);
+        let (w, next) = (&mut self.w, &mut self.w_next);
+        w.fill(0.0);
         let steps = e
             .chunks_exact(m)
             .zip(du.chunks_exact_mut(m))
             .take(self.n_steps);
         for (ej, uj) in steps {
-            for ((ri, ei), ca_i) in self.rhs.iter_mut().zip(ej).zip(self.ca.chunks_exact(n)) {
-                *ri = ei - dot_onto(0.0, ca_i, &self.w);
+            for (i, ui) in uj.iter_mut().enumerate() {
+                let l = &self.lead_inv[i * m..(i + 1) * m];
+                let lca = &self.l_ca[i * n..(i + 1) * n];
+                let mut acc = 0.0;
+                for k in 0..m {
+                    acc += l[k] * ej[k];
+                }
+                for k in 0..n {
+                    acc -= lca[k] * w[k];
+                }
+                *ui = acc;
             }
-            for (ui, l_i) in uj.iter_mut().zip(self.lead_inv.chunks_exact(m)) {
-                *ui = dot_onto(0.0, l_i, &self.rhs);
+            for (i, ni) in next.iter_mut().enumerate() {
+                let f = &self.f[i * n..(i + 1) * n];
+                let bl = &self.b_l[i * m..(i + 1) * m];
+                let mut acc = 0.0;
+                for k in 0..n {
+                    acc += f[k] * w[k];
+                }
+                for k in 0..m {
+                    acc += bl[k] * ej[k];
+                }
+                *ni = acc;
             }
-            for ((wn, a_i), b_i) in self
-                .w_next
-                .iter_mut()
-                .zip(self.a.chunks_exact(n))
-                .zip(self.b_r.chunks_exact(m))
-            {
-                *wn = dot_onto(0.0, a_i, &self.w) + dot_onto(0.0, b_i, uj);
-            }
-            std::mem::swap(&mut self.w, &mut self.w_next);
+            std::mem::swap(w, next);
         }
     }
 }

@@ -17,24 +17,28 @@
 use crate::inverse::positive;
 use crate::law::apply_step;
 use crate::riccati::{
-    ilc_lqr_gain_dare, ilc_lqr_gain_factor, ilc_lqr_gain_factor_of, kron_identity,
+    ilc_lqr_gain_dare, ilc_lqr_gain_factor, ilc_lqr_gain_factor_of_markov, kron_identity,
     kronecker_identity_factor, DareSettings, LqrMode,
 };
 use faer::linalg::matmul::matmul;
 
-/// G_s with G = G_s ⊗ I_p when every Markov parameter of the nominal model is a multiple of
-/// I_p (p identical, decoupled channels, as the seed's two axes), from the parameters alone:
-/// the N·p × N·p G is never formed. The same test and the same numbers as
+/// The scalar Markov parameters h with G = T(h) ⊗ I_p (T(h) lower-triangular Toeplitz) when
+/// every Markov parameter of the nominal model is a multiple of I_p: one channel (p = 1), or
+/// p identical, decoupled channels, as the seed's two axes. From the parameters alone: the
+/// N·p × N·p G is never formed. The same test and the same numbers as
 /// [`kronecker_identity_factor`] on the dense G, whose blocks are these parameters.
-fn scalar_factor(nominal: &Nominal) -> Result<Option<(Mat<f64>, usize)>, LawError> {
+fn scalar_markov(nominal: &Nominal) -> Result<Option<(Vec<f64>, usize)>, LawError> {
     let sys = nominal.model();
     let (p, m) = (sys.n_outputs(), sys.n_inputs());
-    if p != m || p < 2 {
+    if p != m {
         return Ok(None);
     }
     let n = nominal.n_steps();
     let shift = nominal.window().relative_degree;
     let h = sys.markov_parameters(n + shift)?;
+    if p == 1 {
+        return Ok(Some((h[shift..].iter().map(|b| b[(0, 0)]).collect(), 1)));
+    }
     let stacked = Mat::from_fn(n * p, p, |i, j| h[shift + i / p][(i % p, j)]);
     let Some((hs, block)) = kronecker_identity_factor(stacked.as_ref()) else {
         return Ok(None);
@@ -42,10 +46,7 @@ fn scalar_factor(nominal: &Nominal) -> Result<Option<(Mat<f64>, usize)>, LawErro
     if block != p {
         return Ok(None);
     }
-    Ok(Some((
-        Mat::from_fn(n, n, |i, j| if i >= j { hs[(i - j, 0)] } else { 0.0 }),
-        p,
-    )))
+    Ok(Some((hs.col(0).iter().copied().collect(), p)))
 }
 use crate::{Design, LawError, LearningLaw, Nominal, Plant, TrialView, UpdateInfo};
 use faer::{get_global_parallelism, Accum, Mat, MatMut, MatRef};
@@ -56,7 +57,9 @@ use serde::{Deserialize, Serialize};
 #[serde(rename_all = "snake_case")]
 pub enum LqrMethod {
     /// The exact closed form for A = I and scalar weights, through the SVD of G (of the
-    /// scalar factor G_s when G = G_s ⊗ I_p). O(N³/p³).
+    /// scalar factor G_s when G = G_s ⊗ I_p), which for an LTI model with symmetric Markov
+    /// blocks is the symmetric eigenproblem of the exchanged G (less than half the flops).
+    /// O(N³/p³).
     #[default]
     Structured,
     /// The general DARE solver (structure-preserving doubling) on (I, −G, qI, rI).
@@ -106,7 +109,7 @@ impl LqrLaw {
         kron_identity(self.k_s.as_ref(), self.block)
     }
     /// The modes of the structured design (of G_s when G = G_s ⊗ I_p, with that p), which
-    /// its SVD gives for free; None for the DARE design.
+    /// its decomposition gives for free; None for the DARE design.
     pub fn modes(&self) -> Option<(&[LqrMode], usize)> {
         self.modes.as_ref().map(|(m, p)| (m.as_slice(), *p))
     }
@@ -122,8 +125,8 @@ impl LqrParams {
         let r = positive("r", self.r)?;
         let (k_s, block, modes) = match self.method {
             LqrMethod::Structured => {
-                let (k_s, block, modes) = match scalar_factor(nominal)? {
-                    Some((gs, p)) => ilc_lqr_gain_factor_of(gs.as_ref(), p, q, r)?,
+                let (k_s, block, modes) = match scalar_markov(nominal)? {
+                    Some((h, p)) => ilc_lqr_gain_factor_of_markov(&h, p, q, r)?,
                     None => ilc_lqr_gain_factor(nominal.dense()?.matrix(), q, r)?,
                 };
                 (k_s, block, Some((modes, block)))

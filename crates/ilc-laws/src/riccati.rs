@@ -35,6 +35,12 @@
 //!   `G_s ⊗ I_p` (every `p×p` Markov block a multiple of the identity, as for the seed's planar
 //!   double integrator), only the SVD of the small `G_s` is computed and `K = K_s ⊗ I_p`.
 //!
+//!   The SVD itself is not computed when a lifted LTI `G_s` allows a cheaper exact route: it
+//!   is lower-triangular Toeplitz, so the row reversal `J G_s` is a *symmetric* Hankel matrix
+//!   `Q Λ Qᵀ`, and `G_s = (J Q sign Λ) |Λ| Qᵀ` is an SVD. The symmetric eigenproblem costs
+//!   less than half the SVD's flops and is as backward stable (see [`exchange_block`]); the
+//!   SVD remains for any `G` without that structure ([`ilc_lqr_gain_factor_svd`] forces it).
+//!
 //! The modal factors explain the slow convergence of ILC-LQR on the seed: for the small
 //! singular values `s_i ≪ sqrt(r/q)`, `s_i² p_i ≈ sqrt(q r)·s_i` and the factor is
 //! `≈ 1 − s_i·sqrt(q/r)`, i.e. those error directions barely move (see
@@ -65,7 +71,8 @@
 #![allow(non_snake_case)]
 
 use faer::linalg::matmul::matmul;
-use faer::{get_global_parallelism, Accum, Mat, MatRef};
+use faer::linalg::matmul::triangular::{matmul as tri_matmul, BlockStructure};
+use faer::{get_global_parallelism, Accum, Mat, MatRef, Side};
 use ilc_opt::riccati::{check_finite, check_positive, symmetrize};
 
 pub use ilc_opt::riccati::{dare_residual, solve_dare, DareSettings, DareSolution, RiccatiError};
@@ -320,13 +327,34 @@ fn check_rank_of((rows, cols): (usize, usize), s: &[f64]) -> Result<(), RiccatiE
 /// [`RiccatiError::RankDeficient`] when `G` has more rows than columns or is numerically
 /// rank deficient (no stabilizing solution), [`RiccatiError::Decomposition`] if the SVD fails.
 pub fn ilc_lqr_gain(g: MatRef<'_, f64>, q: f64, r: f64) -> Result<IlcLqrGain, RiccatiError> {
-    let f = lqr_factor(g, q, r)?;
+    let f = lqr_factor(g, q, r, true)?;
     Ok(IlcLqrGain {
         k: kron_identity(f.k_s.as_ref(), f.block_size),
         block_size: f.block_size,
         modes: f.modes,
         u_s: f.u_s,
     })
+}
+
+/// The ILC-LQR gain of `G = G_s ⊗ I_p` (or of `G` itself when it has no such structure, as
+/// [`ilc_lqr_gain_factor`]) by the thin SVD of `G_s` always, never by the eigenproblem of the
+/// exchanged `G_s`: the reference that path is tested against, and the cost it saves.
+///
+/// # Errors
+/// As [`ilc_lqr_gain`].
+pub fn ilc_lqr_gain_factor_svd(
+    g: MatRef<'_, f64>,
+    q: f64,
+    r: f64,
+) -> Result<(Mat<f64>, usize, Vec<LqrMode>), RiccatiError> {
+    check_ilc_inputs(g, q, r)?;
+    let kron = kronecker_identity_factor(g);
+    let (gs, block_size) = match &kron {
+        Some((gs, p)) => (gs.as_ref(), *p),
+        None => (g, 1),
+    };
+    let f = svd_factor(gs, block_size, g.shape(), q, r, false)?;
+    Ok((f.k_s, f.block_size, f.modes))
 }
 
 /// The ILC-LQR gain in factored form: K = K_s ⊗ I_p, without forming the N·p × N·p K (p = 1
@@ -339,7 +367,7 @@ pub fn ilc_lqr_gain_factor(
     q: f64,
     r: f64,
 ) -> Result<(Mat<f64>, usize, Vec<LqrMode>), RiccatiError> {
-    let f = lqr_factor(g, q, r)?;
+    let f = lqr_factor(g, q, r, false)?;
     Ok((f.k_s, f.block_size, f.modes))
 }
 
@@ -347,6 +375,7 @@ struct LqrFactor {
     k_s: Mat<f64>,
     block_size: usize,
     modes: Vec<LqrMode>,
+    /// The left singular vectors of `G_s` (for `P`), 0 × 0 when not asked for (`left`).
     u_s: Mat<f64>,
 }
 
@@ -364,27 +393,229 @@ pub fn ilc_lqr_gain_factor_of(
 ) -> Result<(Mat<f64>, usize, Vec<LqrMode>), RiccatiError> {
     check_ilc_inputs(gs, q, r)?;
     let p = block_size.max(1);
-    let f = factor_of(gs, p, (gs.nrows() * p, gs.ncols() * p), q, r)?;
+    let f = factor_of(gs, p, (gs.nrows() * p, gs.ncols() * p), q, r, false)?;
     Ok((f.k_s, f.block_size, f.modes))
 }
 
-fn lqr_factor(g: MatRef<'_, f64>, q: f64, r: f64) -> Result<LqrFactor, RiccatiError> {
+/// As [`ilc_lqr_gain_factor_of`] for the G of a lifted LTI model whose Markov parameters are
+/// multiples of `I_p`: `markov[k]` is the scalar of `H_k` (the first one in the output
+/// window first), so G is `T(h) ⊗ I_p` with `T(h)` the lower-triangular Toeplitz matrix of
+/// `h` (`N = markov.len()`). The symmetric eigenproblem of the Hankel matrix `J T(h)` gives
+/// its SVD directly, without building `T(h)` or testing its structure.
+///
+/// # Errors
+/// As [`ilc_lqr_gain`], for an empty or non-finite `markov` too.
+///
+/// # Example
+/// ```
+/// use ilc_laws::riccati::{ilc_lqr_gain, ilc_lqr_gain_factor_of_markov};
+/// // a first-order lag: h_k = 0.5·0.9^k, one channel
+/// let h: Vec<f64> = (0..50).map(|k| 0.5 * 0.9f64.powi(k)).collect();
+/// let (k_s, p, modes) = ilc_lqr_gain_factor_of_markov(&h, 1, 10.0, 0.1)?;
+/// let g = faer::Mat::from_fn(50, 50, |i, j| if i >= j { h[i - j] } else { 0.0 });
+/// let dense = ilc_lqr_gain(g.as_ref(), 10.0, 0.1)?;
+/// assert_eq!((p, modes.len()), (1, 50));
+/// assert!((&k_s - dense.k()).norm_max() < 1e-12 * dense.k().norm_max());
+/// # Ok::<(), ilc_laws::riccati::RiccatiError>(())
+/// ```
+pub fn ilc_lqr_gain_factor_of_markov(
+    markov: &[f64],
+    block_size: usize,
+    q: f64,
+    r: f64,
+) -> Result<(Mat<f64>, usize, Vec<LqrMode>), RiccatiError> {
+    let n = markov.len();
+    check_positive("q", q)?;
+    check_positive("r", r)?;
+    if n == 0 {
+        return Err(RiccatiError::Dimension {
+            what: "the Markov parameters",
+            rows: 0,
+            cols: 1,
+            expected_rows: 1,
+            expected_cols: 1,
+        });
+    }
+    check_finite(
+        "the Markov parameters",
+        MatRef::from_column_major_slice(markov, n, 1),
+    )?;
+    let p = block_size.max(1);
+    // (J T(h))[i, j] = h[N − 1 − i − j] on and above the anti-diagonal, 0 below it
+    let h = Mat::from_fn(n, n, |i, j| {
+        if i + j < n {
+            markov[n - 1 - i - j]
+        } else {
+            0.0
+        }
+    });
+    let f = exchanged_factor(h, 1, p, (n * p, n * p), q, r, false)?;
+    Ok((f.k_s, f.block_size, f.modes))
+}
+
+fn lqr_factor(g: MatRef<'_, f64>, q: f64, r: f64, left: bool) -> Result<LqrFactor, RiccatiError> {
     check_ilc_inputs(g, q, r)?;
     let kron = kronecker_identity_factor(g);
     let (gs, block_size) = match &kron {
         Some((gs, p)) => (gs.as_ref(), *p),
         None => (g, 1),
     };
-    factor_of(gs, block_size, g.shape(), q, r)
+    factor_of(gs, block_size, g.shape(), q, r, left)
 }
 
-/// The SVD closed form on the scalar factor `gs` of a G of `shape`.
+/// The SVD closed form on the scalar factor `gs` of a G of `shape`: by the symmetric
+/// eigenproblem of `P gs` when a block exchange `P` makes `gs` symmetric (every lifted LTI
+/// model whose Markov blocks are symmetric, see [`exchange_block`]), else by the SVD.
 fn factor_of(
     gs: MatRef<'_, f64>,
     block_size: usize,
     shape: (usize, usize),
     q: f64,
     r: f64,
+    left: bool,
+) -> Result<LqrFactor, RiccatiError> {
+    match exchange_block(gs) {
+        Some(b) => {
+            let n = gs.nrows();
+            let h = Mat::from_fn(n, n, |i, j| gs[(exchanged_row(i, b, n), j)]);
+            exchanged_factor(h, b, block_size, shape, q, r, left)
+        }
+        None => svd_factor(gs, block_size, shape, q, r, left),
+    }
+}
+
+/// The size `b` of the row blocks whose reversal `P_b` makes the square `g` symmetric
+/// (`P_b g = (P_b g)ᵀ`), trying `b = 1` first, then the other divisors of the size up to
+/// [`MAX_EXCHANGE_BLOCK`]; `None` if none does.
+///
+/// A lifted LTI model is lower block-triangular Toeplitz, `G[i, j] = H_{i−j}`, so `P_b G` is
+/// block Hankel, `H_{N−1−i−j}`, and symmetric exactly when every Markov block `H_k` is: always
+/// for one channel (`b = 1`) and for the scalar factor of `G_s ⊗ I_p`. The test allows
+/// [`KRONECKER_ULPS`] ulps of `max |g|`, and fails at the first pair that differs.
+pub fn exchange_block(g: MatRef<'_, f64>) -> Option<usize> {
+    let n = g.nrows();
+    if n == 0 || n != g.ncols() || !g.is_all_finite() {
+        return None;
+    }
+    let scale = g.norm_max();
+    if scale <= 0.0 {
+        return None;
+    }
+    let tol = KRONECKER_ULPS * f64::EPSILON * scale;
+    (1..=MAX_EXCHANGE_BLOCK.min(n))
+        .filter(|b| n % b == 0)
+        .find(|&b| exchange_symmetric(g, b, tol))
+}
+
+/// Channel counts beyond this are not tried by [`exchange_block`].
+const MAX_EXCHANGE_BLOCK: usize = 16;
+
+/// The row that the reversal of `b`-row blocks of an `n`-row matrix moves to row `i` (an
+/// involution).
+fn exchanged_row(i: usize, b: usize, n: usize) -> usize {
+    n - b - (i / b) * b + i % b
+}
+
+fn exchange_symmetric(g: MatRef<'_, f64>, b: usize, tol: f64) -> bool {
+    let n = g.nrows();
+    (0..n).all(|j| {
+        ((j + 1)..n)
+            .all(|i| (g[(exchanged_row(i, b, n), j)] - g[(exchanged_row(j, b, n), i)]).abs() <= tol)
+    })
+}
+
+/// The closed form through `P gs = Q Λ Qᵀ` (symmetric, [`exchange_block`]): then
+/// `gs = (P Q sign Λ) |Λ| Qᵀ` is an SVD, so `K_s = −Q diag(sign(λ) gain(|λ|)) Qᵀ P`.
+///
+/// Why: the symmetric eigenproblem costs less than half the SVD's flops (one tridiagonal
+/// reduction instead of a bidiagonal one, one set of vectors instead of two), and it is as
+/// backward stable (the `Λ` are exact for `P gs + δ` with `‖δ‖ = O(ε ‖gs‖)`, as the
+/// singular values of an SVD are), so the small singular values that the gain depends on most
+/// are as accurate as the SVD's: an eigendecomposition of `gsᵀ gs` would square their error.
+fn exchanged_factor(
+    h: Mat<f64>,
+    b: usize,
+    block_size: usize,
+    shape: (usize, usize),
+    q: f64,
+    r: f64,
+    left: bool,
+) -> Result<LqrFactor, RiccatiError> {
+    let n = h.nrows();
+    let row = |i: usize| exchanged_row(i, b, n);
+    let eig = h
+        .self_adjoint_eigen(Side::Lower)
+        .map_err(|_| RiccatiError::Decomposition {
+            what: "symmetric eigenvalue decomposition of the exchanged G",
+        })?;
+    drop(h);
+    let lambda: Vec<f64> = eig.S().column_vector().iter().copied().collect();
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&x, &y| lambda[y].abs().total_cmp(&lambda[x].abs()));
+    let s: Vec<f64> = order.iter().map(|&k| lambda[k].abs()).collect();
+    check_rank_of(shape, &s)?;
+    let modes: Vec<LqrMode> = s.iter().map(|&si| lqr_mode(si, q, r)).collect();
+    let qv = eig.U();
+    let signed_gain: Vec<f64> = lambda
+        .iter()
+        .map(|&l| l.signum() * lqr_mode(l.abs(), q, r).gain)
+        .collect();
+    let scaled = Mat::from_fn(n, n, |i, k| -qv[(i, k)] * signed_gain[k]);
+    // M = Q D Qᵀ is symmetric: only its lower triangle is computed (half the flops)
+    let mut k_s = Mat::zeros(n, n);
+    tri_matmul(
+        k_s.as_mut(),
+        BlockStructure::TriangularLower,
+        Accum::Replace,
+        scaled.as_ref(),
+        BlockStructure::Rectangular,
+        qv.transpose(),
+        BlockStructure::Rectangular,
+        1.0,
+        get_global_parallelism(),
+    );
+    drop(scaled);
+    // K_s = M P, in place: M's upper triangle from its lower one, then column j ↔ column P(j)
+    symmetrize_from_lower(k_s.as_mut());
+    for j in 0..n {
+        let c = row(j);
+        if j < c {
+            faer::perm::swap_cols_idx(k_s.as_mut(), j, c);
+        }
+    }
+    let u_s = if left {
+        Mat::from_fn(n, n, |i, c| {
+            let k = order[c];
+            qv[(row(i), k)] * lambda[k].signum()
+        })
+    } else {
+        Mat::zeros(0, 0)
+    };
+    Ok(LqrFactor {
+        k_s,
+        block_size,
+        modes,
+        u_s,
+    })
+}
+
+/// Copies the strictly lower triangle of the square `m` onto its upper one.
+fn symmetrize_from_lower(mut m: faer::MatMut<'_, f64>) {
+    for j in 1..m.ncols() {
+        for i in 0..j {
+            m[(i, j)] = m[(j, i)];
+        }
+    }
+}
+
+/// The closed form by the thin SVD of `gs`.
+fn svd_factor(
+    gs: MatRef<'_, f64>,
+    block_size: usize,
+    shape: (usize, usize),
+    q: f64,
+    r: f64,
+    left: bool,
 ) -> Result<LqrFactor, RiccatiError> {
     let svd = gs.thin_svd().map_err(|_| RiccatiError::Decomposition {
         what: "singular value decomposition of G",
@@ -408,7 +639,11 @@ fn factor_of(
         k_s,
         block_size,
         modes,
-        u_s: svd.U().to_owned(),
+        u_s: if left {
+            svd.U().to_owned()
+        } else {
+            Mat::zeros(0, 0)
+        },
     })
 }
 
@@ -427,11 +662,24 @@ pub fn ilc_lqr_modal_factors(g: MatRef<'_, f64>, q: f64, r: f64) -> Result<Vec<f
         Some((gs, p)) => (gs.as_ref(), *p),
         None => (g, 1),
     };
-    let mut s = gs
-        .singular_values()
-        .map_err(|_| RiccatiError::Decomposition {
-            what: "singular value decomposition of G",
-        })?;
+    let mut s = match exchange_block(gs) {
+        Some(b) => {
+            let n = gs.nrows();
+            Mat::from_fn(n, n, |i, j| gs[(exchanged_row(i, b, n), j)])
+                .self_adjoint_eigenvalues(Side::Lower)
+                .map_err(|_| RiccatiError::Decomposition {
+                    what: "symmetric eigenvalue decomposition of the exchanged G",
+                })?
+                .into_iter()
+                .map(f64::abs)
+                .collect()
+        }
+        None => gs
+            .singular_values()
+            .map_err(|_| RiccatiError::Decomposition {
+                what: "singular value decomposition of G",
+            })?,
+    };
     s.sort_by(|x, y| y.total_cmp(x));
     check_rank(g, &s)?;
     let mut f = expand(
@@ -489,6 +737,176 @@ mod tests {
         let m = lqr_mode(1e-8, 10.0, 0.1);
         assert!((m.contraction - (1.0 - 1e-8 * 10.0)).abs() < 1e-12);
         assert!((m.gain - 10.0).abs() < 1e-5);
+    }
+
+    /// The lower-triangular Toeplitz matrix of the impulse response `h`.
+    fn toeplitz(h: &[f64]) -> Mat<f64> {
+        let n = h.len();
+        Mat::from_fn(n, n, |i, j| if i >= j { h[i - j] } else { 0.0 })
+    }
+
+    /// The lower block-triangular Toeplitz matrix of the `b × b` Markov blocks `h`.
+    fn block_toeplitz(h: &[Mat<f64>]) -> Mat<f64> {
+        let b = h[0].nrows();
+        let n = h.len() * b;
+        Mat::from_fn(n, n, |i, j| {
+            let (bi, bj) = (i / b, j / b);
+            if bi >= bj {
+                h[bi - bj][(i % b, j % b)]
+            } else {
+                0.0
+            }
+        })
+    }
+
+    fn rel(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> f64 {
+        (a - b).norm_l2() / b.norm_l2()
+    }
+
+    /// The eigen path against the SVD path (a second algorithm) on the same G: the same K_s,
+    /// singular values and Riccati solution.
+    fn assert_paths_agree(g: MatRef<'_, f64>, b: usize, q: f64, r: f64, tol: f64) {
+        assert_eq!(exchange_block(g), Some(b));
+        let fast = factor_of(g, 1, g.shape(), q, r, true);
+        let svd = match svd_factor(g, 1, g.shape(), q, r, true) {
+            Ok(svd) => svd,
+            Err(e) => {
+                // numerically singular: both paths must refuse it
+                assert!(matches!(e, RiccatiError::RankDeficient { .. }), "{e}");
+                assert!(matches!(fast, Err(RiccatiError::RankDeficient { .. })));
+                return;
+            }
+        };
+        let fast = fast.unwrap();
+        let dk = rel(fast.k_s.as_ref(), svd.k_s.as_ref());
+        let s_max = svd.modes[0].singular_value;
+        let ds = fast
+            .modes
+            .iter()
+            .zip(&svd.modes)
+            .map(|(x, y)| (x.singular_value - y.singular_value).abs())
+            .fold(0.0, f64::max)
+            / s_max;
+        let riccati = |f: LqrFactor| {
+            IlcLqrGain {
+                k: f.k_s,
+                block_size: 1,
+                modes: f.modes,
+                u_s: f.u_s,
+            }
+            .riccati_solution()
+        };
+        // How far the SVD path itself moves when G moves by its own backward error (a few
+        // ulps of ‖G‖): a difference below a small multiple of that is all any backward-stable
+        // algorithm can promise. The seed's G stays far below `tol` either way.
+        let scale = 4.0 * f64::EPSILON * g.norm_max();
+        let nudged = Mat::from_fn(g.nrows(), g.ncols(), |i, j| {
+            g[(i, j)] + scale * ((i * 31 + j * 17) as f64).sin()
+        });
+        let moved = svd_factor(nudged.as_ref(), 1, g.shape(), q, r, true).unwrap();
+        let spread_k = rel(moved.k_s.as_ref(), svd.k_s.as_ref());
+        let p_svd = riccati(svd);
+        let spread_p = rel(riccati(moved).as_ref(), p_svd.as_ref());
+        let dp = rel(riccati(fast).as_ref(), p_svd.as_ref());
+        eprintln!("ΔK {dk:.1e} (spread {spread_k:.1e}), ΔP {dp:.1e} (spread {spread_p:.1e})");
+        assert!(
+            dk < tol.max(30.0 * spread_k) && ds < 1e-13 && dp < tol.max(30.0 * spread_p),
+            "‖ΔK‖/‖K‖ = {dk:e} (SVD's own spread {spread_k:e}), max Δs/s_max = {ds:e}, \
+             ‖ΔP‖/‖P‖ = {dp:e} (spread {spread_p:e})"
+        );
+    }
+
+    #[test]
+    fn seed_double_integrator_eigen_path_equals_the_svd() {
+        // the seed's per-axis G_s (ZOH double integrator, dt = 10/N, Markov dt²(k + ½)):
+        // singular values down to 1e-8, the sampling zero near −1
+        let n = 300;
+        let dt = 10.0 / n as f64;
+        let h: Vec<f64> = (0..n).map(|k| dt * dt * (k as f64 + 0.5)).collect();
+        assert_paths_agree(toeplitz(&h).as_ref(), 1, 10.0, 0.1, 1e-9);
+    }
+
+    /// The claim of the bench (`lqr/structured/1000`): on the seed's G_s at N = 1000
+    /// (dt = 0.05, as the bench) the eigen path gives the SVD path's K to 1e-9 relative.
+    #[test]
+    fn seed_n1000_eigen_path_gives_the_svd_gain_to_1e9() {
+        let (n, dt) = (1000, 0.05);
+        let h: Vec<f64> = (0..n).map(|k| dt * dt * (k as f64 + 0.5)).collect();
+        let g = toeplitz(&h);
+        let fast = ilc_lqr_gain_factor_of_markov(&h, 2, 10.0, 0.1).unwrap();
+        let svd = svd_factor(g.as_ref(), 2, (2 * n, 2 * n), 10.0, 0.1, false).unwrap();
+        let dk = rel(fast.0.as_ref(), svd.k_s.as_ref());
+        eprintln!(
+            "N = 1000: ‖ΔK‖_F/‖K‖_F = {dk:e}, max |Δs| = {:e}",
+            {
+                fast.2
+                    .iter()
+                    .zip(&svd.modes)
+                    .map(|(x, y)| (x.singular_value - y.singular_value).abs())
+                    .fold(0.0, f64::max)
+            }
+        );
+        assert!(dk < 1e-9, "{dk:e}");
+        assert_eq!((fast.1, fast.2.len()), (2, n));
+    }
+
+    #[test]
+    fn symmetric_markov_blocks_take_the_block_exchange() {
+        // two coupled channels with symmetric, not persymmetric, blocks: b = 2
+        let n = 60;
+        let h: Vec<Mat<f64>> = (0..n)
+            .map(|k| {
+                let t = k as f64 * 0.1;
+                let (a, c, d) = (0.9f64.powi(k), 0.3 * (-t).exp(), 0.5 * t.cos());
+                faer::mat![[a + d, c], [c, a]]
+            })
+            .collect();
+        assert_paths_agree(block_toeplitz(&h).as_ref(), 2, 1.0, 0.01, 1e-9);
+        // a non-symmetric block leaves only the SVD
+        let mut h2 = h.clone();
+        h2[3][(0, 1)] += 1e-3;
+        assert_eq!(exchange_block(block_toeplitz(&h2).as_ref()), None);
+    }
+
+    #[test]
+    fn exchange_detection() {
+        let g = toeplitz(&[1.0, 2.0, 3.0]);
+        assert_eq!(exchange_block(g.as_ref()), Some(1));
+        let mut g2 = g.clone();
+        g2[(2, 1)] += 1e-9;
+        assert_eq!(exchange_block(g2.as_ref()), None);
+        assert_eq!(exchange_block(Mat::<f64>::zeros(3, 3).as_ref()), None);
+        assert_eq!(exchange_block(Mat::<f64>::zeros(2, 3).as_ref()), None);
+        for i in 0..12 {
+            for b in [1, 2, 3, 4, 6] {
+                assert_eq!(exchanged_row(exchanged_row(i, b, 12), b, 12), i);
+            }
+        }
+        assert_eq!(exchanged_row(0, 2, 6), 4);
+        assert_eq!(exchanged_row(1, 2, 6), 5);
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(24))]
+        /// Random stable second-order SISO plants (poles inside the unit circle, one zero from
+        /// well inside to just outside it: the seed's sampling zero is at −1), any weights: both
+        /// paths agree.
+        #[test]
+        fn random_stable_plants_eigen_path_equals_the_svd(
+            rho in 0.3f64..0.995, theta in 0.0f64..3.1, zero in -1.1f64..0.95,
+            n in 20usize..160, log_r in -4.0f64..1.0,
+        ) {
+            // the Markov parameters h_1, h_2, … of (z − zero) / ((z − ρe^{iθ})(z − ρe^{−iθ}))
+            let (a1, a2) = (2.0 * rho * theta.cos(), -rho * rho);
+            let mut x = [0.0f64; 2];
+            let mut h = Vec::with_capacity(n + 1);
+            for k in 0..=n {
+                let u = if k == 0 { 1.0 } else { 0.0 };
+                h.push(x[0] - zero * x[1]);
+                x = [a1 * x[0] + a2 * x[1] + u, x[0]];
+            }
+            assert_paths_agree(toeplitz(&h[1..]).as_ref(), 1, 1.0, 10f64.powf(log_r), 1e-9);
+        }
     }
 
     #[test]

@@ -266,13 +266,13 @@ fn run_config(path: &Path, loaded: &Loaded, dir: &Path, o: &RunOptions<'_>) -> R
         .collect();
     let (contraction, fresh): (Result<_>, Vec<Finished>) = rayon::join(
         || {
-            faer::set_global_parallelism(faer::Par::Seq);
+            engine::faer_for_runs(&scenario);
             scenario.certificate()
         },
         || {
             todo.par_iter()
                 .map(|&i| {
-                    faer::set_global_parallelism(faer::Par::Seq);
+                    engine::faer_for_runs(&scenario);
                     let bar = bars[i].clone();
                     let mut observe = move |k: usize, e: f64| {
                         if k % 16 == 0 {
@@ -412,7 +412,7 @@ pub fn summary_value(config: &Path, out: Option<&Path>) -> Result<serde_json::Va
     let scenario = build_scenario(&loaded)?;
     let (contraction, results) = rayon::join(
         || {
-            faer::set_global_parallelism(faer::Par::Seq);
+            engine::faer_for_runs(&scenario);
             scenario.certificate()
         },
         || engine::run_all(&scenario, &cfg.runs, |_| Box::new(|_, _| {})),

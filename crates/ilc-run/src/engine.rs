@@ -125,7 +125,7 @@ fn monte_carlo(
     let (results, streams): (Vec<Option<RunResult>>, Vec<Vec<TrialRecord>>) = (0..noise.seeds)
         .into_par_iter()
         .map(|i| {
-            faer::set_global_parallelism(faer::Par::Seq);
+            faer_sequential();
             let stream = Stream::new(Arc::clone(noise), &spec.name, i);
             let log = Arc::clone(&stream.log);
             let r = match scenario.with_stream(stream) {
@@ -195,7 +195,8 @@ pub fn schedule(runs: &[RunSpec], which: impl IntoIterator<Item = usize>) -> Vec
     order
 }
 
-/// Runs all entries, in parallel (rayon; faer kept sequential inside the workers).
+/// Runs all entries, in parallel (rayon; faer sequential inside the workers below 1000 lifted
+/// outputs, on rayon's shared pool from there up).
 /// `observer(i)` gives the progress callback of run `i`.
 pub fn run_all<F>(scenario: &Scenario, runs: &[RunSpec], observer: F) -> Vec<RunResult>
 where
@@ -205,11 +206,34 @@ where
     let mut results: Vec<(usize, RunResult)> = order
         .par_iter()
         .map(|&i| {
-            faer::set_global_parallelism(faer::Par::Seq);
+            faer_for_runs(scenario);
             let mut obs = observer(i);
             (i, run_guarded(scenario, &runs[i], &mut *obs))
         })
         .collect();
     results.sort_by_key(|(i, _)| *i);
     results.into_iter().map(|(_, r)| r).collect()
+}
+
+/// Lifted outputs (N·p) from which the runs of one scenario let faer use rayon's pool.
+const PARALLEL_DENSE_MIN: usize = 1000;
+
+/// faer's parallelism for the runs of `scenario` (it is process-wide, so every worker sets the
+/// same value). Sequential for small lifted systems: a parallel kernel's fork costs more than
+/// a 400 × 400 product saves, and the runs already fill the cores. Rayon's shared pool from
+/// [`PARALLEL_DENSE_MIN`] lifted outputs up: there one run's O(N³) design (the LQR gain's
+/// eigendecomposition: 4.1 s sequential, 2.2 s on both cores at N = 2000) would otherwise
+/// hold one core while the other idles. Rayon nests, so this never oversubscribes.
+pub(crate) fn faer_for_runs(scenario: &Scenario) {
+    faer::set_global_parallelism(if scenario.nominal.n_outputs() >= PARALLEL_DENSE_MIN {
+        faer::Par::rayon(0)
+    } else {
+        faer::Par::Seq
+    });
+}
+
+/// Sequential faer, for workers that are many independent problems (sweep points, noise
+/// streams): they fill the cores themselves.
+pub(crate) fn faer_sequential() {
+    faer::set_global_parallelism(faer::Par::Seq);
 }

@@ -349,7 +349,7 @@ pub fn cmd_sweep(
     let results: Vec<Result<Vec<SweepRow>, String>> = selected
         .par_iter()
         .map(|(i, values)| {
-            faer::set_global_parallelism(faer::Par::Seq);
+            crate::engine::faer_sequential();
             let r = run_point(&loaded, &axes, *i, values);
             bar.inc(1);
             r
