@@ -31,7 +31,7 @@ use crate::{Design, LawError, LearningLaw, Nominal, Plant, TrialView, UpdateInfo
 use faer::linalg::solvers::{Llt, PartialPivLu};
 use faer::prelude::*;
 use faer::{c64, Mat, MatRef, Side};
-use ilc_model::kernel::row_major;
+use ilc_model::kernel::{dot, row_major};
 use ilc_model::StateSpace;
 use serde::{Deserialize, Serialize};
 
@@ -149,10 +149,43 @@ impl Recursion {
 
     /// du = G⁻¹ e by the recursion; `e` and `du` have N·m entries.
     ///
-    /// Indexed loops over row slices: with n and m of a few states, iterator chains cost more
-    /// than the arithmetic (this is the hot loop of ILC-QP, the filter law and the matrix-free
-    /// certificates).
+    /// The state size is made a compile-time constant up to 8 (as `ilc_model`'s lifted
+    /// products do): with a few states, loop overhead costs more than the arithmetic, and this
+    /// is the hot loop of ILC-QP, the filter law and the matrix-free certificates. Both
+    /// versions sum in the same order, so they give bit-identical results.
     pub(crate) fn solve(&mut self, e: &[f64], du: &mut [f64]) {
+        match self.dims.0 {
+            1 => self.solve_fixed::<1>(e, du),
+            2 => self.solve_fixed::<2>(e, du),
+            3 => self.solve_fixed::<3>(e, du),
+            4 => self.solve_fixed::<4>(e, du),
+            5 => self.solve_fixed::<5>(e, du),
+            6 => self.solve_fixed::<6>(e, du),
+            7 => self.solve_fixed::<7>(e, du),
+            8 => self.solve_fixed::<8>(e, du),
+            _ => self.solve_dyn(e, du),
+        }
+    }
+
+    fn solve_fixed<const N: usize>(&self, e: &[f64], du: &mut [f64]) {
+        let m = self.dims.1;
+        let mut w = [0.0; N];
+        let steps = e
+            .chunks_exact(m)
+            .zip(du.chunks_exact_mut(m))
+            .take(self.n_steps);
+        for (ej, uj) in steps {
+            for (i, ui) in uj.iter_mut().enumerate() {
+                *ui = dot(&self.lead_inv[i * m..(i + 1) * m], ej)
+                    - dot(&self.l_ca[i * N..(i + 1) * N], &w);
+            }
+            w = std::array::from_fn(|i| {
+                dot(&self.f[i * N..(i + 1) * N], &w) + dot(&self.b_l[i * m..(i + 1) * m], ej)
+            });
+        }
+    }
+
+    fn solve_dyn(&mut self, e: &[f64], du: &mut [f64]) {
         let (n, m) = self.dims;
         let (w, next) = (&mut self.w, &mut self.w_next);
         w.fill(0.0);
@@ -162,28 +195,11 @@ impl Recursion {
             .take(self.n_steps);
         for (ej, uj) in steps {
             for (i, ui) in uj.iter_mut().enumerate() {
-                let l = &self.lead_inv[i * m..(i + 1) * m];
-                let lca = &self.l_ca[i * n..(i + 1) * n];
-                let mut acc = 0.0;
-                for k in 0..m {
-                    acc += l[k] * ej[k];
-                }
-                for k in 0..n {
-                    acc -= lca[k] * w[k];
-                }
-                *ui = acc;
+                *ui = dot(&self.lead_inv[i * m..(i + 1) * m], ej)
+                    - dot(&self.l_ca[i * n..(i + 1) * n], w);
             }
             for (i, ni) in next.iter_mut().enumerate() {
-                let f = &self.f[i * n..(i + 1) * n];
-                let bl = &self.b_l[i * m..(i + 1) * m];
-                let mut acc = 0.0;
-                for k in 0..n {
-                    acc += f[k] * w[k];
-                }
-                for k in 0..m {
-                    acc += bl[k] * ej[k];
-                }
-                *ni = acc;
+                *ni = dot(&self.f[i * n..(i + 1) * n], w) + dot(&self.b_l[i * m..(i + 1) * m], ej);
             }
             std::mem::swap(w, next);
         }
@@ -651,6 +667,44 @@ mod tests {
         let nominal = Nominal::new(euler, 60, vec![0.1, -0.2, 0.3, 0.0]).unwrap();
         assert_eq!(nominal.window().relative_degree, 2);
         assert_same(&nominal, 99);
+    }
+
+    /// The fixed-size loops and the generic ones give bit-identical solves, for every state
+    /// size the dispatch covers and one beyond it (random stable MIMO plants, r = 1).
+    #[test]
+    fn fixed_recursion_is_bit_identical_to_the_generic_loop() {
+        let mut compared = 0;
+        for n in 2..=9 {
+            let m = if n % 2 == 0 { 2 } else { 1 };
+            let raw = pseudo_random(n * n + 2 * n * m, n as u64);
+            let (a, rest) = raw.split_at(n * n);
+            let (b, c) = rest.split_at(n * m);
+            let a = Mat::from_fn(n, n, |i, j| {
+                0.3 * a[i * n + j] + if i == j { 0.5 } else { 0.0 }
+            });
+            let b = Mat::from_fn(n, m, |i, j| b[i * m + j] + if i == j { 1.0 } else { 0.0 });
+            let c = Mat::from_fn(m, n, |i, j| c[i * n + j] + if i == j { 1.0 } else { 0.0 });
+            let sys = StateSpace::new(a, b, c, None, ilc_model::TimeDomain::Discrete { dt: 1.0 })
+                .unwrap();
+            let Ok(nominal) = Nominal::new(sys, 40, vec![0.0; n]) else {
+                continue;
+            };
+            let Ok(mut rec) = Recursion::new(&nominal) else {
+                continue;
+            };
+            let e = pseudo_random(40 * m, 7 + n as u64);
+            let (mut x, mut y) = (vec![0.0; 40 * m], vec![0.0; 40 * m]);
+            rec.solve(&e, &mut x);
+            rec.solve_dyn(&e, &mut y);
+            assert!(x.iter().any(|v| v.abs() > 0.0));
+            assert_eq!(
+                x.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                y.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                "n = {n}"
+            );
+            compared += 1;
+        }
+        assert!(compared >= 6, "only {compared} plants compared");
     }
 
     /// Reusing one designed law for two updates gives the same result twice.
