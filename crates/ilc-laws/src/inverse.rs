@@ -99,8 +99,8 @@ enum InversePath {
 /// The plant-inversion recursion: with w_{j+1} = A w_j + B_r u_j and y_{j+r} = C w_{j+1}
 /// (B_r = A^{r−1}B), u_j = (C B_r)⁻¹ (e_j − C A w_j).
 ///
-/// The small matrices are stored row-major in flat vectors and the state lives in a scratch
-/// buffer, so a solve allocates nothing: O(N·(n² + n·m + m²)) flops in tight loops.
+/// The small matrices are stored row-major in flat vectors and the state lives on the stack
+/// (up to 8 states) or in a scratch buffer, so a solve allocates nothing: O(N·(n² + n·m + m²)) flops in tight loops.
 pub(crate) struct Recursion {
     /// The recursion's own dynamics F = A − B_r L C A, row-major n×n (L = (C B_r)⁻¹).
     f: Vec<f64>,
@@ -670,11 +670,12 @@ mod tests {
     }
 
     /// The fixed-size loops and the generic ones give bit-identical solves, for every state
-    /// size the dispatch covers and one beyond it (random stable MIMO plants, r = 1).
+    /// size the dispatch covers (n = 9 is beyond it: the generic loop against itself, which
+    /// checks the scratch reset), random MIMO plants, r = 1.
     #[test]
     fn fixed_recursion_is_bit_identical_to_the_generic_loop() {
         let mut compared = 0;
-        for n in 2..=9 {
+        for n in 1..=9 {
             let m = if n % 2 == 0 { 2 } else { 1 };
             let raw = pseudo_random(n * n + 2 * n * m, n as u64);
             let (a, rest) = raw.split_at(n * n);
@@ -704,7 +705,7 @@ mod tests {
             );
             compared += 1;
         }
-        assert!(compared >= 6, "only {compared} plants compared");
+        assert!(compared >= 7, "only {compared} plants compared");
     }
 
     /// Reusing one designed law for two updates gives the same result twice.

@@ -117,7 +117,8 @@ pub fn lqr_mode(singular_value: f64, q: f64, r: f64) -> LqrMode {
     }
 }
 
-/// The ILC-LQR gain computed by the SVD closed form, see [`ilc_lqr_gain`].
+/// The ILC-LQR gain computed by the closed form over the singular triples of `G` (by the SVD,
+/// or by the eigenproblem of the exchanged `G` where that is one), see [`ilc_lqr_gain`].
 #[derive(Debug, Clone)]
 pub struct IlcLqrGain {
     k: Mat<f64>,
@@ -302,7 +303,8 @@ fn check_rank_of((rows, cols): (usize, usize), s: &[f64]) -> Result<(), RiccatiE
     let s_max = s.first().copied().unwrap_or(0.0);
     let s_min = s.last().copied().unwrap_or(0.0);
     let floor = s_max * f64::EPSILON * rows.max(cols) as f64;
-    if s_min.is_nan() || s_min <= floor {
+    // a NaN anywhere (a decomposition that returned one without failing) is refused too
+    if s.iter().any(|v| v.is_nan()) || s_min <= floor {
         return Err(RiccatiError::RankDeficient {
             rows,
             cols,
@@ -325,7 +327,8 @@ fn check_rank_of((rows, cols): (usize, usize), s: &[f64]) -> Result<(), RiccatiE
 /// [`RiccatiError::InvalidParameter`] for `q` or `r` not finite and positive,
 /// [`RiccatiError::NonFinite`], [`RiccatiError::Dimension`] for an empty `G`,
 /// [`RiccatiError::RankDeficient`] when `G` has more rows than columns or is numerically
-/// rank deficient (no stabilizing solution), [`RiccatiError::Decomposition`] if the SVD fails.
+/// rank deficient (no stabilizing solution), [`RiccatiError::Decomposition`] if the SVD (or
+/// the symmetric eigendecomposition) fails.
 pub fn ilc_lqr_gain(g: MatRef<'_, f64>, q: f64, r: f64) -> Result<IlcLqrGain, RiccatiError> {
     let f = lqr_factor(g, q, r, true)?;
     Ok(IlcLqrGain {
@@ -408,14 +411,15 @@ pub fn ilc_lqr_gain_factor_of(
 ///
 /// # Example
 /// ```
-/// use ilc_laws::riccati::{ilc_lqr_gain, ilc_lqr_gain_factor_of_markov};
+/// use ilc_laws::riccati::{ilc_lqr_gain_factor_of_markov, ilc_lqr_gain_factor_svd};
 /// // a first-order lag: h_k = 0.5·0.9^k, one channel
 /// let h: Vec<f64> = (0..50).map(|k| 0.5 * 0.9f64.powi(k)).collect();
 /// let (k_s, p, modes) = ilc_lqr_gain_factor_of_markov(&h, 1, 10.0, 0.1)?;
+/// // the same gain by the SVD of the Toeplitz G
 /// let g = faer::Mat::from_fn(50, 50, |i, j| if i >= j { h[i - j] } else { 0.0 });
-/// let dense = ilc_lqr_gain(g.as_ref(), 10.0, 0.1)?;
+/// let (k_svd, _, _) = ilc_lqr_gain_factor_svd(g.as_ref(), 10.0, 0.1)?;
 /// assert_eq!((p, modes.len()), (1, 50));
-/// assert!((&k_s - dense.k()).norm_max() < 1e-12 * dense.k().norm_max());
+/// assert!((&k_s - &k_svd).norm_max() < 1e-10 * k_svd.norm_max());
 /// # Ok::<(), ilc_laws::riccati::RiccatiError>(())
 /// ```
 pub fn ilc_lqr_gain_factor_of_markov(
@@ -486,12 +490,12 @@ fn factor_of(
 
 /// The size `b` of the row blocks whose reversal `P_b` makes the square `g` symmetric
 /// (`P_b g = (P_b g)ᵀ`), trying `b = 1` first, then the other divisors of the size up to
-/// [`MAX_EXCHANGE_BLOCK`]; `None` if none does.
+/// 16; `None` if none does.
 ///
 /// A lifted LTI model is lower block-triangular Toeplitz, `G[i, j] = H_{i−j}`, so `P_b G` is
 /// block Hankel, `H_{N−1−i−j}`, and symmetric exactly when every Markov block `H_k` is: always
 /// for one channel (`b = 1`) and for the scalar factor of `G_s ⊗ I_p`. The test allows
-/// [`KRONECKER_ULPS`] ulps of `max |g|`, and fails at the first pair that differs.
+/// 8 ulps of `max |g|` (as the Kronecker test), and fails at the first pair that differs.
 pub fn exchange_block(g: MatRef<'_, f64>) -> Option<usize> {
     let n = g.nrows();
     if n == 0 || n != g.ncols() || !g.is_all_finite() {
@@ -651,7 +655,8 @@ fn svd_factor(
 /// values `s_i` of `G` (with multiplicity), sorted nondecreasing; the last one, of the
 /// smallest singular value, is the spectral radius of the nominal closed loop `I + G K`.
 ///
-/// Only singular values are computed (of `G_s` when `G = G_s ⊗ I_p`).
+/// Only singular values are computed (of `G_s` when `G = G_s ⊗ I_p`; as the eigenvalues of the
+/// exchanged `G_s` where [`exchange_block`] finds it symmetric).
 ///
 /// # Errors
 /// As [`ilc_lqr_gain`].

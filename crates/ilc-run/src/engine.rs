@@ -218,14 +218,19 @@ where
 /// Lifted outputs (N·p) from which the runs of one scenario let faer use rayon's pool.
 const PARALLEL_DENSE_MIN: usize = 1000;
 
-/// faer's parallelism for the runs of `scenario` (it is process-wide, so every worker sets the
-/// same value). Sequential for small lifted systems: a parallel kernel's fork costs more than
-/// a 400 × 400 product saves, and the runs already fill the cores. Rayon's shared pool from
-/// [`PARALLEL_DENSE_MIN`] lifted outputs up: there one run's O(N³) design (the LQR gain's
-/// eigendecomposition: 4.1 s sequential, 2.2 s on both cores at N = 2000) would otherwise
-/// hold one core while the other idles. Rayon nests, so this never oversubscribes.
+/// faer's parallelism for the runs of `scenario`, decided once per scenario so that every
+/// worker of one batch sets the same process-wide value. Sequential for small lifted systems
+/// (a parallel kernel's fork costs more than a 400 × 400 product saves, and the runs already
+/// fill the cores) and for any scenario with `[noise]` (its streams run in parallel
+/// themselves, and their statistics must not depend on the thread count). Rayon's shared pool
+/// from [`PARALLEL_DENSE_MIN`] lifted outputs up: there one run's O(N³) design (the LQR gain's
+/// eigendecomposition: 4.1 s sequential, 2.2 s on both cores at N = 2000) would otherwise hold
+/// one core while the other idles. Rayon nests, so this never oversubscribes. faer's parallel
+/// reductions round differently from its sequential ones, so such a run is reproducible to
+/// rounding across thread counts, not bit for bit.
 pub(crate) fn faer_for_runs(scenario: &Scenario) {
-    faer::set_global_parallelism(if scenario.nominal.n_outputs() >= PARALLEL_DENSE_MIN {
+    let large = scenario.nominal.n_outputs() >= PARALLEL_DENSE_MIN;
+    faer::set_global_parallelism(if large && scenario.spec.noise.is_none() {
         faer::Par::rayon(0)
     } else {
         faer::Par::Seq
