@@ -351,11 +351,8 @@ pub fn ilc_lqr_gain_factor_svd(
     r: f64,
 ) -> Result<(Mat<f64>, usize, Vec<LqrMode>), RiccatiError> {
     check_ilc_inputs(g, q, r)?;
-    let kron = kronecker_identity_factor(g);
-    let (gs, block_size) = match &kron {
-        Some((gs, p)) => (gs.as_ref(), *p),
-        None => (g, 1),
-    };
+    let (own, block_size) = split_kronecker(g);
+    let gs = own.as_ref().map_or(g, Mat::as_ref);
     let f = svd_factor(gs, block_size, g.shape(), q, r, false)?;
     Ok((f.k_s, f.block_size, f.modes))
 }
@@ -459,11 +456,8 @@ pub fn ilc_lqr_gain_factor_of_markov(
 
 fn lqr_factor(g: MatRef<'_, f64>, q: f64, r: f64, left: bool) -> Result<LqrFactor, RiccatiError> {
     check_ilc_inputs(g, q, r)?;
-    let kron = kronecker_identity_factor(g);
-    let (gs, block_size) = match &kron {
-        Some((gs, p)) => (gs.as_ref(), *p),
-        None => (g, 1),
-    };
+    let (own, block_size) = split_kronecker(g);
+    let gs = own.as_ref().map_or(g, Mat::as_ref);
     factor_of(gs, block_size, g.shape(), q, r, left)
 }
 
@@ -479,11 +473,7 @@ fn factor_of(
     left: bool,
 ) -> Result<LqrFactor, RiccatiError> {
     match exchange_block(gs) {
-        Some(b) => {
-            let n = gs.nrows();
-            let h = Mat::from_fn(n, n, |i, j| gs[(exchanged_row(i, b, n), j)]);
-            exchanged_factor(h, b, block_size, shape, q, r, left)
-        }
+        Some(b) => exchanged_factor(exchanged(gs, b), b, block_size, shape, q, r, left),
         None => svd_factor(gs, block_size, shape, q, r, left),
     }
 }
@@ -518,6 +508,21 @@ const MAX_EXCHANGE_BLOCK: usize = 16;
 /// involution).
 fn exchanged_row(i: usize, b: usize, n: usize) -> usize {
     n - b - (i / b) * b + i % b
+}
+
+/// `P_b g`: the rows of the square `g` with their `b`-row blocks in reverse order.
+fn exchanged(g: MatRef<'_, f64>, b: usize) -> Mat<f64> {
+    let n = g.nrows();
+    Mat::from_fn(n, n, |i, j| g[(exchanged_row(i, b, n), j)])
+}
+
+/// `G = G_s ⊗ I_p` as `(Some(G_s), p)` ([`kronecker_identity_factor`]), or `(None, 1)` when `G`
+/// has no such structure and is its own factor.
+fn split_kronecker(g: MatRef<'_, f64>) -> (Option<Mat<f64>>, usize) {
+    match kronecker_identity_factor(g) {
+        Some((gs, p)) => (Some(gs), p),
+        None => (None, 1),
+    }
 }
 
 fn exchange_symmetric(g: MatRef<'_, f64>, b: usize, tol: f64) -> bool {
@@ -662,23 +667,17 @@ fn svd_factor(
 /// As [`ilc_lqr_gain`].
 pub fn ilc_lqr_modal_factors(g: MatRef<'_, f64>, q: f64, r: f64) -> Result<Vec<f64>, RiccatiError> {
     check_ilc_inputs(g, q, r)?;
-    let kron = kronecker_identity_factor(g);
-    let (gs, block_size) = match &kron {
-        Some((gs, p)) => (gs.as_ref(), *p),
-        None => (g, 1),
-    };
+    let (own, block_size) = split_kronecker(g);
+    let gs = own.as_ref().map_or(g, Mat::as_ref);
     let mut s = match exchange_block(gs) {
-        Some(b) => {
-            let n = gs.nrows();
-            Mat::from_fn(n, n, |i, j| gs[(exchanged_row(i, b, n), j)])
-                .self_adjoint_eigenvalues(Side::Lower)
-                .map_err(|_| RiccatiError::Decomposition {
-                    what: "symmetric eigenvalue decomposition of the exchanged G",
-                })?
-                .into_iter()
-                .map(f64::abs)
-                .collect()
-        }
+        Some(b) => exchanged(gs, b)
+            .self_adjoint_eigenvalues(Side::Lower)
+            .map_err(|_| RiccatiError::Decomposition {
+                what: "symmetric eigenvalue decomposition of the exchanged G",
+            })?
+            .into_iter()
+            .map(f64::abs)
+            .collect(),
         None => gs
             .singular_values()
             .map_err(|_| RiccatiError::Decomposition {
