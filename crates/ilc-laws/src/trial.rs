@@ -122,7 +122,8 @@ pub struct History {
     pub trials: Vec<usize>,
     /// Step size of the update that produced u_k (None for entry 0 and step-free laws).
     pub step: Vec<Option<f64>>,
-    /// Wall time of the update that produced u_k plus its trial, seconds (0 for entry 0).
+    /// Wall time of the update that produced u_k plus its trial, seconds (entry 0: the trial
+    /// of u_0 alone).
     pub seconds: Vec<f64>,
 }
 

@@ -85,22 +85,22 @@ fn single(
         Ok(mut done) => {
             done.trace.input_channels = scenario.nominal_model.n_inputs();
             let total = started.elapsed().as_secs_f64();
-            let steps = if method.learns() {
-                done.trace.iterations
+            // history.seconds[k] is iteration k's update plus its trial (a law's entry 0 is
+            // the trial of u_0, not an iteration) or MPC's trial k.
+            let clocked = &done.trace.history.seconds;
+            let per_step = if method.learns() {
+                clocked.get(1..).unwrap_or_default()
             } else {
-                done.trace.trials
+                clocked.as_slice()
             };
             let (tolerance, max_iterations) = limits(spec);
+            let seconds = Seconds::from_steps(done.setup, per_step, total);
             RunResult {
                 name: spec.name.clone(),
                 kind,
                 status: done.status,
                 trace: done.trace,
-                seconds: Seconds {
-                    setup: done.setup,
-                    per_iteration: (total - done.setup) / steps.max(1) as f64,
-                    total,
-                },
+                seconds,
                 tolerance,
                 max_iterations,
                 extras: done.extras,
@@ -146,7 +146,9 @@ fn monte_carlo(
     if let Ok(v) = serde_json::to_value(&mc) {
         first.extras.insert("monte_carlo".into(), v);
     }
-    first.seconds.total = started.elapsed().as_secs_f64();
+    let total = started.elapsed().as_secs_f64();
+    first.seconds.other += total - first.seconds.total;
+    first.seconds.total = total;
     first
 }
 

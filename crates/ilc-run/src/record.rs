@@ -5,15 +5,39 @@ use ilc_laws::{History, Outcome, Snapshot, Status};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 
-/// Wall times of a run.
+/// Wall times of a run: `total = setup + per_iteration · steps + other`, where the steps are
+/// a law's iterations or MPC's trials.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, Default, PartialEq)]
 pub struct Seconds {
     /// Designing the law (factorizations, Riccati) or building the MPC.
     pub setup: f64,
-    /// Mean time per iteration (ILC: update + trial; MPC: per trial).
+    /// Mean time per iteration as the trial loop clocks it (ILC: the update plus the trial it
+    /// produced; MPC: one closed-loop trial), 0 when the run took no step.
     pub per_iteration: f64,
-    /// Setup plus all iterations.
+    /// The whole run, from the scenario to its records.
     pub total: f64,
+    /// What `total` holds besides the design and the steps: the trial of u_0 (ILC), building
+    /// the plant, the records and snapshots, and with `[noise]` the other noise streams.
+    #[serde(default)]
+    pub other: f64,
+}
+
+impl Seconds {
+    /// The times of a run whose steps the loop clocked one by one (`per_step`, seconds each).
+    pub fn from_steps(setup: f64, per_step: &[f64], total: f64) -> Self {
+        let steps: f64 = per_step.iter().sum();
+        let per_iteration = if per_step.is_empty() {
+            0.0
+        } else {
+            steps / per_step.len() as f64
+        };
+        Seconds {
+            setup,
+            per_iteration,
+            total,
+            other: (total - setup - steps).max(0.0),
+        }
+    }
 }
 
 /// Where a failed run stopped.
@@ -178,8 +202,8 @@ impl RunResult {
             trace: Trace::default(),
             seconds: Seconds {
                 setup,
-                per_iteration: 0.0,
                 total: setup,
+                ..Seconds::default()
             },
             tolerance,
             max_iterations,

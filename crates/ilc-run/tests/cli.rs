@@ -31,6 +31,47 @@ fn history(run: &Value) -> Vec<f64> {
         .unwrap_or_default()
 }
 
+/// A run's `seconds` in summary.json: `per_iteration` is the mean of the loop's clocked steps
+/// in history.csv (a law's entry 0 is the trial of u_0, not an iteration; MPC's entries are
+/// its trials), and total = setup + per_iteration · steps + other with every part ≥ 0.
+#[track_caller]
+fn seconds_add_up(out: &std::path::Path, run: &Value) {
+    let name = run["name"].as_str().unwrap_or("");
+    let t = &run["seconds"];
+    let (setup, per, total, other) = (
+        num(&t["setup"]),
+        num(&t["per_iteration"]),
+        num(&t["total"]),
+        num(&t["other"]),
+    );
+    let csv = std::fs::read_to_string(out.join(name).join("history.csv")).unwrap_or_default();
+    let clocked: Vec<f64> = csv
+        .lines()
+        .skip(1)
+        .filter_map(|l| l.rsplit(',').next()?.parse().ok())
+        .collect();
+    let steps = if run["kind"] == "mpc" {
+        &clocked[..]
+    } else {
+        clocked.get(1..).unwrap_or_default()
+    };
+    assert!(!steps.is_empty(), "{name}: no clocked steps in {csv:?}");
+    let mean = steps.iter().sum::<f64>() / steps.len() as f64;
+    rel(
+        per,
+        mean,
+        1e-9,
+        &format!("{name}: per_iteration is the clocked mean"),
+    );
+    assert!(per > 0.0 && setup >= 0.0 && other >= 0.0, "{name}: {t}");
+    rel(
+        setup + per * steps.len() as f64 + other,
+        total,
+        1e-9,
+        &format!("{name}: the parts of seconds.total"),
+    );
+}
+
 /// Runs `ilc args --out <a new temporary folder>/out` in the workspace and checks it exits 0.
 fn succeeds_into(args: &[&str]) -> (tempfile::TempDir, PathBuf) {
     let tmp = tempfile::tempdir().expect("tempdir");
@@ -124,6 +165,10 @@ fn seed_reproduces_the_spec_figures_with_plots() {
         &[4.6250, 0.92787, 0.18639, 0.037870, 0.00901],
     );
     assert_eq!(pd["iterations"], 4);
+
+    for run in summary["runs"].as_array().into_iter().flatten() {
+        seconds_add_up(&out, run);
+    }
 
     // Results and figures.
     for f in [
