@@ -51,11 +51,14 @@ fn run(law_name: &str, n: usize, iterations: usize) -> Result<(), Box<dyn std::e
         &vec![0.0; nominal.n_inputs()],
     )?;
     let seconds = started.elapsed().as_secs_f64();
+    // history.seconds[k ≥ 1]: update k plus its trial (entry 0 is the trial of u_0)
+    let clocked = outcome.history.seconds.get(1..).unwrap_or_default();
     println!(
-        "{law_name}: N = {n}, {} iterations, {} trials, {:.3} ms per iteration, ‖e‖₂: {:?}",
+        "{law_name}: N = {n}, {} iterations, {} trials, {:.3} ms per iteration ({:.3} s in all), ‖e‖₂: {:?}",
         outcome.iterations,
         outcome.trials,
-        1e3 * seconds / outcome.iterations.max(1) as f64,
+        1e3 * clocked.iter().sum::<f64>() / clocked.len().max(1) as f64,
+        seconds,
         outcome
             .history
             .error_2

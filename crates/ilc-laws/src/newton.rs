@@ -297,8 +297,8 @@ impl<M: NonlinearModel> LearningLaw for NonlinearGradient<M> {
 /// Constrained ILC on a nonlinear plant: the QP of [`crate::ConstrainedParams`] with J(u_k),
 /// the nominal Jacobian at the current input, in place of G. Per update
 /// v = argmin (v − u)ᵀW(v − u) + α vᵀF, W = q JᵀJ + r I, F = q Jᵀ(−e) + r u,
-/// s.t. |v| ≤ u_max per channel; u ← v. Dense (J is formed; one clarabel solve per update),
-/// for moderate N. With bounds that do not bind and α = 2 the step minimizes
+/// s.t. |v| ≤ u_max per channel; u ← v. One clarabel solve per update, posed in the states
+/// of the linearized trial (J is never formed, the KKT system is block-banded). With bounds that do not bind and α = 2 the step minimizes
 /// q‖e − J(v − u)‖² + r‖v‖²: v = u + W⁻¹(q Jᵀe − r u). Unlike [`NonlinearNormOptimal`],
 /// which weighs the change r‖v − u‖², it weighs the input itself.
 #[cfg(feature = "qp")]
@@ -396,21 +396,8 @@ impl<M: NonlinearModel> LearningLaw for NonlinearConstrained<M> {
         _plant: &mut dyn Plant,
         next: &mut [f64],
     ) -> Result<UpdateInfo, LawError> {
-        let j = self.along.linearize(trial, next)?.dense();
-        let (q, r, alpha) = (self.q, self.r, self.alpha);
-        let w = crate::inverse::weighted_gram(j.as_ref(), q, r);
-        let u = faer::MatRef::from_column_major_slice(trial.u, trial.u.len(), 1);
-        let e = faer::MatRef::from_column_major_slice(trial.e, trial.e.len(), 1);
-        // ½ vᵀ(2W)v + (αF − 2Wu)ᵀv with F = −q Jᵀe + r u.
-        let f = faer::Scale(-q) * (j.transpose() * e) + faer::Scale(r) * u;
-        let lin = faer::Scale(alpha) * &f - faer::Scale(2.0) * (&w * u);
-        let p = faer::Scale(2.0) * &w;
-        let lower: Vec<f64> = self.upper.iter().map(|b| -b).collect();
-        let problem = ilc_opt::QpProblem::new(
-            ilc_opt::QpMatrix::from_dense(p.as_ref()),
-            lin.col_as_slice(0).to_vec(),
-        )
-        .with_bounds(lower, self.upper.clone());
+        let ltv = self.along.linearize(trial, next)?;
+        let problem = sparse_qp(&ltv, trial, (self.q, self.r, self.alpha), &self.upper)?;
         let sol = problem.solve(&self.settings)?;
         self.log.push(crate::QpRecord {
             status: sol.status,
@@ -424,6 +411,7 @@ impl<M: NonlinearModel> LearningLaw for NonlinearConstrained<M> {
                 culprit: None,
             });
         }
+        // x holds (v, ξ): the update is v
         for ((n, x), b) in next.iter_mut().zip(&sol.x).zip(&self.upper) {
             *n = x.clamp(-b, *b);
         }
@@ -432,6 +420,79 @@ impl<M: NonlinearModel> LearningLaw for NonlinearConstrained<M> {
             ..UpdateInfo::default()
         })
     }
+}
+
+/// The update's QP in the states of the linearized trial instead of the dense J: variables
+/// (v, ξ) with ξ_t = δx_{t+1} the state after step t driven by v, ξ_t = A_t ξ_{t−1} + B_t v_t
+/// (ξ_{−1} = 0) as equalities, so that z = J v is C_{t+1} ξ_t step by step. The objective
+/// ½vᵀ(2W)v + (αF − 2Wu)ᵀv with W = qJᵀJ + rI and F = −qJᵀe + ru becomes
+/// q Σ‖C ξ_t‖² + r‖v‖² + Σ ξ_tᵀC_{t+1}ᵀ(−αq e_t − 2q (Ju)_t) + (α − 2) r uᵀv, the same
+/// function of v. Its KKT system is block-banded, so clarabel's sparse LDL factors it in
+/// O(N·(n + m)³) instead of the O((N·m)³) of the dense N·m × N·m W (0.21 s per solve at
+/// N = 200 on the unicycle, and cubic in N).
+#[cfg(feature = "qp")]
+fn sparse_qp(
+    ltv: &ilc_model::nonlinear::LtvLifted,
+    trial: &TrialView<'_>,
+    (q, r, alpha): (f64, f64, f64),
+    upper: &[f64],
+) -> Result<ilc_opt::QpProblem, LawError> {
+    use ilc_model::LiftedOperator;
+    let (n, m, p) = ltv.dims();
+    let steps = ltv.n_steps();
+    let (nv, nx) = (steps * m, steps * n);
+    let mut ju = vec![0.0; steps * p];
+    ltv.apply(trial.u, &mut ju)?;
+    let mut hessian = Vec::with_capacity(nv + steps * n * n);
+    let mut linear = vec![0.0; nv + nx];
+    for (i, (l, u)) in linear.iter_mut().zip(trial.u).enumerate() {
+        hessian.push((i, i, 2.0 * r));
+        *l = (alpha - 2.0) * r * u;
+    }
+    let mut equalities = Vec::with_capacity(steps * n * (1 + n + m));
+    for t in 0..steps {
+        let (a, b, c) = ltv.step_matrices(t);
+        let xi = nv + t * n;
+        let w: Vec<f64> = (0..p)
+            .map(|k| -alpha * q * trial.e[t * p + k] - 2.0 * q * ju[t * p + k])
+            .collect();
+        for i in 0..n {
+            // 2q CᵀC and Cᵀw, C = C_{t+1} row-major p×n
+            for j in 0..n {
+                let cc: f64 = (0..p).map(|k| c[k * n + i] * c[k * n + j]).sum();
+                if cc.abs() > 0.0 {
+                    hessian.push((xi + i, xi + j, 2.0 * q * cc));
+                }
+            }
+            linear[xi + i] = (0..p).map(|k| c[k * n + i] * w[k]).sum();
+            let row = t * n + i;
+            equalities.push((row, xi + i, 1.0));
+            if t > 0 {
+                for j in 0..n {
+                    equalities.push((row, xi - n + j, -a[i * n + j]));
+                }
+            }
+            for k in 0..m {
+                equalities.push((row, t * m + k, -b[i * m + k]));
+            }
+        }
+    }
+    let (mut lower, mut up) = (
+        vec![f64::NEG_INFINITY; nv + nx],
+        vec![f64::INFINITY; nv + nx],
+    );
+    for ((lo, hi), b) in lower.iter_mut().zip(up.iter_mut()).zip(upper) {
+        (*lo, *hi) = (-b, *b);
+    }
+    Ok(ilc_opt::QpProblem::new(
+        ilc_opt::QpMatrix::from_triplets(nv + nx, nv + nx, &hessian)?,
+        linear,
+    )
+    .with_equalities(
+        ilc_opt::QpMatrix::from_triplets(nx, nv + nx, &equalities)?,
+        vec![0.0; nx],
+    )
+    .with_bounds(lower, up))
 }
 
 #[cfg(test)]
@@ -494,13 +555,7 @@ mod tests {
             .collect();
         let e: Vec<f64> = (0..2 * n).map(|i| 0.3 * (i as f64 * 0.11).sin()).collect();
         let (q, r) = (1.0, 1e-3);
-        let view = TrialView {
-            iteration: 0,
-            u: &u,
-            y: &e,
-            e: &e,
-            error_norm: 1.0,
-        };
+        let view = first_trial(&u, &e);
         let mut plant = NonlinearPlant::new(model, n, &x0).unwrap();
         let (ltv, _) = linearize(&model, &x0, &u).unwrap();
         let j = ltv.dense();
@@ -545,5 +600,89 @@ mod tests {
                 + r * v.iter().map(|x| x * x).sum::<f64>()
         };
         assert!(objective(&next) >= objective(&closed) - 1e-12);
+    }
+
+    /// Iteration 0 with input `u` and error `e` (the output is not read by these laws).
+    fn first_trial<'a>(u: &'a [f64], e: &'a [f64]) -> TrialView<'a> {
+        TrialView {
+            iteration: 0,
+            u,
+            y: e,
+            e,
+            error_norm: 1.0,
+        }
+    }
+
+    /// The QP in the states gives the update of the same QP posed with the dense J
+    /// (v = argmin ½vᵀ(2W)v + (αF − 2Wu)ᵀv, |v| ≤ u_max): a second formulation, here with
+    /// bounds that bind and α ≠ 2.
+    #[test]
+    fn the_state_qp_equals_the_dense_qp() {
+        let model = Unicycle::new(0.05, 1.0, 1.0).unwrap();
+        let x0 = [0.0, 0.0, 1.0];
+        let n = 30;
+        let (q, r, alpha, bound) = (1.0, 1e-3, 1.5, 0.7);
+        let u: Vec<f64> = (0..2 * n)
+            .map(|i| 0.5 + 0.15 * (i as f64 * 0.37).sin())
+            .collect();
+        let e: Vec<f64> = (0..2 * n).map(|i| 0.3 * (i as f64 * 0.21).cos()).collect();
+        let view = first_trial(&u, &e);
+        let mut plant = ilc_model::nonlinear::NonlinearPlant::new(model, n, &x0).unwrap();
+        let mut law = NonlinearConstrained::new(model, &x0, n, (q, r, alpha), &[bound]).unwrap();
+        let mut next = vec![0.0; 2 * n];
+        law.update(&view, &mut plant, &mut next).unwrap();
+
+        let (ltv, _) = linearize(&model, &x0, &u).unwrap();
+        let j = ltv.dense();
+        let w = crate::inverse::weighted_gram(j.as_ref(), q, r);
+        let um = faer::MatRef::from_column_major_slice(&u, u.len(), 1);
+        let em = faer::MatRef::from_column_major_slice(&e, e.len(), 1);
+        let f = faer::Scale(-q) * (j.transpose() * em) + faer::Scale(r) * um;
+        let lin = faer::Scale(alpha) * &f - faer::Scale(2.0) * (&w * um);
+        let p = faer::Scale(2.0) * &w;
+        let dense = ilc_opt::QpProblem::new(
+            ilc_opt::QpMatrix::from_dense(p.as_ref()),
+            lin.col_as_slice(0).to_vec(),
+        )
+        .with_bounds(vec![-bound; 2 * n], vec![bound; 2 * n])
+        .solve(&crate::ConstrainedParams::qp_settings())
+        .unwrap();
+        assert!(dense.status.has_solution(), "{:?}", dense.status);
+        let binding = dense.x.iter().filter(|v| v.abs() > bound - 1e-6).count();
+        assert!(binding > 0, "the bound must bind");
+        // Both are interior-point solutions, each optimal to its own tolerance: they meet in
+        // the objective (2.6e-10 relative here) and the state QP's v satisfies the dense
+        // problem's optimality conditions (5.6e-7), while v itself differs by up to 3e-5: W
+        // has eigenvalues down to 2r = 2e-3, so v is far less determined than the objective.
+        let objective = |v: &[f64]| {
+            let vm = faer::MatRef::from_column_major_slice(v, v.len(), 1);
+            0.5 * (vm.transpose() * &p * vm)[(0, 0)] + (lin.transpose() * vm)[(0, 0)]
+        };
+        let (ours, theirs) = (objective(&next), objective(&dense.x));
+        assert!(
+            (ours - theirs).abs() <= 1e-9 * theirs.abs(),
+            "{ours} vs {theirs}"
+        );
+        let vm = faer::MatRef::from_column_major_slice(&next, next.len(), 1);
+        let grad = &p * vm + &lin;
+        let gscale = lin
+            .col_as_slice(0)
+            .iter()
+            .fold(0.0_f64, |m, v| m.max(v.abs()));
+        let mut kkt = 0.0_f64;
+        for (v, g) in next.iter().zip(grad.col_as_slice(0)) {
+            let residual = if *v >= bound - 1e-6 {
+                g.max(0.0) // at the upper bound only a descent out of the box may remain
+            } else if *v <= -bound + 1e-6 {
+                (-g).max(0.0)
+            } else {
+                g.abs()
+            };
+            kkt = kkt.max(residual / gscale);
+        }
+        assert!(
+            kkt < 1e-6,
+            "the state QP's v is not optimal for the dense QP: {kkt:e}"
+        );
     }
 }

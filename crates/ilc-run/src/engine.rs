@@ -106,7 +106,14 @@ fn single(
                 extras: done.extras,
             }
         }
-        Err(f) => RunResult::failed(&spec.name, kind, f.stage, f.reason, f.setup, limits(spec)),
+        Err(f) => {
+            let mut r =
+                RunResult::failed(&spec.name, kind, f.stage, f.reason, f.setup, limits(spec));
+            // the trials and updates before the failure are part of the run's time
+            r.seconds.total = started.elapsed().as_secs_f64();
+            r.seconds.other = (r.seconds.total - f.setup).max(0.0);
+            r
+        }
     }
 }
 

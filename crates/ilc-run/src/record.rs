@@ -6,7 +6,8 @@ use serde::{Deserialize, Serialize};
 use std::fmt;
 
 /// Wall times of a run: `total = setup + per_iteration · steps + other`, where the steps are
-/// a law's iterations or MPC's trials.
+/// the loop's clocked steps: a law's iterations or MPC's trials (one fewer when a plant
+/// fails at the start of an iteration, whose update then counts in `other`).
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, Default, PartialEq)]
 pub struct Seconds {
     /// Designing the law (factorizations, Riccati) or building the MPC.
@@ -17,7 +18,9 @@ pub struct Seconds {
     /// The whole run, from the scenario to its records.
     pub total: f64,
     /// What `total` holds besides the design and the steps: the trial of u_0 (ILC), building
-    /// the plant, the records and snapshots, and with `[noise]` the other noise streams.
+    /// the plant, the records and snapshots, a method's own analysis after the loop (e.g.
+    /// `lqr` with `method = "dare"` computes its modes), with `[noise]` the other noise
+    /// streams, and for a failed run everything after the design.
     #[serde(default)]
     pub other: f64,
 }

@@ -50,12 +50,33 @@ fn seconds_add_up(out: &std::path::Path, run: &Value) {
         .skip(1)
         .filter_map(|l| l.rsplit(',').next()?.parse().ok())
         .collect();
-    let steps = if run["kind"] == "mpc" {
+    let mpc = run["kind"] == "mpc";
+    let steps = if mpc {
         &clocked[..]
     } else {
         clocked.get(1..).unwrap_or_default()
     };
-    assert!(!steps.is_empty(), "{name}: no clocked steps in {csv:?}");
+    if steps.is_empty() {
+        assert!(
+            per.abs() < f64::MIN_POSITIVE,
+            "{name}: no step, so no per_iteration: {per}"
+        );
+        rel(
+            setup + other,
+            total,
+            1e-9,
+            &format!("{name}: setup + other"),
+        );
+        return;
+    }
+    if !mpc {
+        // the trial of u_0 is not an iteration: it is in `other`
+        assert!(
+            other >= clocked[0],
+            "{name}: other {other} < the u_0 trial {}",
+            clocked[0]
+        );
+    }
     let mean = steps.iter().sum::<f64>() / steps.len() as f64;
     rel(
         per,
@@ -63,7 +84,7 @@ fn seconds_add_up(out: &std::path::Path, run: &Value) {
         1e-9,
         &format!("{name}: per_iteration is the clocked mean"),
     );
-    assert!(per > 0.0 && setup >= 0.0 && other >= 0.0, "{name}: {t}");
+    assert!(per > 0.0 && setup >= 0.0, "{name}: {t}");
     rel(
         setup + per * steps.len() as f64 + other,
         total,
@@ -244,6 +265,9 @@ fn every_config_checks_and_runs() {
             summary["failed_runs"].as_array().is_some_and(Vec::is_empty),
             "{rel}: {summary}"
         );
+        for run in summary["runs"].as_array().into_iter().flatten() {
+            seconds_add_up(&out, run);
+        }
     }
 }
 

@@ -160,7 +160,9 @@ struct RunRecord {
     extras: serde_json::Map<String, serde_json::Value>,
 }
 
-const FORMAT: u32 = 2;
+// 3: `seconds.per_iteration` is the loop's clock and `seconds.other` exists; a record of an
+// older format is run again rather than mixed into a summary with the other definition.
+const FORMAT: u32 = 3;
 
 fn record_json(r: &RunResult, fingerprint: &str) -> Result<Vec<u8>> {
     let record = RunRecord {
