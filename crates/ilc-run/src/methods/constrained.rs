@@ -15,8 +15,9 @@
 //!
 //! `summary.json` gets `qp_solves` (per update: `status`, `iterations`, `seconds`).
 //!
-//! On a nonlinear plant G is the nominal Jacobian J(u_k), re-linearized every update (a dense
-//! QP per update, [`NonlinearConstrained`]); only `u_max` is supported there.
+//! On a nonlinear plant G is the nominal Jacobian J(u_k), re-linearized every update (a QP per
+//! update in the linearized trial's states, [`NonlinearConstrained`]); only `u_max` is
+//! supported there.
 //!
 //! A u_0 outside `u_max` (or `du_max`) is refused at design, naming the samples; a QP that
 //! does not solve ends the run (`status` failed, `qp_status`) with the history so far.
