@@ -6,9 +6,9 @@
 //! | `r` | 1e-6 | > 0 (R = r·I) |
 //! | `effort` | 0 | ρ ≥ 0: J adds ρ‖u_{k+1}‖² (Norrlöf's optimization ILC) |
 //!
-//! On a nonlinear plant G is the nominal Jacobian J(u_k), re-linearized every iteration
-//! (dense, a Cholesky factorization per iteration: O(N³), for moderate N); `effort` must be 0
-//! there.
+//! On a nonlinear plant G is the nominal Jacobian J(u_k), re-linearized every iteration and
+//! solved as the LQ tracking problem of the linearized trial (a Riccati sweep, O(N·(n + m)³),
+//! [`ilc_laws::newton::lq_tracking_step`]); `effort` must be 0 there.
 use super::{learn, scalar_weight, Dims, Failure, Finished, Info, Method, MethodKind, Observe};
 use crate::check::{ConfigError, Ctx};
 use crate::record::RunResult;
