@@ -250,6 +250,29 @@ impl<M: NonlinearModel> LearningLaw for NonlinearNormOptimal<M> {
 /// M = qCᵀC + P and g = qCᵀe_t + s: S = rI + BᵀMB, δu_t = K x_t + k with K = −S⁻¹BᵀMA,
 /// k = S⁻¹Bᵀg, then P ← AᵀM(A + BK) and s ← Aᵀ(g − MBk). Forward from x_0 = 0.
 ///
+/// ```
+/// use ilc_laws::newton::lq_tracking_step;
+/// use ilc_model::nonlinear::{linearize, Unicycle};
+/// use ilc_model::LiftedOperator;
+/// let n = 20;
+/// let u = vec![0.6; 2 * n];
+/// let (ltv, _) = linearize(&Unicycle::new(0.05, 1.0, 1.0)?, &[0.0, 0.0, 1.0], &u)?;
+/// let e: Vec<f64> = (0..2 * n).map(|i| 0.1 * (i as f64).sin()).collect();
+/// let (q, r) = (1.0, 1e-2);
+/// let mut du = vec![0.0; 2 * n];
+/// lq_tracking_step(&ltv, &e, q, r, &mut du)?;
+/// // the normal equations, by the LTV products: q Jᵀ(e − J δu) = r δu
+/// let mut jdu = vec![0.0; 2 * n];
+/// ltv.apply(&du, &mut jdu)?;
+/// let residual: Vec<f64> = e.iter().zip(&jdu).map(|(a, b)| q * (a - b)).collect();
+/// let mut g = vec![0.0; 2 * n];
+/// ltv.apply_transpose(&residual, &mut g)?;
+/// for (gi, di) in g.iter().zip(&du) {
+///     assert!((gi - r * di).abs() < 1e-10, "{gi} vs {}", r * di);
+/// }
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+///
 /// # Errors
 /// [`LawError::Factorization`] when an S is not positive definite (a non-finite model).
 pub fn lq_tracking_step(
