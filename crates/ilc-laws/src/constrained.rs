@@ -354,26 +354,7 @@ impl ConstrainedParams {
             start = end;
         }
         let hess = QpMatrix::from_triplets(n_z, n_z, &p_trip)?;
-        // Dynamics: w_{t+1} − A w_t − B_r v_t = 0.
-        let mut eq = Vec::new();
-        for t in 0..n_steps {
-            for i in 0..n {
-                let row = t * n + i;
-                eq.push((row, w_col(t, i), 1.0));
-                if t > 0 {
-                    for k in 0..n {
-                        if a[(i, k)] != 0.0 {
-                            eq.push((row, w_col(t - 1, k), -a[(i, k)]));
-                        }
-                    }
-                }
-                for j in 0..m {
-                    if b_r[(i, j)] != 0.0 {
-                        eq.push((row, t * m + j, -b_r[(i, j)]));
-                    }
-                }
-            }
-        }
+        let eq = dynamics_equalities((n_steps, n, m), |_, i, k| a[(i, k)], |_, i, j| b_r[(i, j)]);
         let eq_rows = n_steps * n;
         let upper = lifted("u_max", &self.u_max, m, n_steps)?;
         let (mut lo, mut hi) = (vec![f64::NEG_INFINITY; n_z], vec![f64::INFINITY; n_z]);
@@ -553,6 +534,41 @@ impl ConstrainedLaw {
 }
 
 /// |x| ≤ bound (false for NaN).
+/// The equalities w_{t+1} − A_t w_t − B_t v_t = 0 (w_0 = 0) of a QP whose variables are the
+/// N·m inputs v followed by the states w_1..w_N (n each), as (row, column, value) triplets
+/// without the zero entries: the sparse, banded form of the constrained laws, LTI here and
+/// re-linearized in [`crate::newton::NonlinearConstrained`]. `a(t, i, k)` and `b(t, i, j)`
+/// are the entries of A_t and B_t.
+pub(crate) fn dynamics_equalities(
+    (n_steps, n, m): (usize, usize, usize),
+    a: impl Fn(usize, usize, usize) -> f64,
+    b: impl Fn(usize, usize, usize) -> f64,
+) -> Vec<(usize, usize, f64)> {
+    let w_col = |t: usize, i: usize| n_steps * m + t * n + i; // w_{t+1}
+    let mut eq = Vec::with_capacity(n_steps * n * (1 + n + m));
+    for t in 0..n_steps {
+        for i in 0..n {
+            let row = t * n + i;
+            eq.push((row, w_col(t, i), 1.0));
+            if t > 0 {
+                for k in 0..n {
+                    let v = a(t, i, k);
+                    if v != 0.0 {
+                        eq.push((row, w_col(t - 1, k), -v));
+                    }
+                }
+            }
+            for j in 0..m {
+                let v = b(t, i, j);
+                if v != 0.0 {
+                    eq.push((row, t * m + j, -v));
+                }
+            }
+        }
+    }
+    eq
+}
+
 fn within(x: f64, bound: f64) -> bool {
     x.abs() <= bound
 }

@@ -541,9 +541,13 @@ fn sparse_qp(
         hessian.push((i, i, 2.0 * r));
         *l = (alpha - 2.0) * r * u;
     }
-    let mut equalities = Vec::with_capacity(steps * n * (1 + n + m));
+    let equalities = crate::constrained::dynamics_equalities(
+        (steps, n, m),
+        |t, i, k| ltv.step_matrices(t).0[i * n + k],
+        |t, i, j| ltv.step_matrices(t).1[i * m + j],
+    );
     for t in 0..steps {
-        let (a, b, c) = ltv.step_matrices(t);
+        let c = ltv.step_matrices(t).2;
         let xi = nv + t * n;
         let w: Vec<f64> = (0..p)
             .map(|k| -alpha * q * trial.e[t * p + k] - 2.0 * q * ju[t * p + k])
@@ -557,16 +561,6 @@ fn sparse_qp(
                 }
             }
             linear[xi + i] = (0..p).map(|k| c[k * n + i] * w[k]).sum();
-            let row = t * n + i;
-            equalities.push((row, xi + i, 1.0));
-            if t > 0 {
-                for j in 0..n {
-                    equalities.push((row, xi - n + j, -a[i * n + j]));
-                }
-            }
-            for k in 0..m {
-                equalities.push((row, t * m + k, -b[i * m + k]));
-            }
         }
     }
     let (mut lower, mut up) = (
