@@ -105,7 +105,7 @@ impl Default for ConstrainedParams {
 }
 
 /// One QP solve of an update: status, interior-point iterations, clarabel's time.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct QpRecord {
     /// How the solve ended.
     pub status: QpStatus,
@@ -637,5 +637,27 @@ impl LearningLaw for ConstrainedLaw {
             qp_iterations: Some(info.iterations),
             ..UpdateInfo::default()
         })
+    }
+
+    /// The QP log (the update itself depends on the last trial alone).
+    fn memory(&self) -> serde_json::Value {
+        serde_json::to_value(&self.log).unwrap_or_default()
+    }
+
+    fn restore(&mut self, memory: &serde_json::Value) -> Result<(), LawError> {
+        if memory.is_null() {
+            return Ok(()); // a fresh law's
+        }
+        self.log = serde_json::from_value(memory.clone()).map_err(|e| {
+            LawError::Unsupported(format!("the constrained law's stored QP log: {e}"))
+        })?;
+        Ok(())
+    }
+
+    /// `qp_solves`: every solve's status, iterations and time.
+    fn report(&self) -> serde_json::Map<String, serde_json::Value> {
+        let mut map = serde_json::Map::new();
+        map.insert("qp_solves".into(), self.memory());
+        map
     }
 }

@@ -278,6 +278,31 @@ impl LearningLaw for GradientLaw {
             qp_iterations: None,
         })
     }
+
+    /// The Barzilai–Borwein step's memory: the previous gradient and input.
+    fn memory(&self) -> serde_json::Value {
+        serde_json::json!({ "g_prev": self.g_prev, "u_prev": self.u_prev })
+    }
+
+    fn restore(&mut self, memory: &serde_json::Value) -> Result<(), LawError> {
+        if memory.is_null() {
+            return Ok(()); // a fresh law's
+        }
+        let n = self.g_prev.len();
+        for (key, into) in [("g_prev", &mut self.g_prev), ("u_prev", &mut self.u_prev)] {
+            let v: Vec<f64> = memory
+                .get(key)
+                .and_then(|v| serde_json::from_value(v.clone()).ok())
+                .filter(|v: &Vec<f64>| v.len() == n)
+                .ok_or_else(|| {
+                    LawError::Unsupported(format!(
+                        "the gradient law's stored memory has no `{key}` of {n} numbers"
+                    ))
+                })?;
+            into.copy_from_slice(&v);
+        }
+        Ok(())
+    }
 }
 
 #[cfg(test)]

@@ -2,7 +2,7 @@
 use crate::LawError;
 use ilc_model::plant::Plant;
 use ilc_model::{DenseLifted, ModelError, OutputWindow, StateSpace};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::sync::OnceLock;
 
 /// Laws that pair each input channel with one output channel (a square G, the time-reversal
@@ -74,7 +74,7 @@ pub(crate) fn apply_step(next: &mut [f64], u: &[f64], delta: &[f64], subtract: b
 }
 
 /// What an update did, beyond the new input.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct UpdateInfo {
     /// Plant trials the update itself ran (e.g. the model-free law's adjoint trial).
     pub extra_trials: usize,
@@ -98,6 +98,34 @@ pub trait LearningLaw: Send {
         plant: &mut dyn Plant,
         next: &mut [f64],
     ) -> Result<UpdateInfo, LawError>;
+
+    /// What the law remembers between updates (e.g. the Barzilai–Borwein step's previous
+    /// gradient and input), so that a loop stopped in one process resumes in another with a
+    /// freshly designed law ([`crate::Session`], `ilc learn`). `Null` for a law whose update
+    /// depends on the last trial alone (the default).
+    fn memory(&self) -> serde_json::Value {
+        serde_json::Value::Null
+    }
+
+    /// Takes back what [`LearningLaw::memory`] returned; `Null` leaves a law as designed.
+    ///
+    /// # Errors
+    /// [`LawError::Unsupported`] for a memory this law cannot have written.
+    fn restore(&mut self, memory: &serde_json::Value) -> Result<(), LawError> {
+        if memory.is_null() {
+            Ok(())
+        } else {
+            Err(LawError::Unsupported(
+                "this law keeps no memory between updates, but a stored one was given".into(),
+            ))
+        }
+    }
+
+    /// What the law recorded for the run's summary, by name (e.g. the constrained law's
+    /// `qp_solves`); nothing by default.
+    fn report(&self) -> serde_json::Map<String, serde_json::Value> {
+        serde_json::Map::new()
+    }
 }
 
 /// A boxed law is a law, so `TrialLoop::run(&mut law, ..)` works with the
@@ -110,6 +138,15 @@ impl<L: LearningLaw + ?Sized> LearningLaw for Box<L> {
         next: &mut [f64],
     ) -> Result<UpdateInfo, LawError> {
         (**self).update(trial, plant, next)
+    }
+    fn memory(&self) -> serde_json::Value {
+        (**self).memory()
+    }
+    fn restore(&mut self, memory: &serde_json::Value) -> Result<(), LawError> {
+        (**self).restore(memory)
+    }
+    fn report(&self) -> serde_json::Map<String, serde_json::Value> {
+        (**self).report()
     }
 }
 

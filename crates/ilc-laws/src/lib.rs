@@ -49,7 +49,7 @@ pub use ilc_model::plant::{Plant, PlantError, Saturating, SimulatedPlant};
 pub use inverse::{InverseLaw, InverseParams, InverseSolver, NormOptimalLaw, NormOptimalParams};
 pub use law::{Design, LearningLaw, Nominal, TrialView, UpdateInfo};
 pub use lqr::{LqrLaw, LqrMethod, LqrParams};
-pub use trial::{History, Outcome, Snapshot, Status, StopRules, TrialLoop};
+pub use trial::{Experiment, History, Outcome, Session, Snapshot, Status, StopRules, TrialLoop};
 
 /// What a user needs to design a law, run it on a plant and read the outcome, plus the
 /// model-side items of [`ilc_model::prelude`] (state space, discretization, references, faer):

@@ -112,11 +112,13 @@ impl std::fmt::Display for Status {
 }
 
 /// Per-iteration record: entry k belongs to u_k (entry 0 to the initial input).
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct History {
     /// ‖e_k‖₂.
+    #[serde(deserialize_with = "floats")]
     pub error_2: Vec<f64>,
     /// ‖e_k‖∞.
+    #[serde(deserialize_with = "floats")]
     pub error_inf: Vec<f64>,
     /// Plant trials used up to and including the trial of u_k.
     pub trials: Vec<usize>,
@@ -124,18 +126,28 @@ pub struct History {
     pub step: Vec<Option<f64>>,
     /// Wall time of the update that produced u_k plus its trial, seconds (entry 0: the trial
     /// of u_0 alone).
+    #[serde(deserialize_with = "floats")]
     pub seconds: Vec<f64>,
 }
 
 /// A stored trial (input and output) for plotting.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Snapshot {
     /// Iteration k.
     pub iteration: usize,
     /// u_k.
+    #[serde(deserialize_with = "floats")]
     pub u: Vec<f64>,
     /// y_k.
+    #[serde(deserialize_with = "floats")]
     pub y: Vec<f64>,
+}
+
+/// Reads numbers that JSON wrote as `null` (serde_json's encoding of a NaN or an infinity)
+/// back as NaN: a stored loop that diverged still reads.
+fn floats<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
+    let v: Vec<Option<f64>> = Deserialize::deserialize(d)?;
+    Ok(v.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect())
 }
 
 /// The result of a trial loop: a status, the full history and the last trial.
@@ -204,6 +216,43 @@ impl TrialLoop {
         &self.rules
     }
 
+    /// A stepped loop (ask/tell) from `u0`: it asks for experiments, the caller runs them
+    /// wherever the machine is and tells the measured outputs. See [`Session`].
+    ///
+    /// # Errors
+    /// [`LawError::Length`] when `u0` or `reference` is empty.
+    pub fn start(&self, reference: &[f64], u0: &[f64]) -> Result<Session, LawError> {
+        for (what, v) in [("initial input", u0), ("reference", reference)] {
+            if v.is_empty() {
+                return Err(LawError::Length {
+                    what,
+                    found: 0,
+                    expected: 1,
+                });
+            }
+        }
+        Ok(Session {
+            rules: self.rules,
+            every_snapshot: self.every_snapshot,
+            reference: reference.to_vec(),
+            k: 0,
+            u: u0.to_vec(),
+            next: vec![0.0; u0.len()],
+            y: vec![0.0; reference.len()],
+            e: vec![0.0; reference.len()],
+            history: History::default(),
+            snapshots: Vec::with_capacity(3),
+            message: None,
+            status: None,
+            info: UpdateInfo::default(),
+            seconds: 0.0,
+            measured: 0,
+            probes: Vec::new(),
+            probe_u: None,
+            before_update: None,
+        })
+    }
+
     /// Runs from `u0` until a stopping rule fires. See [`TrialLoop::run_observed`].
     ///
     /// # Errors
@@ -218,7 +267,8 @@ impl TrialLoop {
         self.run_observed(law, plant, reference, u0, &mut |_, _| {})
     }
 
-    /// Runs from `u0`, calling `observe(k, ‖e_k‖₂)` after every trial.
+    /// Runs from `u0`, calling `observe(k, ‖e_k‖₂)` after every trial: the [`Session`] of
+    /// [`TrialLoop::start`] driven by `plant` ([`Session::drive`]).
     ///
     /// Numerical trouble ends the loop with a status; only inputs that do not fit the plant
     /// are errors.
@@ -243,107 +293,411 @@ impl TrialLoop {
                 });
             }
         }
-        let rules = self.rules;
-        let trials_before = plant.trials();
-        let mut history = History::default();
-        let mut u = u0.to_vec();
-        let mut next = vec![0.0; ni];
-        let mut y = vec![0.0; no];
-        let mut e = vec![0.0; no];
-        let mut snapshots = Vec::with_capacity(3);
-        let mut message = None;
-        let mut info = UpdateInfo::default();
-        let mut seconds = 0.0;
-        let mut k = 0;
-        let status = loop {
-            let started = Instant::now();
-            if let Err(err) = plant.run(&u, &mut y) {
-                message = Some(err.to_string());
-                break Status::Failed;
+        let mut session = self.start(reference, u0)?;
+        session.drive(law, plant, observe);
+        Ok(session.into_outcome())
+    }
+}
+
+/// An experiment the loop asks for: the next trial, or an extra experiment that a law's
+/// update needs before it can compute (the model-free gradient's probe).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Experiment {
+    /// Trial k, with input u_k.
+    Trial(usize),
+    /// Extra experiment `index` (0, 1, …) of the update that follows trial `iteration`.
+    Probe {
+        /// The trial whose update asks for it.
+        iteration: usize,
+        /// Its number within that update.
+        index: usize,
+    },
+}
+
+/// The loop as a state machine that hands out experiments (ask/tell): [`Session::ask`] names
+/// the next experiment and its input, [`Session::tell`] takes its measured output and runs
+/// the law's update when a trial's error does not end the loop. The caller runs the
+/// experiments wherever the machine is — a simulated [`Plant`] ([`Session::drive`], what
+/// [`TrialLoop::run`] does), a Python callable, or a real machine between two processes
+/// (`ilc learn`, which stores the session with serde and resumes it).
+///
+/// A law that runs its own experiments inside [`LearningLaw::update`] (the model-free
+/// gradient) works unchanged: told outputs are served to its update, and an experiment not
+/// yet measured interrupts the update, restores the law's [`LearningLaw::memory`] from
+/// before it and becomes the next ask; the update runs again once that output is told.
+///
+/// ```
+/// use ilc_laws::{Design, Experiment, GradientParams, Nominal, Plant, SimulatedPlant, StepRule, StopRules, TrialLoop};
+/// use ilc_model::{Circle, Discretization, Reference, StateSpace};
+/// let zoh = |m: f64| StateSpace::double_integrator_2d(m)?.discretize(0.05, Discretization::ZeroOrderHold);
+/// let nominal = Nominal::new(zoh(1.0)?, 50, vec![0.0; 4])?;
+/// let reference = Reference::circle(&Circle::seed(), 0.05, nominal.window())?;
+/// let mut machine = SimulatedPlant::new(&zoh(0.8)?, 50, &[0.0; 4])?;
+/// let mut law = GradientParams { step: StepRule::Fixed { alpha: 0.5 } }.design(&nominal)?;
+/// let rules = StopRules { max_iterations: 3, ..StopRules::default() };
+/// let mut session = TrialLoop::new(rules).start(reference.lifted(), &vec![0.0; 100])?;
+/// let mut y = vec![0.0; 100];
+/// let mut asked = Vec::new();
+/// while let Some((experiment, u)) = session.ask() {
+///     asked.push(experiment);
+///     machine.run(u, &mut y)?;
+///     session.tell(&mut law, &y)?;
+/// }
+/// // Every update measured one probe (τ e around u_k) before the next trial.
+/// assert_eq!(asked[..3], [Experiment::Trial(0), Experiment::Probe { iteration: 0, index: 0 }, Experiment::Trial(1)]);
+/// let out = session.into_outcome();
+/// assert_eq!((out.iterations, out.trials), (3, 7));
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Session {
+    rules: StopRules,
+    every_snapshot: bool,
+    #[serde(deserialize_with = "floats")]
+    reference: Vec<f64>,
+    /// The iteration of the current (or next) trial.
+    k: usize,
+    /// u_k: the input of trial k (asked, or measured while its update runs).
+    #[serde(deserialize_with = "floats")]
+    u: Vec<f64>,
+    /// The update's output buffer, u_{k+1}.
+    #[serde(deserialize_with = "floats")]
+    next: Vec<f64>,
+    /// y_k and e_k of the last measured trial.
+    #[serde(deserialize_with = "floats")]
+    y: Vec<f64>,
+    #[serde(deserialize_with = "floats")]
+    e: Vec<f64>,
+    history: History,
+    snapshots: Vec<Snapshot>,
+    message: Option<String>,
+    /// How the loop ended (None while it runs).
+    status: Option<Status>,
+    info: UpdateInfo,
+    /// The pending entry's wall time (the update that produced u_k, then its trial).
+    seconds: f64,
+    /// Experiments measured so far (trials and probes).
+    measured: usize,
+    /// The measured outputs of the current update's probes.
+    probes: Vec<Vec<f64>>,
+    /// The input of the probe asked for (None: trial k is asked).
+    probe_u: Option<Vec<f64>>,
+    /// The law's memory before the current update, to run it again from there.
+    before_update: Option<serde_json::Value>,
+}
+
+/// The plant of an update inside [`Session::tell`]: it serves the probes measured so far and
+/// stops the update at the first one not yet measured, keeping its input.
+struct Probes<'a> {
+    told: &'a [Vec<f64>],
+    served: usize,
+    asked: Option<Vec<f64>>,
+    n_inputs: usize,
+    n_outputs: usize,
+}
+
+impl Plant for Probes<'_> {
+    fn n_inputs(&self) -> usize {
+        self.n_inputs
+    }
+    fn n_outputs(&self) -> usize {
+        self.n_outputs
+    }
+    fn run(&mut self, u: &[f64], y: &mut [f64]) -> Result<(), crate::PlantError> {
+        match self.told.get(self.served) {
+            Some(out) if out.len() == y.len() => {
+                y.copy_from_slice(out);
+                self.served += 1;
+                Ok(())
             }
-            for ((ei, ri), yi) in e.iter_mut().zip(reference).zip(&y) {
-                *ei = ri - yi;
+            _ => {
+                self.asked = Some(u.to_vec());
+                Err(crate::PlantError::trial(
+                    "awaiting the output of the update's experiment".to_string(),
+                ))
             }
-            let (two, inf) = norms(&e);
-            seconds += started.elapsed().as_secs_f64();
-            history.error_2.push(two);
-            history.error_inf.push(inf);
-            history.trials.push(plant.trials() - trials_before);
-            history.step.push(info.step);
-            history.seconds.push(seconds);
-            observe(k, two);
-            if k <= 1 || self.every_snapshot {
-                snapshots.push(Snapshot {
-                    iteration: k,
-                    u: u.clone(),
-                    y: y.clone(),
-                });
+        }
+    }
+    fn trials(&self) -> usize {
+        self.served
+    }
+}
+
+impl Session {
+    /// The next experiment and its input (None once the loop has ended).
+    pub fn ask(&self) -> Option<(Experiment, &[f64])> {
+        if self.status.is_some() {
+            return None;
+        }
+        Some(match &self.probe_u {
+            Some(u) => (
+                Experiment::Probe {
+                    iteration: self.k,
+                    index: self.probes.len(),
+                },
+                u.as_slice(),
+            ),
+            None => (Experiment::Trial(self.k), self.u.as_slice()),
+        })
+    }
+
+    /// Takes the measured output `y` of the experiment [`Session::ask`] names. After a
+    /// trial the stopping rules run; when they let the loop go on, so does `law`'s update
+    /// (the law the session was started for, designed again after a resume, its
+    /// [`LearningLaw::restore`]d memory with it). A law that fails ends the loop with a
+    /// status, as in [`TrialLoop::run`].
+    ///
+    /// # Errors
+    /// [`LawError::Length`] when `y` does not have the reference's length, or the loop has
+    /// ended already.
+    pub fn tell(&mut self, law: &mut dyn LearningLaw, y: &[f64]) -> Result<(), LawError> {
+        if self.status.is_some() {
+            return Err(LawError::Unsupported(
+                "the loop has ended: there is no experiment to tell".into(),
+            ));
+        }
+        if y.len() != self.reference.len() {
+            return Err(LawError::Length {
+                what: "measured output",
+                found: y.len(),
+                expected: self.reference.len(),
+            });
+        }
+        self.measured += 1;
+        if self.probe_u.take().is_some() {
+            self.probes.push(y.to_vec());
+        } else {
+            self.y.copy_from_slice(y);
+            if self.record_trial(self.measured, &mut |_, _| {}) {
+                return Ok(());
             }
-            let first = history.error_2[0];
-            if !two.is_finite() {
-                message = Some(format!("non-finite error at iteration {k}"));
-                break Status::Diverged;
-            }
-            if two <= rules.tolerance {
-                break Status::Converged;
-            }
-            if two > rules.divergence_factor * first.max(1.0) {
-                message = Some(format!(
-                    "‖e‖₂ = {two:.3e} at iteration {k} exceeds {:.0e} × max(‖e₀‖₂, 1)",
-                    rules.divergence_factor
-                ));
-                break Status::Diverged;
-            }
-            if rules.stall_window > 0 && k >= 2 * rules.stall_window {
-                let h = &history.error_2;
-                let split = h.len() - rules.stall_window;
-                let before = h[..split].iter().copied().fold(f64::INFINITY, f64::min);
-                let recent = h[split..].iter().copied().fold(f64::INFINITY, f64::min);
-                if recent >= before * (1.0 - rules.stall_tolerance) {
-                    message = Some(format!(
-                        "no progress in the last {} iterations (best {recent:.3e})",
-                        rules.stall_window
-                    ));
-                    break Status::Stalled;
+            self.probes.clear();
+            self.before_update = Some(law.memory());
+        }
+        if let Some(memory) = &self.before_update {
+            law.restore(memory)?;
+        }
+        let started = Instant::now();
+        let mut served = Probes {
+            told: &self.probes,
+            served: 0,
+            asked: None,
+            n_inputs: self.u.len(),
+            n_outputs: self.reference.len(),
+        };
+        let view = TrialView {
+            iteration: self.k,
+            u: &self.u,
+            y: &self.y,
+            e: &self.e,
+            error_norm: self.history.error_2[self.k],
+        };
+        let result = law.update(&view, &mut served, &mut self.next);
+        if let Some(u) = served.asked {
+            self.probe_u = Some(u);
+            return Ok(());
+        }
+        self.before_update = None;
+        self.probes.clear();
+        self.finish_update(result, started.elapsed().as_secs_f64());
+        Ok(())
+    }
+
+    /// Runs the loop to its end on `plant`, calling `observe(k, ‖e_k‖₂)` after every trial;
+    /// a law's own experiments run on `plant` inside its update.
+    pub fn drive(
+        &mut self,
+        law: &mut dyn LearningLaw,
+        plant: &mut dyn Plant,
+        observe: &mut dyn FnMut(usize, f64),
+    ) {
+        let trials_before = plant.trials().saturating_sub(self.measured);
+        while self.status.is_none() {
+            if let Some(u) = self.probe_u.take() {
+                // A session resumed mid-update: its probe runs, then the update again.
+                let mut y = vec![0.0; self.reference.len()];
+                if let Err(err) = plant.run(&u, &mut y) {
+                    self.fail(err.to_string());
+                    break;
                 }
+                if let Err(err) = self.tell(law, &y) {
+                    self.fail(err.to_string());
+                }
+                continue;
             }
-            if k >= rules.max_iterations {
-                break Status::MaxIterations;
+            let started = Instant::now();
+            let ran = plant.run(&self.u, &mut self.y);
+            self.measured = plant.trials() - trials_before;
+            if let Err(err) = ran {
+                self.fail(err.to_string());
+                break;
+            }
+            self.seconds += started.elapsed().as_secs_f64();
+            if self.record_trial(self.measured, observe) {
+                break;
             }
             let started = Instant::now();
             let view = TrialView {
-                iteration: k,
-                u: &u,
-                y: &y,
-                e: &e,
-                error_norm: two,
+                iteration: self.k,
+                u: &self.u,
+                y: &self.y,
+                e: &self.e,
+                error_norm: self.history.error_2[self.k],
             };
-            match law.update(&view, plant, &mut next) {
-                Ok(i) => info = i,
-                #[cfg(feature = "qp")]
-                Err(err @ LawError::QpNotSolved { status, .. }) => {
-                    message = Some(err.to_string());
-                    break Status::QpFailed { status };
-                }
-                Err(err) => {
-                    message = Some(err.to_string());
-                    break Status::Failed;
-                }
-            }
-            seconds = started.elapsed().as_secs_f64();
-            std::mem::swap(&mut u, &mut next);
-            k += 1;
-        };
-        if snapshots.last().map(|s| s.iteration) != Some(k) {
-            snapshots.push(Snapshot { iteration: k, u, y });
+            let result = law.update(&view, plant, &mut self.next);
+            self.measured = plant.trials() - trials_before;
+            self.finish_update(result, started.elapsed().as_secs_f64());
         }
-        Ok(Outcome {
-            status,
-            iterations: k,
-            trials: plant.trials() - trials_before,
-            message,
-            history,
-            snapshots,
-        })
+    }
+
+    /// Records the trial of u_k whose output is in `self.y`; true when a stopping rule ends
+    /// the loop.
+    fn record_trial(&mut self, trials: usize, observe: &mut dyn FnMut(usize, f64)) -> bool {
+        let (rules, k) = (self.rules, self.k);
+        for ((ei, ri), yi) in self.e.iter_mut().zip(&self.reference).zip(&self.y) {
+            *ei = ri - yi;
+        }
+        let (two, inf) = norms(&self.e);
+        let history = &mut self.history;
+        history.error_2.push(two);
+        history.error_inf.push(inf);
+        history.trials.push(trials);
+        history.step.push(self.info.step);
+        history.seconds.push(self.seconds);
+        observe(k, two);
+        if k <= 1 || self.every_snapshot {
+            self.snapshots.push(Snapshot {
+                iteration: k,
+                u: self.u.clone(),
+                y: self.y.clone(),
+            });
+        }
+        let first = history.error_2[0];
+        let (status, message) = if !two.is_finite() {
+            (
+                Status::Diverged,
+                Some(format!("non-finite error at iteration {k}")),
+            )
+        } else if two <= rules.tolerance {
+            (Status::Converged, None)
+        } else if two > rules.divergence_factor * first.max(1.0) {
+            (
+                Status::Diverged,
+                Some(format!(
+                    "‖e‖₂ = {two:.3e} at iteration {k} exceeds {:.0e} × max(‖e₀‖₂, 1)",
+                    rules.divergence_factor
+                )),
+            )
+        } else if let Some(best) = self.stalled() {
+            (
+                Status::Stalled,
+                Some(format!(
+                    "no progress in the last {} iterations (best {best:.3e})",
+                    rules.stall_window
+                )),
+            )
+        } else if k >= rules.max_iterations {
+            (Status::MaxIterations, None)
+        } else {
+            return false;
+        };
+        self.end(status, message);
+        true
+    }
+
+    /// The best recent ‖e‖₂ when the stall window saw no progress.
+    fn stalled(&self) -> Option<f64> {
+        let (rules, h) = (self.rules, &self.history.error_2);
+        if rules.stall_window == 0 || self.k < 2 * rules.stall_window {
+            return None;
+        }
+        let split = h.len() - rules.stall_window;
+        let before = h[..split].iter().copied().fold(f64::INFINITY, f64::min);
+        let recent = h[split..].iter().copied().fold(f64::INFINITY, f64::min);
+        (recent >= before * (1.0 - rules.stall_tolerance)).then_some(recent)
+    }
+
+    fn finish_update(&mut self, result: Result<UpdateInfo, LawError>, seconds: f64) {
+        match result {
+            Ok(info) => self.info = info,
+            #[cfg(feature = "qp")]
+            Err(err @ LawError::QpNotSolved { status, .. }) => {
+                return self.end(Status::QpFailed { status }, Some(err.to_string()));
+            }
+            Err(err) => return self.fail(err.to_string()),
+        }
+        self.seconds = seconds;
+        std::mem::swap(&mut self.u, &mut self.next);
+        self.k += 1;
+    }
+
+    fn fail(&mut self, message: String) {
+        self.end(Status::Failed, Some(message));
+    }
+
+    /// Ends the loop; the last snapshot is trial k's (u_k, y_k), measured or not.
+    fn end(&mut self, status: Status, message: Option<String>) {
+        self.status = Some(status);
+        self.message = message;
+        self.probe_u = None;
+        if self.snapshots.last().map(|s| s.iteration) != Some(self.k) {
+            self.snapshots.push(Snapshot {
+                iteration: self.k,
+                u: self.u.clone(),
+                y: self.y.clone(),
+            });
+        }
+    }
+
+    /// How the loop ended (None while it runs).
+    pub fn status(&self) -> Option<Status> {
+        self.status
+    }
+    /// The record of the trials measured so far (entry k: trial k).
+    pub fn history(&self) -> &History {
+        &self.history
+    }
+    /// The stored trials (0, 1 and, once ended, the last; every one with
+    /// [`TrialLoop::keep_every_snapshot`]).
+    pub fn snapshots(&self) -> &[Snapshot] {
+        &self.snapshots
+    }
+    /// Why the loop failed or diverged, in words.
+    pub fn message(&self) -> Option<&str> {
+        self.message.as_deref()
+    }
+    /// Experiments measured so far (trials and a law's extra experiments).
+    pub fn measured(&self) -> usize {
+        self.measured
+    }
+    /// The stopping rules.
+    pub fn rules(&self) -> &StopRules {
+        &self.rules
+    }
+    /// The reference the errors are measured against.
+    pub fn reference(&self) -> &[f64] {
+        &self.reference
+    }
+
+    /// The outcome: how the loop ended, or, while it runs, `Status::MaxIterations` for the
+    /// iterations so far (the caller says what a running loop is; `ilc learn` says
+    /// `awaiting_output`).
+    pub fn into_outcome(self) -> Outcome {
+        let (iterations, trials) = match self.status {
+            Some(_) => (self.k, self.measured),
+            None => (
+                self.history.error_2.len().saturating_sub(1),
+                self.history.trials.last().copied().unwrap_or(0),
+            ),
+        };
+        Outcome {
+            status: self.status.unwrap_or(Status::MaxIterations),
+            iterations,
+            trials,
+            message: self.message,
+            history: self.history,
+            snapshots: self.snapshots,
+        }
     }
 }
