@@ -512,6 +512,28 @@ impl<M: NonlinearModel> LearningLaw for NonlinearConstrained<M> {
             ..UpdateInfo::default()
         })
     }
+
+    /// The QP log (the update itself depends on the last trial alone).
+    fn memory(&self) -> serde_json::Value {
+        serde_json::to_value(&self.log).unwrap_or_default()
+    }
+
+    fn restore(&mut self, memory: &serde_json::Value) -> Result<(), LawError> {
+        if memory.is_null() {
+            return Ok(()); // a fresh law's
+        }
+        self.log = serde_json::from_value(memory.clone()).map_err(|e| {
+            LawError::Unsupported(format!("the constrained law's stored QP log: {e}"))
+        })?;
+        Ok(())
+    }
+
+    /// `qp_solves`: every solve's status, iterations and time.
+    fn report(&self) -> serde_json::Map<String, serde_json::Value> {
+        let mut map = serde_json::Map::new();
+        map.insert("qp_solves".into(), self.memory());
+        map
+    }
 }
 
 /// The update's QP in the states of the linearized trial instead of the dense J: variables

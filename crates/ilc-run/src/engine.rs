@@ -1,6 +1,6 @@
 //! Running `[[run]]` entries on a built scenario: one run, one run guarded against panics (a
 //! bug in one run is that run's failure, never the batch's), and all runs in parallel.
-use crate::methods::RunSpec;
+use crate::methods::{learn, Failure, RunSpec, Runs};
 use crate::noise::{MonteCarlo, NoiseSpec, Stream, TrialRecord};
 use crate::record::{RunResult, Seconds, Stage};
 use crate::scenario::Scenario;
@@ -81,7 +81,18 @@ fn single(
 ) -> RunResult {
     let method = &spec.method;
     let kind = method.kind();
-    match method.run(scenario, &spec.stop, spec.trial_cap, observe) {
+    let ran = match method.runs() {
+        Runs::Law(law) => match scenario.actual_plant() {
+            Ok(mut plant) => learn(scenario, &spec.stop, law, plant.as_mut(), observe),
+            Err(e) => Err(Failure {
+                stage: Stage::Trial,
+                reason: e.to_string(),
+                setup: 0.0,
+            }),
+        },
+        Runs::Itself(direct) => direct.run(scenario, &spec.stop, spec.trial_cap, observe),
+    };
+    match ran {
         Ok(mut done) => {
             done.trace.input_channels = scenario.nominal_model.n_inputs();
             let total = started.elapsed().as_secs_f64();

@@ -144,6 +144,23 @@ fn at<E: std::error::Error>(key: &str, what: &'static str) -> impl FnOnce(E) -> 
 /// that need G are refused with a message instead of allocating N² memory.
 pub const DENSE_MAX: usize = 40_000;
 
+/// Whether the dense lifted G of `nominal` may be built (at most [`DENSE_MAX`] rows and
+/// columns).
+///
+/// # Errors
+/// A message naming the size and the matrix-free alternatives.
+pub fn dense_allowed(nominal: &Nominal) -> Result<()> {
+    let rows = nominal.n_outputs();
+    let cols = nominal.n_inputs();
+    if rows.max(cols) <= DENSE_MAX {
+        return Ok(());
+    }
+    anyhow::bail!(
+        "needs the dense lifted G ({rows}×{cols}, {:.1} GB), more than {DENSE_MAX} rows or columns; at this N use a matrix-free law (gradient, filter, or qp with solver = \"recursion\")",
+        (rows as f64) * (cols as f64) * 8e-9
+    )
+}
+
 /// What the initial input is and how well it does before any learning.
 #[derive(Debug, Clone, Serialize)]
 pub struct InitialInput {
@@ -538,15 +555,7 @@ impl Scenario {
     /// # Errors
     /// A message naming the size and the matrix-free alternatives.
     pub fn dense_allowed(&self) -> Result<()> {
-        let rows = self.nominal.n_outputs();
-        let cols = self.nominal.n_inputs();
-        if rows.max(cols) <= DENSE_MAX {
-            return Ok(());
-        }
-        anyhow::bail!(
-            "needs the dense lifted G ({rows}×{cols}, {:.1} GB), more than {DENSE_MAX} rows or columns; at this N use a matrix-free law (gradient, filter, or qp with solver = \"recursion\")",
-            (rows as f64) * (cols as f64) * 8e-9
-        )
+        dense_allowed(&self.nominal)
     }
 
     /// The lifted actual plant (dense; for certificates and figures).

@@ -21,13 +21,13 @@
 //!
 //! A u_0 outside `u_max` (or `du_max`) is refused at design, naming the samples; a QP that
 //! does not solve ends the run (`status` failed, `qp_status`) with the history so far.
-use super::{learn_with, Dims, Failure, Finished, Info, Method, MethodKind, Observe};
+use super::{DesignModel, Designed, Dims, Info, Learn, Method, MethodKind, Runs};
 use crate::check::{ConfigError, Ctx};
 use crate::record::{RunResult, RunStatus};
 use crate::scenario::Scenario;
 use crate::source::KeyPath;
 use ilc_laws::newton::NonlinearConstrained;
-use ilc_laws::{ConstrainedParams, PreviousInput, Status, StopRules};
+use ilc_laws::{ConstrainedParams, LawError, LearningLaw, PreviousInput, Status, StopRules};
 use ilc_model::Contraction;
 use serde::Deserialize;
 
@@ -262,50 +262,35 @@ impl Method for Constrained {
             qp.len()
         ))
     }
-    fn run(
-        &self,
-        s: &Scenario,
-        stop: &StopRules,
-        _: Option<usize>,
-        observe: Observe<'_>,
-    ) -> Result<Finished, Failure> {
-        if let Some(pair) = &s.nonlinear {
-            let p = &self.params;
-            let (mut finished, law) = learn_with(
-                s,
-                stop,
-                |_| {
-                    let law = NonlinearConstrained::new(
-                        pair.nominal.clone(),
-                        &s.x0,
-                        s.spec.steps,
-                        (p.q, p.r, p.alpha),
-                        &p.u_max,
-                    )?;
-                    law.check_start(&s.initial.u0)?;
-                    Ok(law)
-                },
-                observe,
+    fn runs(&self) -> Runs<'_> {
+        Runs::Law(self)
+    }
+}
+
+impl Learn for Constrained {
+    fn law(&self, model: &DesignModel<'_>) -> Result<Designed, LawError> {
+        let p = &self.params;
+        let law: Box<dyn LearningLaw> = if let Some((nonlinear, x0, steps)) = model.nonlinear {
+            let law = NonlinearConstrained::new(
+                nonlinear.clone(),
+                x0,
+                steps,
+                (p.q, p.r, p.alpha),
+                &p.u_max,
             )?;
-            let log = serde_json::to_value(law.qp_log()).unwrap_or_default();
-            finished.extras.insert("qp_solves".into(), log);
-            return Ok(finished);
-        }
-        let (mut finished, law) = learn_with(
-            s,
-            stop,
-            |n| {
-                // A loop's response to its reference is part of the predicted output.
-                let offset = s.offsets.as_ref().map(|o| o.nominal.as_slice());
-                let settings = ConstrainedParams::qp_settings();
-                let law = self.params.design_with_offset(n, offset, &settings)?;
-                law.check_start(&s.initial.u0)?;
-                Ok(law)
-            },
-            observe,
-        )?;
-        let log = serde_json::to_value(law.qp_log()).unwrap_or_default();
-        finished.extras.insert("qp_solves".into(), log);
-        Ok(finished)
+            if let Some(u0) = model.u0 {
+                law.check_start(u0)?;
+            }
+            Box::new(law)
+        } else {
+            // A loop's response to its reference is part of the predicted output.
+            let settings = ConstrainedParams::qp_settings();
+            let law = p.design_with_offset(model.nominal, model.offset, &settings)?;
+            if let Some(u0) = model.u0 {
+                law.check_start(u0)?;
+            }
+            Box::new(law)
+        };
+        Ok(Designed::law(law))
     }
 }

@@ -14,12 +14,12 @@
 //! `learning = "inverse"` is refused when the nominal model (the loop, for a feedback plant)
 //! has a zero outside the unit circle: its exact inverse grows like |z|^N over the trial. A
 //! zero on the circle (a PID loop's integrator zero at z = 1 on the input path) is a warning.
-use super::{learn, Dims, Failure, Finished, Info, Method, MethodKind, ModelRefusal, Observe};
+use super::{DesignModel, Designed, Dims, Info, Learn, Method, MethodKind, ModelRefusal, Runs};
 use crate::check::{ConfigError, Ctx};
 use crate::record::{RunResult, RunStatus};
 use crate::scenario::Scenario;
 use crate::source::KeyPath;
-use ilc_laws::{Design, FilterParams, LearningFunction, QFilter, Status, StopRules};
+use ilc_laws::{Design, FilterParams, LawError, LearningFunction, QFilter, Status, StopRules};
 use ilc_model::Contraction;
 use serde::Deserialize;
 
@@ -311,13 +311,13 @@ impl Method for Filter {
                 .unwrap_or_default()
         ))
     }
-    fn run(
-        &self,
-        s: &Scenario,
-        stop: &StopRules,
-        _: Option<usize>,
-        observe: Observe<'_>,
-    ) -> Result<Finished, Failure> {
-        learn(s, stop, |n| self.params.design(n), observe)
+    fn runs(&self) -> Runs<'_> {
+        Runs::Law(self)
+    }
+}
+
+impl Learn for Filter {
+    fn law(&self, model: &DesignModel<'_>) -> Result<Designed, LawError> {
+        self.params.design(model.nominal).map(Designed::law)
     }
 }

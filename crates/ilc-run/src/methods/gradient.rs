@@ -11,14 +11,15 @@
 //! On a nonlinear plant only `model = "nominal"` runs, with G the nominal Jacobian J(u_k)
 //! (u⁺ = u + α J(u_k)ᵀ e); the measured gradient is refused: its time-reversed trial gives
 //! Gᵀe only because a linear G's adjoint is its time reversal.
-use super::{learn, Claim, Dims, Failure, Finished, Info, Method, MethodKind, Observe};
+use super::{Claim, DesignModel, Designed, Dims, Info, Learn, Method, MethodKind, Runs};
 use crate::check::{ConfigError, Ctx};
 use crate::record::{RunResult, RunStatus};
 use crate::scenario::Scenario;
 use crate::source::KeyPath;
 use ilc_laws::newton::NonlinearGradient;
 use ilc_laws::{
-    Design, GradientParams, LearningLaw, NominalGradientParams, Status, StepRule, StopRules,
+    Design, GradientParams, LawError, LearningLaw, NominalGradientParams, Status, StepRule,
+    StopRules,
 };
 use ilc_model::Contraction;
 use serde::Deserialize;
@@ -202,31 +203,23 @@ impl Method for Gradient {
             if monotone { "" } else { "not " }
         ))
     }
-    fn run(
-        &self,
-        s: &Scenario,
-        stop: &StopRules,
-        _: Option<usize>,
-        observe: Observe<'_>,
-    ) -> Result<Finished, Failure> {
-        match (self.nominal, self.params.step, &s.nonlinear) {
-            (true, StepRule::Fixed { alpha }, Some(pair)) => learn(
-                s,
-                stop,
-                |_| {
-                    NonlinearGradient::new(pair.nominal.clone(), &s.x0, s.spec.steps, alpha)
-                        .map(|law| Box::new(law) as Box<dyn LearningLaw>)
-                },
-                observe,
-            ),
-            (true, StepRule::Fixed { alpha }, None) => learn(
-                s,
-                stop,
-                |n| NominalGradientParams { alpha }.design(n),
-                observe,
-            ),
-            _ => learn(s, stop, |n| self.params.design(n), observe),
-        }
+    fn runs(&self) -> Runs<'_> {
+        Runs::Law(self)
+    }
+}
+
+impl Learn for Gradient {
+    fn law(&self, model: &DesignModel<'_>) -> Result<Designed, LawError> {
+        let law: Box<dyn LearningLaw> = match (self.nominal, self.params.step, model.nonlinear) {
+            (true, StepRule::Fixed { alpha }, Some((nonlinear, x0, steps))) => {
+                Box::new(NonlinearGradient::new(nonlinear.clone(), x0, steps, alpha)?)
+            }
+            (true, StepRule::Fixed { alpha }, None) => {
+                NominalGradientParams { alpha }.design(model.nominal)?
+            }
+            _ => self.params.design(model.nominal)?,
+        };
+        Ok(Designed::law(law))
     }
 }
 

@@ -7,14 +7,14 @@
 //! | `r` | 0.1 | > 0 |
 //! | `method` | `structured` | `structured` (closed form via the SVD of G), `dare` |
 use super::{
-    learn_with, scalar_weight, Claim, Dims, Failure, Finished, Info, Method, MethodKind, Observe,
+    scalar_weight, Claim, DesignModel, Designed, Dims, Info, Learn, Method, MethodKind, Runs,
 };
 use crate::check::{ConfigError, Ctx};
 use crate::record::{RunResult, RunStatus};
 use crate::scenario::Scenario;
 use crate::source::KeyPath;
 use ilc_laws::riccati::ilc_lqr_gain;
-use ilc_laws::{LqrMethod, LqrParams, Status, StopRules};
+use ilc_laws::{LawError, LqrMethod, LqrParams, Status, StopRules};
 use ilc_model::Contraction;
 use ilc_mpc::Weight;
 use serde::{Deserialize, Serialize};
@@ -160,22 +160,28 @@ impl Method for Lqr {
         s.push_str("Weights with r ≪ q (configs/lqr-fast.toml) make every mode fast and reproduce the presentation's < 10.");
         Some(s)
     }
-    fn run(
-        &self,
-        s: &Scenario,
-        stop: &StopRules,
-        _: Option<usize>,
-        observe: Observe<'_>,
-    ) -> Result<Finished, Failure> {
-        let (mut done, law) = learn_with(s, stop, |n| self.params.design_lqr(n), observe)?;
-        // The structured design's SVD already has the modes; the DARE design needs one.
-        let modes = match law.modes() {
-            Some((modes, _)) => Some(Self::summarize(modes, s)),
-            None => self.modes(s),
-        };
-        if let Some(m) = modes.and_then(|m| serde_json::to_value(m).ok()) {
-            done.extras.insert("lqr_modes".into(), m);
+    fn runs(&self) -> Runs<'_> {
+        Runs::Law(self)
+    }
+}
+
+impl Learn for Lqr {
+    fn law(&self, model: &DesignModel<'_>) -> Result<Designed, LawError> {
+        let law = self.params.design_lqr(model.nominal)?;
+        let mut extras = serde_json::Map::new();
+        if let Some(s) = model.scenario {
+            // The structured design's SVD already has the modes; the DARE design needs one.
+            let modes = match law.modes() {
+                Some((modes, _)) => Some(Self::summarize(modes, s)),
+                None => self.modes(s),
+            };
+            if let Some(m) = modes.and_then(|m| serde_json::to_value(m).ok()) {
+                extras.insert("lqr_modes".into(), m);
+            }
         }
-        Ok(done)
+        Ok(Designed {
+            law: Box::new(law),
+            extras,
+        })
     }
 }

@@ -10,7 +10,7 @@ use crate::check::{lookup, ConfigError, Ctx};
 use crate::record::{RunResult, RunStatus, Stage, Trace};
 use crate::scenario::{Scenario, Signal};
 use crate::source::KeyPath;
-use ilc_laws::{LawError, LearningLaw, Nominal, StopRules, TrialLoop};
+use ilc_laws::{LawError, LearningLaw, Nominal, Plant, StopRules, TrialLoop};
 use ilc_model::Contraction;
 use serde::de::DeserializeOwned;
 use std::fmt;
@@ -265,6 +265,116 @@ pub trait Method: Described + fmt::Debug + Send + Sync {
     }
     /// The report's sentence for a completed run (None: the report's generic one).
     fn verdict(&self, run: &RunResult, all: &[RunResult]) -> Option<String>;
+    /// How it runs: a learning law that the trial loop drives, or a method that runs its
+    /// trials itself.
+    fn runs(&self) -> Runs<'_>;
+}
+
+/// How a method runs (every method is one of the two).
+pub enum Runs<'a> {
+    /// A learning law: [`Learn::law`] designs it, the trial loop ([`ilc_laws::Session`])
+    /// drives it — in `ilc run` on the scenario's plant, in `ilc learn` on the machine, in
+    /// Python on a callable.
+    Law(&'a dyn Learn),
+    /// A method that runs its own trials (MPC, which does not learn across trials).
+    Itself(&'a dyn Direct),
+}
+
+/// A run kind that is a learning law: the one place where its checked keys become a law.
+pub trait Learn {
+    /// Designs the law on `model`.
+    ///
+    /// # Errors
+    /// A [`LawError`] when the law cannot be designed on this model.
+    fn law(&self, model: &DesignModel<'_>) -> Result<Designed, LawError>;
+}
+
+/// A designed law and what its design found for `summary.json` (e.g. the path that solves
+/// ILC-QP's update, the LQR design's modal picture).
+pub struct Designed {
+    /// The law.
+    pub law: Box<dyn LearningLaw>,
+    /// The design's numbers for `summary.json` (the law's own records come from
+    /// [`LearningLaw::report`] after the loop).
+    pub extras: serde_json::Map<String, serde_json::Value>,
+}
+
+impl Designed {
+    /// A law whose design has nothing to report.
+    pub fn law(law: Box<dyn LearningLaw>) -> Self {
+        Self {
+            law,
+            extras: serde_json::Map::new(),
+        }
+    }
+}
+
+/// What a law is designed on: the nominal model and what a scenario adds to it. The runner
+/// builds it from its [`Scenario`] ([`DesignModel::of`]); the Python package from a nominal
+/// model alone ([`DesignModel::nominal`]).
+#[derive(Clone, Copy)]
+pub struct DesignModel<'a> {
+    /// The lifted nominal model.
+    pub nominal: &'a Nominal,
+    /// The nonlinear nominal model with x_0 and N, for nonlinear plant kinds.
+    pub nonlinear: Option<(
+        &'a Arc<dyn ilc_model::nonlinear::NonlinearModel>,
+        &'a [f64],
+        usize,
+    )>,
+    /// d = G_r r of a feedback loop, part of the predicted output (None: no loop).
+    pub offset: Option<&'a [f64]>,
+    /// The initial input, where the law must check it (the constrained law's limits).
+    pub u0: Option<&'a [f64]>,
+    /// The scenario, when a runner designs (for numbers that need the actual plant).
+    pub scenario: Option<&'a Scenario>,
+}
+
+impl fmt::Debug for DesignModel<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("DesignModel")
+            .field("nominal", self.nominal)
+            .field("nonlinear", &self.nonlinear.is_some())
+            .finish_non_exhaustive()
+    }
+}
+
+impl<'a> DesignModel<'a> {
+    /// The model of a scenario (for its run's `signal`).
+    pub fn of(s: &'a Scenario) -> Self {
+        Self {
+            nominal: &s.nominal,
+            nonlinear: s
+                .nonlinear
+                .as_ref()
+                .map(|pair| (&pair.nominal, s.x0.as_slice(), s.spec.steps)),
+            offset: s.offsets.as_ref().map(|o| o.nominal.as_slice()),
+            u0: Some(&s.initial.u0),
+            scenario: Some(s),
+        }
+    }
+    /// A linear nominal model alone.
+    pub fn nominal(nominal: &'a Nominal) -> Self {
+        Self {
+            nominal,
+            nonlinear: None,
+            offset: None,
+            u0: None,
+            scenario: None,
+        }
+    }
+    /// Whether the dense lifted G may be built ([`crate::scenario::DENSE_MAX`]).
+    ///
+    /// # Errors
+    /// [`LawError::Unsupported`] with the sizes when it may not.
+    pub fn dense_allowed(&self) -> Result<(), LawError> {
+        crate::scenario::dense_allowed(self.nominal)
+            .map_err(|e| LawError::Unsupported(e.to_string()))
+    }
+}
+
+/// A method that runs its own trials.
+pub trait Direct {
     /// Runs it on the scenario's actual plant. `trial_cap` (from `--max-iterations`) caps
     /// the trials of methods that do not count iterations.
     ///
@@ -293,73 +403,66 @@ impl dyn Method {
 /// The most numbers (N·(m + p) per trial) kept for every-iteration snapshots (16 MB).
 pub const EVERY_SNAPSHOT_MAX: usize = 2_000_000;
 
-/// The learning laws' common run: design on the nominal model (timed), then the trial loop on
-/// the actual plant from the scenario's u_0.
+/// A learning law's run: design on the nominal model (timed), then the trial loop on `plant`
+/// from the scenario's u_0.
 ///
 /// # Errors
-/// A design failure ([`Stage::Design`]) or a plant that cannot run ([`Stage::Trial`]).
+/// A design failure ([`Stage::Design`]).
 pub fn learn(
     scenario: &Scenario,
     stop: &StopRules,
-    design: impl FnOnce(&Nominal) -> Result<Box<dyn LearningLaw>, LawError>,
+    method: &dyn Learn,
+    plant: &mut dyn Plant,
     observe: Observe<'_>,
 ) -> Result<Finished, Failure> {
-    learn_with(scenario, stop, design, observe).map(|(finished, _)| finished)
+    let started = Instant::now();
+    let Designed { mut law, extras } =
+        method
+            .law(&DesignModel::of(scenario))
+            .map_err(|e| Failure {
+                stage: Stage::Design,
+                reason: format!("design: {e}"),
+                setup: started.elapsed().as_secs_f64(),
+            })?;
+    let setup = started.elapsed().as_secs_f64();
+    let reference = scenario.reference.lifted();
+    let u0 = &scenario.initial.u0;
+    let outcome = session(scenario, stop)
+        .run_observed(law.as_mut(), plant, reference, u0, observe)
+        .map_err(|e| Failure {
+            stage: Stage::Trial,
+            reason: e.to_string(),
+            setup,
+        })?;
+    Ok(finished(outcome, setup, extras, law.as_ref()))
 }
 
-/// As [`learn`], with the law's concrete type, returned after the loop so that the method can
-/// read what the law recorded (e.g. its QP log).
-///
-/// # Errors
-/// As [`learn`].
-pub fn learn_with<L: LearningLaw>(
-    scenario: &Scenario,
-    stop: &StopRules,
-    design: impl FnOnce(&Nominal) -> Result<L, LawError>,
-    observe: Observe<'_>,
-) -> Result<(Finished, L), Failure> {
-    let started = Instant::now();
-    let mut law = design(&scenario.nominal).map_err(|e| Failure {
-        stage: Stage::Design,
-        reason: format!("design: {e}"),
-        setup: started.elapsed().as_secs_f64(),
-    })?;
-    let setup = started.elapsed().as_secs_f64();
-    let trial = |e: String| Failure {
-        stage: Stage::Trial,
-        reason: e,
-        setup,
-    };
-    // `ilc learn` puts the machine (its recorded trials) in place of the simulated plant.
-    let mut plant = match crate::learn::take_machine() {
-        Some(machine) => machine,
-        None => scenario.actual_plant().map_err(|e| trial(e.to_string()))?,
-    };
-    // On a nonlinear plant every iteration's trajectory is kept, where that is at most
-    // EVERY_SNAPSHOT_MAX numbers: its x-y figure shows them all.
+/// The trial loop of a learning run on `scenario`: on a nonlinear plant every iteration's
+/// trajectory is kept, where that is at most [`EVERY_SNAPSHOT_MAX`] numbers (its x-y figure
+/// shows them all).
+pub fn session(scenario: &Scenario, stop: &StopRules) -> TrialLoop {
     let per_trial = scenario.nominal.n_inputs() + scenario.nominal.n_outputs();
     let every = scenario.nonlinear.is_some()
         && per_trial.saturating_mul(stop.max_iterations.saturating_add(1)) <= EVERY_SNAPSHOT_MAX;
-    let outcome = TrialLoop::new(*stop)
-        .keep_every_snapshot(every)
-        .run_observed(
-            &mut law,
-            plant.as_mut(),
-            scenario.reference.lifted(),
-            &scenario.initial.u0,
-            observe,
-        )
-        .map_err(|e| trial(e.to_string()))?;
+    TrialLoop::new(*stop).keep_every_snapshot(every)
+}
+
+/// A learning run's result from its loop's outcome: the design's numbers, then the law's
+/// own records.
+pub fn finished(
+    outcome: ilc_laws::Outcome,
+    setup: f64,
+    mut extras: serde_json::Map<String, serde_json::Value>,
+    law: &dyn LearningLaw,
+) -> Finished {
+    extras.extend(law.report());
     let (status, trace) = Trace::from_outcome(outcome);
-    Ok((
-        Finished {
-            status: RunStatus::Law(status),
-            trace,
-            setup,
-            extras: serde_json::Map::new(),
-        },
-        law,
-    ))
+    Finished {
+        status: RunStatus::Law(status),
+        trace,
+        setup,
+        extras,
+    }
 }
 
 /// A weight that must be a multiple of I (a number > 0), or `default` when absent.

@@ -8,7 +8,7 @@
 //! | `u_max` | none | > 0: the box |u|∞ ≤ u_max |
 //! | `trials` | 2 | ≥ 1 (they are all the same: MPC has no memory of past trials) |
 //! | `fast_path` | true | the unconstrained closed form where no bound can be active |
-use super::{Claim, Dims, Failure, Finished, Info, Method, MethodKind, Observe};
+use super::{Claim, Dims, Direct, Failure, Finished, Info, Method, MethodKind, Observe, Runs};
 use crate::check::{ConfigError, Ctx};
 use crate::record::{NoLearning, RunResult, RunStatus, Stage, Trace};
 use crate::scenario::{error_norm, Scenario};
@@ -145,6 +145,12 @@ impl Method for MpcRun {
             r.max_abs_error()
         ))
     }
+    fn runs(&self) -> Runs<'_> {
+        Runs::Itself(self)
+    }
+}
+
+impl Direct for MpcRun {
     fn run(
         &self,
         s: &Scenario,

@@ -6,13 +6,13 @@
 //! | key | default | range |
 //! |---|---|---|
 //! | `gain` | 1 | γ > 0 (1: the full Newton step) |
-use super::{learn, Dims, Failure, Finished, Info, Method, MethodKind, Observe};
+use super::{DesignModel, Designed, Dims, Info, Learn, Method, MethodKind, Runs};
 use crate::check::{ConfigError, Ctx};
-use crate::record::{RunResult, Stage};
+use crate::record::RunResult;
 use crate::scenario::Scenario;
 use crate::source::KeyPath;
 use ilc_laws::newton::NewtonParams;
-use ilc_laws::{LearningLaw, StopRules};
+use ilc_laws::{LawError, StopRules};
 use ilc_model::Contraction;
 use serde::Deserialize;
 
@@ -71,29 +71,20 @@ impl Method for Newton {
     fn verdict(&self, _: &RunResult, _: &[RunResult]) -> Option<String> {
         None
     }
-    fn run(
-        &self,
-        s: &Scenario,
-        stop: &StopRules,
-        _: Option<usize>,
-        observe: Observe<'_>,
-    ) -> Result<Finished, Failure> {
-        let Some(pair) = &s.nonlinear else {
-            return Err(Failure {
-                stage: Stage::Design,
-                reason: "design: `newton` needs a nonlinear plant".into(),
-                setup: 0.0,
-            });
+    fn runs(&self) -> Runs<'_> {
+        Runs::Law(self)
+    }
+}
+
+impl Learn for Newton {
+    fn law(&self, model: &DesignModel<'_>) -> Result<Designed, LawError> {
+        let Some((nonlinear, x0, steps)) = model.nonlinear else {
+            return Err(LawError::Unsupported(
+                "`newton` needs a nonlinear plant".into(),
+            ));
         };
-        learn(
-            s,
-            stop,
-            |_| {
-                self.params
-                    .design(pair.nominal.clone(), &s.x0, s.spec.steps)
-                    .map(|law| Box::new(law) as Box<dyn LearningLaw>)
-            },
-            observe,
-        )
+        self.params
+            .design(nonlinear.clone(), x0, steps)
+            .map(|law| Designed::law(Box::new(law)))
     }
 }

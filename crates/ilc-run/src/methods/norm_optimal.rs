@@ -9,14 +9,13 @@
 //! On a nonlinear plant G is the nominal Jacobian J(u_k), re-linearized every iteration and
 //! solved as the LQ tracking problem of the linearized trial (a Riccati sweep, O(N·(n + m)³),
 //! [`ilc_laws::newton::lq_tracking_step`]); `effort` must be 0 there.
-use super::{learn, scalar_weight, Dims, Failure, Finished, Info, Method, MethodKind, Observe};
+use super::{scalar_weight, DesignModel, Designed, Dims, Info, Learn, Method, MethodKind, Runs};
 use crate::check::{ConfigError, Ctx};
 use crate::record::RunResult;
-use crate::record::Stage;
 use crate::scenario::Scenario;
 use crate::source::KeyPath;
 use ilc_laws::newton::NonlinearNormOptimal;
-use ilc_laws::{Design, LearningLaw, NormOptimalParams, StopRules};
+use ilc_laws::{Design, LawError, NormOptimalParams, StopRules};
 use ilc_model::Contraction;
 use ilc_mpc::Weight;
 use serde::Deserialize;
@@ -92,33 +91,23 @@ impl Method for NormOptimal {
     fn verdict(&self, _: &RunResult, _: &[RunResult]) -> Option<String> {
         None
     }
-    fn run(
-        &self,
-        s: &Scenario,
-        stop: &StopRules,
-        _: Option<usize>,
-        observe: Observe<'_>,
-    ) -> Result<Finished, Failure> {
-        let Some(pair) = &s.nonlinear else {
-            return learn(s, stop, |n| self.params.design(n), observe);
+    fn runs(&self) -> Runs<'_> {
+        Runs::Law(self)
+    }
+}
+
+impl Learn for NormOptimal {
+    fn law(&self, model: &DesignModel<'_>) -> Result<Designed, LawError> {
+        let Some((nonlinear, x0, steps)) = model.nonlinear else {
+            return self.params.design(model.nominal).map(Designed::law);
         };
         if self.params.effort != 0.0 {
-            return Err(Failure {
-                stage: Stage::Design,
-                reason: "design: `effort` is not supported on a nonlinear plant (set it to 0)"
-                    .into(),
-                setup: 0.0,
-            });
+            return Err(LawError::Unsupported(
+                "`effort` is not supported on a nonlinear plant (set it to 0)".into(),
+            ));
         }
         let (q, r) = (self.params.q, self.params.r);
-        learn(
-            s,
-            stop,
-            |_| {
-                NonlinearNormOptimal::new(pair.nominal.clone(), &s.x0, s.spec.steps, q, r)
-                    .map(|law| Box::new(law) as Box<dyn LearningLaw>)
-            },
-            observe,
-        )
+        NonlinearNormOptimal::new(nonlinear.clone(), x0, steps, q, r)
+            .map(|law| Designed::law(Box::new(law)))
     }
 }

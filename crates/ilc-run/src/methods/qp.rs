@@ -9,12 +9,12 @@
 //! plants, O(N·n²) instead of an O(N³) factorization and O(N²) solves — and the dense LU
 //! otherwise. `summary.json` names the path that ran (`runs[].solver`).
 //! | `gain` | 1 | γ > 0; converges on the seed for 0 < γ < 2/m, γ < 1 trades speed for noise |
-use super::{learn, Claim, Dims, Failure, Finished, Info, Method, MethodKind, Observe};
+use super::{Claim, DesignModel, Designed, Dims, Info, Learn, Method, MethodKind, Runs};
 use crate::check::{ConfigError, Ctx};
 use crate::record::{RunResult, RunStatus};
 use crate::scenario::Scenario;
 use crate::source::KeyPath;
-use ilc_laws::{Design, InverseParams, InverseSolver, Status, StopRules};
+use ilc_laws::{Design, InverseParams, InverseSolver, LawError, Status, StopRules};
 use ilc_model::Contraction;
 use serde::Deserialize;
 
@@ -104,39 +104,32 @@ impl Method for Qp {
             }
         })
     }
-    fn run(
-        &self,
-        s: &Scenario,
-        stop: &StopRules,
-        _: Option<usize>,
-        observe: Observe<'_>,
-    ) -> Result<Finished, Failure> {
-        let mut used = self.params.solver;
-        let mut done = learn(
-            s,
-            stop,
-            |n| match (self.solver, self.params.design(n)) {
-                // The recursion does not apply (e.g. D ≠ 0): the dense LU, where G fits.
-                (None, Err(_)) => {
-                    used = InverseSolver::Lu;
-                    s.dense_allowed()
-                        .map_err(|e| ilc_laws::LawError::Unsupported(e.to_string()))?;
-                    InverseParams {
-                        solver: InverseSolver::Lu,
-                        ..self.params
-                    }
-                    .design(n)
-                }
-                (_, law) => law,
-            },
-            observe,
-        )?;
+    fn runs(&self) -> Runs<'_> {
+        Runs::Law(self)
+    }
+}
+
+impl Learn for Qp {
+    fn law(&self, model: &DesignModel<'_>) -> Result<Designed, LawError> {
+        let (law, used) = match (self.solver, self.params.design(model.nominal)) {
+            // The recursion does not apply (e.g. D ≠ 0): the dense LU, where G fits.
+            (None, Err(_)) => {
+                model.dense_allowed()?;
+                let lu = InverseParams {
+                    solver: InverseSolver::Lu,
+                    ..self.params
+                };
+                (lu.design(model.nominal)?, InverseSolver::Lu)
+            }
+            (_, law) => (law?, self.params.solver),
+        };
         let name = match used {
             InverseSolver::Lu => "lu",
             InverseSolver::Recursion => "recursion",
             InverseSolver::Qp => "qp",
         };
-        done.extras.insert("solver".into(), name.into());
-        Ok(done)
+        let mut designed = Designed::law(law);
+        designed.extras.insert("solver".into(), name.into());
+        Ok(designed)
     }
 }
