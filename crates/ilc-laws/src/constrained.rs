@@ -639,9 +639,15 @@ impl LearningLaw for ConstrainedLaw {
         })
     }
 
-    /// The QP log (the update itself depends on the last trial alone).
+    /// The QP log without its wall times, so that a stored loop is the same file whatever the
+    /// machine's speed (the update itself depends on the last trial alone).
     fn memory(&self) -> serde_json::Value {
-        serde_json::to_value(&self.log).unwrap_or_default()
+        let untimed: Vec<QpRecord> = self
+            .log
+            .iter()
+            .map(|r| QpRecord { seconds: 0.0, ..*r })
+            .collect();
+        serde_json::to_value(untimed).unwrap_or_default()
     }
 
     fn restore(&mut self, memory: &serde_json::Value) -> Result<(), LawError> {
@@ -657,7 +663,10 @@ impl LearningLaw for ConstrainedLaw {
     /// `qp_solves`: every solve's status, iterations and time.
     fn report(&self) -> serde_json::Map<String, serde_json::Value> {
         let mut map = serde_json::Map::new();
-        map.insert("qp_solves".into(), self.memory());
+        map.insert(
+            "qp_solves".into(),
+            serde_json::to_value(&self.log).unwrap_or_default(),
+        );
         map
     }
 }

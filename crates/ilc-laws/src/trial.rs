@@ -184,6 +184,7 @@ impl Outcome {
 pub struct TrialLoop {
     rules: StopRules,
     every_snapshot: bool,
+    unclocked: bool,
 }
 
 fn norms(e: &[f64]) -> (f64, f64) {
@@ -203,12 +204,20 @@ impl TrialLoop {
         Self {
             rules,
             every_snapshot: false,
+            unclocked: false,
         }
     }
     /// Keeps (u, y) of every trial instead of trials 0, 1 and the last (N·(m + p) numbers per
     /// iteration), e.g. for a figure of every iteration's trajectory.
     pub fn keep_every_snapshot(mut self, every: bool) -> Self {
         self.every_snapshot = every;
+        self
+    }
+    /// Leaves `history.seconds` at 0 instead of timing the updates, so that a stored
+    /// [`Session`] is the same file whatever the computer's speed (`ilc learn`, whose trials
+    /// run on the machine, not here).
+    pub fn unclocked(mut self, unclocked: bool) -> Self {
+        self.unclocked = unclocked;
         self
     }
     /// The stopping rules.
@@ -234,6 +243,7 @@ impl TrialLoop {
         Ok(Session {
             rules: self.rules,
             every_snapshot: self.every_snapshot,
+            unclocked: self.unclocked,
             reference: reference.to_vec(),
             k: 0,
             u: u0.to_vec(),
@@ -354,6 +364,8 @@ pub enum Experiment {
 pub struct Session {
     rules: StopRules,
     every_snapshot: bool,
+    #[serde(default)]
+    unclocked: bool,
     #[serde(deserialize_with = "floats")]
     reference: Vec<f64>,
     /// The iteration of the current (or next) trial.
@@ -533,7 +545,9 @@ impl Session {
                 self.fail(err.to_string());
                 break;
             }
-            self.seconds += started.elapsed().as_secs_f64();
+            if !self.unclocked {
+                self.seconds += started.elapsed().as_secs_f64();
+            }
             if self.record_trial(self.measured, observe) {
                 break;
             }
@@ -627,7 +641,7 @@ impl Session {
             }
             Err(err) => return self.fail(err.to_string()),
         }
-        self.seconds = seconds;
+        self.seconds = if self.unclocked { 0.0 } else { seconds };
         std::mem::swap(&mut self.u, &mut self.next);
         self.k += 1;
     }

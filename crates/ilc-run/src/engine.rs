@@ -1,6 +1,6 @@
 //! Running `[[run]]` entries on a built scenario: one run, one run guarded against panics (a
 //! bug in one run is that run's failure, never the batch's), and all runs in parallel.
-use crate::methods::{learn, Failure, RunSpec, Runs};
+use crate::methods::{learn, Failure, Finished, RunSpec, Runs};
 use crate::noise::{MonteCarlo, NoiseSpec, Stream, TrialRecord};
 use crate::record::{RunResult, Seconds, Stage};
 use crate::scenario::Scenario;
@@ -93,30 +93,7 @@ fn single(
         Runs::Itself(direct) => direct.run(scenario, &spec.stop, spec.trial_cap, observe),
     };
     match ran {
-        Ok(mut done) => {
-            done.trace.input_channels = scenario.nominal_model.n_inputs();
-            let total = started.elapsed().as_secs_f64();
-            // history.seconds[k] is iteration k's update plus its trial (a law's entry 0 is
-            // the trial of u_0, not an iteration) or MPC's trial k.
-            let clocked = &done.trace.history.seconds;
-            let per_step = if method.learns() {
-                clocked.get(1..).unwrap_or_default()
-            } else {
-                clocked.as_slice()
-            };
-            let (tolerance, max_iterations) = limits(spec);
-            let seconds = Seconds::from_steps(done.setup, per_step, total);
-            RunResult {
-                name: spec.name.clone(),
-                kind,
-                status: done.status,
-                trace: done.trace,
-                seconds,
-                tolerance,
-                max_iterations,
-                extras: done.extras,
-            }
-        }
+        Ok(done) => completed(scenario, spec, done, started.elapsed().as_secs_f64()),
         Err(f) => {
             let mut r =
                 RunResult::failed(&spec.name, kind, f.stage, f.reason, f.setup, limits(spec));
@@ -125,6 +102,31 @@ fn single(
             r.seconds.other = (r.seconds.total - f.setup).max(0.0);
             r
         }
+    }
+}
+
+/// The result of a method that finished in `total` seconds.
+pub fn completed(scenario: &Scenario, spec: &RunSpec, mut done: Finished, total: f64) -> RunResult {
+    done.trace.input_channels = scenario.nominal_model.n_inputs();
+    // history.seconds[k] is iteration k's update plus its trial (a law's entry 0 is the trial
+    // of u_0, not an iteration) or MPC's trial k.
+    let clocked = &done.trace.history.seconds;
+    let per_step = if spec.method.learns() {
+        clocked.get(1..).unwrap_or_default()
+    } else {
+        clocked.as_slice()
+    };
+    let (tolerance, max_iterations) = limits(spec);
+    let seconds = Seconds::from_steps(done.setup, per_step, total);
+    RunResult {
+        name: spec.name.clone(),
+        kind: spec.method.kind(),
+        status: done.status,
+        trace: done.trace,
+        seconds,
+        tolerance,
+        max_iterations,
+        extras: done.extras,
     }
 }
 
