@@ -44,7 +44,7 @@
 //! # Ok::<(), ilc_laws::LawError>(())
 //! ```
 #![allow(non_snake_case)]
-use crate::inverse::positive;
+use crate::law::positive;
 use crate::{Design, LawError, LearningLaw, Nominal, Plant, TrialView, UpdateInfo};
 use ilc_model::{LiftedOperator, StateSpaceLifted};
 use ilc_opt::{QpMatrix, QpProblem, QpSettings, QpSolver, QpStatus};
@@ -533,11 +533,10 @@ impl ConstrainedLaw {
     }
 }
 
-/// |x| ≤ bound (false for NaN).
 /// The equalities w_{t+1} − A_t w_t − B_t v_t = 0 (w_0 = 0) of a QP whose variables are the
 /// N·m inputs v followed by the states w_1..w_N (n each), as (row, column, value) triplets
 /// without the zero entries: the sparse, banded form of the constrained laws, LTI here and
-/// re-linearized in [`crate::newton::NonlinearConstrained`]. `a(t, i, k)` and `b(t, i, j)`
+/// re-linearized in [`crate::nonlinear::NonlinearConstrained`]. `a(t, i, k)` and `b(t, i, j)`
 /// are the entries of A_t and B_t.
 pub(crate) fn dynamics_equalities(
     (n_steps, n, m): (usize, usize, usize),
@@ -569,6 +568,7 @@ pub(crate) fn dynamics_equalities(
     eq
 }
 
+/// |x| ≤ bound (false for NaN).
 fn within(x: f64, bound: f64) -> bool {
     x.abs() <= bound
 }

@@ -18,8 +18,8 @@
 //! assert!((f.at_zero - 0.2).abs() < 1e-6 && (f.sup - 1.0).abs() < 1e-6);
 //! # Ok::<(), ilc_laws::LawError>(())
 //! ```
-use crate::inverse::{positive, Recursion};
-use crate::law::require_square;
+use crate::inverse::Recursion;
+use crate::law::{positive, require_square};
 use crate::{Design, LawError, LearningLaw, Nominal, Plant, TrialView, UpdateInfo};
 use faer::prelude::*;
 use faer::{c64, Mat};

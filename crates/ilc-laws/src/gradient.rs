@@ -25,8 +25,7 @@
 //! assert!(next.iter().zip(&gte).all(|(a, b)| (a - b).abs() < 1e-9));
 //! # Ok::<(), ilc_laws::LawError>(())
 //! ```
-use crate::inverse::positive;
-use crate::law::require_square;
+use crate::law::{positive, require_square};
 use crate::{Design, LawError, LearningLaw, Nominal, Plant, TrialView, UpdateInfo};
 use ilc_model::kernel::dot;
 use serde::{Deserialize, Serialize};

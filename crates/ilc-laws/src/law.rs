@@ -17,6 +17,20 @@ pub(crate) fn require_square(why: &str, inputs: usize, outputs: usize) -> Result
     }
 }
 
+/// `value` if it is finite and > 0, else [`LawError::InvalidParameter`] naming `what`: the
+/// check of every weight, gain and step of the laws.
+pub(crate) fn positive(what: &'static str, value: f64) -> Result<f64, LawError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(value)
+    } else {
+        Err(LawError::InvalidParameter {
+            what,
+            expected: "finite and > 0",
+            value,
+        })
+    }
+}
+
 /// The last trial, as a law sees it.
 #[derive(Debug, Clone, Copy)]
 pub struct TrialView<'a> {

@@ -3,9 +3,13 @@
 //!
 //! # Modules and features
 //!
-//! Every module is public, with its own documentation (one module per law, the
-//! [`law`] interface and the [`trial`] loop); the items are also re-exported at the crate
-//! root, and [`prelude`] brings what the example above uses in with one `use`.
+//! Every module is public, with its own documentation: one module per linear law
+//! ([`inverse`], [`norm_optimal`], [`lqr`], [`gradient`], [`filter`], `constrained`, with
+//! the Riccati designs of [`lqr`] in [`riccati`]), [`nonlinear`] for the laws that
+//! re-linearize a nonlinear nominal model every iteration (one file each), the [`law`]
+//! interface and the [`trial`] loop. The linear laws' items are also re-exported at the
+//! crate root, and [`prelude`] brings what the example above uses in with one `use`;
+//! [`newton`] is the former path of [`nonlinear`].
 //!
 //! The plant abstraction lives in [`ilc_model::plant`] (so that other crates, e.g. an MPC
 //! baseline, share it) and is re-exported here: [`Plant`], [`PlantError`],
@@ -13,7 +17,7 @@
 //!
 //! | cargo feature | default | what it adds |
 //! |---|---|---|
-//! | `qp` | on | [`InverseSolver::Qp`] and the constrained law (`constrained`) through clarabel (`ilc-opt`), `Status::QpFailed` |
+//! | `qp` | on | [`InverseSolver::Qp`], the constrained laws (`constrained`, `nonlinear::NonlinearConstrained`) through clarabel (`ilc-opt`), `Status::QpFailed` |
 //! | `noise` | on | `NoisyPlant` (forwards `ilc-model/noise`: rand, rand_chacha, rand_distr) |
 //!
 //! Without `qp`, `ilc-opt` and clarabel are not built, and designing an
@@ -27,7 +31,8 @@ pub mod gradient;
 pub mod inverse;
 pub mod law;
 pub mod lqr;
-pub mod newton;
+pub mod nonlinear;
+pub mod norm_optimal;
 #[cfg(feature = "qp")]
 mod qp_path;
 // riccati.rs (owned elsewhere) links its public docs to the private `KRONECKER_ULPS`; allowed
@@ -46,10 +51,16 @@ pub use gradient::{
 #[cfg(feature = "noise")]
 pub use ilc_model::plant::NoisyPlant;
 pub use ilc_model::plant::{Plant, PlantError, Saturating, SimulatedPlant};
-pub use inverse::{InverseLaw, InverseParams, InverseSolver, NormOptimalLaw, NormOptimalParams};
+pub use inverse::{InverseLaw, InverseParams, InverseSolver};
 pub use law::{Design, LearningLaw, Nominal, TrialView, UpdateInfo};
 pub use lqr::{LqrLaw, LqrMethod, LqrParams};
+pub use norm_optimal::{NormOptimalLaw, NormOptimalParams};
 pub use trial::{History, Outcome, Snapshot, Status, StopRules, TrialLoop};
+
+/// Former path of [`nonlinear`]; kept until the runner's imports move.
+pub mod newton {
+    pub use crate::nonlinear::*;
+}
 
 /// What a user needs to design a law, run it on a plant and read the outcome, plus the
 /// model-side items of [`ilc_model::prelude`] (state space, discretization, references, faer):

@@ -14,8 +14,7 @@
 //! let law = LqrParams { q: 10.0, r: 0.1, method: LqrMethod::Structured }.design(&nominal)?;
 //! # Ok::<(), ilc_laws::LawError>(())
 //! ```
-use crate::inverse::positive;
-use crate::law::apply_step;
+use crate::law::{apply_step, positive};
 use crate::riccati::{
     ilc_lqr_gain_dare, ilc_lqr_gain_factor, ilc_lqr_gain_factor_of_markov, kron_identity,
     kronecker_identity_factor, DareSettings, LqrMode,

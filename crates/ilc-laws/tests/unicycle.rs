@@ -1,7 +1,7 @@
 //! The seed's circle on a unicycle (`../shared/spec/beyond-the-seed.md` §3): nominal robot
 //! exact, actual robot with speed_gain 0.8 and turn_gain 0.9, x_0 = [0, 0, π/2], N = 200,
 //! dt = 0.05, u_0 = (0.6, 0.6), tolerance 0.01 — against the spec's independent figures.
-use ilc_laws::newton::{NewtonParams, NonlinearNormOptimal};
+use ilc_laws::nonlinear::{NewtonParams, NonlinearNormOptimal};
 use ilc_laws::{LearningLaw, Outcome, Status, StopRules, TrialLoop};
 use ilc_model::nonlinear::{NonlinearPlant, Unicycle};
 use ilc_model::{Circle, OutputWindow, Reference};
