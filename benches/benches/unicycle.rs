@@ -5,7 +5,7 @@
 //! `cargo bench -p ilc-bench --bench unicycle -- --noplot`
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use ilc_bench::signal;
-use ilc_laws::newton::NewtonParams;
+use ilc_laws::nonlinear::NewtonParams;
 use ilc_model::nonlinear::Unicycle;
 use std::hint::black_box;
 

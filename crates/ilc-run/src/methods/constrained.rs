@@ -26,7 +26,7 @@ use crate::check::{ConfigError, Ctx};
 use crate::record::{RunResult, RunStatus};
 use crate::scenario::Scenario;
 use crate::source::KeyPath;
-use ilc_laws::newton::NonlinearConstrained;
+use ilc_laws::nonlinear::NonlinearConstrained;
 use ilc_laws::{ConstrainedParams, LawError, LearningLaw, PreviousInput, Status, StopRules};
 use ilc_model::Contraction;
 use serde::Deserialize;

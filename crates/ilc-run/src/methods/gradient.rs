@@ -16,7 +16,7 @@ use crate::check::{ConfigError, Ctx};
 use crate::record::{RunResult, RunStatus};
 use crate::scenario::Scenario;
 use crate::source::KeyPath;
-use ilc_laws::newton::NonlinearGradient;
+use ilc_laws::nonlinear::NonlinearGradient;
 use ilc_laws::{
     Design, GradientParams, LawError, LearningLaw, NominalGradientParams, Status, StepRule,
     StopRules,

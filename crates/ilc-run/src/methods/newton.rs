@@ -1,7 +1,7 @@
 //! `kind = "newton"`: Newton-type ILC on a nonlinear plant, u⁺ = u + γ J(u)⁻¹ e, with J the
 //! Jacobian of the *nominal* model's lifted map at the current input (re-linearized every
 //! iteration) and J⁻¹e by the LTV plant-inversion recursion, O(N·n²), no dense J
-//! ([`ilc_laws::newton`]). Nonlinear plants only: on a linear one J = G and this is `qp`.
+//! ([`ilc_laws::nonlinear`]). Nonlinear plants only: on a linear one J = G and this is `qp`.
 //!
 //! | key | default | range |
 //! |---|---|---|
@@ -11,7 +11,7 @@ use crate::check::{ConfigError, Ctx};
 use crate::record::RunResult;
 use crate::scenario::Scenario;
 use crate::source::KeyPath;
-use ilc_laws::newton::NewtonParams;
+use ilc_laws::nonlinear::NewtonParams;
 use ilc_laws::{LawError, StopRules};
 use ilc_model::Contraction;
 use serde::Deserialize;

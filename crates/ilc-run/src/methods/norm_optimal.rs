@@ -8,13 +8,13 @@
 //!
 //! On a nonlinear plant G is the nominal Jacobian J(u_k), re-linearized every iteration and
 //! solved as the LQ tracking problem of the linearized trial (a Riccati sweep, O(N·(n + m)³),
-//! [`ilc_laws::newton::lq_tracking_step`]); `effort` must be 0 there.
+//! [`ilc_laws::nonlinear::lq_tracking_step`]); `effort` must be 0 there.
 use super::{scalar_weight, DesignModel, Designed, Dims, Info, Learn, Method, MethodKind, Runs};
 use crate::check::{ConfigError, Ctx};
 use crate::record::RunResult;
 use crate::scenario::Scenario;
 use crate::source::KeyPath;
-use ilc_laws::newton::NonlinearNormOptimal;
+use ilc_laws::nonlinear::NonlinearNormOptimal;
 use ilc_laws::{Design, LawError, NormOptimalParams, StopRules};
 use ilc_model::Contraction;
 use ilc_mpc::Weight;
