@@ -78,15 +78,118 @@ pub struct Dims {
 /// Reads the keys of one run kind.
 pub type Parser = fn(&Ctx<'_>, &KeyPath, toml::Table, Dims) -> Result<Arc<dyn Method>, ConfigError>;
 
+/// What the registry knows of a kind without parsing it.
+#[derive(Clone, Copy)]
+pub struct Kind {
+    /// Reads its keys.
+    pub parse: Parser,
+    /// Its own keys (those of [`MethodKind::Keys`]), for listings and messages.
+    pub keys: fn() -> &'static [&'static str],
+    /// What it is.
+    pub info: &'static Info,
+}
+
 /// A registry entry.
-pub type Entry = crate::check::Entry<Parser>;
+pub type Entry = crate::check::Entry<Kind>;
 
 /// The entry of method `M`.
 pub const fn entry<M: MethodKind>() -> Entry {
     Entry {
         kind: M::INFO.kind,
-        parse: parse_as::<M>,
+        parse: Kind {
+            parse: parse_as::<M>,
+            keys: serde_aux::serde_introspection::serde_introspect::<M::Keys>,
+            info: &M::INFO,
+        },
     }
+}
+
+/// The learning kinds, in registry order, each with its own keys: what `ilc.law` designs.
+pub fn learning_kinds() -> Vec<(&'static str, &'static [&'static str])> {
+    REGISTRY
+        .iter()
+        .filter(|e| e.parse.info.learns)
+        .map(|e| (e.kind, (e.parse.keys)()))
+        .collect()
+}
+
+/// Why [`law_from_keys`] designed no law: the key at fault (empty for the kind itself or
+/// the model) and the message, in the words a config gets.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct KeysError {
+    /// The key path, e.g. `gain` or `q_filter`.
+    pub key: String,
+    /// What is wrong.
+    pub message: String,
+}
+
+impl fmt::Display for KeysError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.key.is_empty() {
+            f.write_str(&self.message)
+        } else {
+            write!(f, "{}: {}", self.key, self.message)
+        }
+    }
+}
+
+impl std::error::Error for KeysError {}
+
+/// The law of kind `kind` with the keys of its `[[run]]` table (`keys`, without `kind` and
+/// the common keys), designed on `model`: the registry's own validation and design, so a law
+/// built here (the Python package's `ilc.law`) is the law `ilc run` runs, and refuses the
+/// same keys with the same words.
+///
+/// # Errors
+/// A [`KeysError`]: an unknown kind or one that does not learn, an unknown key, a bad value,
+/// a model the kind cannot learn on, or a design failure.
+pub fn law_from_keys(
+    kind: &str,
+    mut keys: toml::Table,
+    model: &DesignModel<'_>,
+) -> Result<Designed, KeysError> {
+    let located = |e: ConfigError| KeysError {
+        key: e.key.clone(),
+        message: e.message,
+    };
+    let plain = |message: String| KeysError {
+        key: String::new(),
+        message,
+    };
+    keys.insert("kind".into(), toml::Value::String(kind.to_string()));
+    let text = toml::to_string(&keys).unwrap_or_default();
+    let source = crate::source::Source::new(std::path::Path::new("ilc.law"), text);
+    let ctx = Ctx::new(&source);
+    let sys = model.nominal.model();
+    let dims = Dims {
+        states: sys.n_states(),
+        inputs: sys.n_inputs(),
+        outputs: sys.n_outputs(),
+    };
+    let method = parse(&ctx, &KeyPath::root(), keys, dims).map_err(located)?;
+    let Runs::Law(learn) = method.runs() else {
+        return Err(plain(format!(
+            "kind `{kind}` does not learn across trials; the learning kinds: {}",
+            learning_kinds()
+                .iter()
+                .map(|(k, _)| format!("`{k}`"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        )));
+    };
+    method
+        .plant_support(model.nonlinear.is_some())
+        .map_err(|message| KeysError {
+            key: "kind".into(),
+            message,
+        })?;
+    if model.nonlinear.is_none() {
+        method.check_model(sys).map_err(|r| KeysError {
+            key: r.key.to_string(),
+            message: r.message,
+        })?;
+    }
+    learn.law(model).map_err(|e| plain(format!("design: {e}")))
 }
 
 fn parse_as<M: MethodKind>(
@@ -110,8 +213,8 @@ pub fn parse(
     mut table: toml::Table,
     dims: Dims,
 ) -> Result<Arc<dyn Method>, ConfigError> {
-    let parse = lookup(ctx, path, &mut table, REGISTRY)?;
-    parse(ctx, path, table, dims)
+    let kind = lookup(ctx, path, &mut table, REGISTRY)?;
+    (kind.parse)(ctx, path, table, dims)
 }
 
 /// How a method is read from TOML.
