@@ -129,6 +129,10 @@ pub enum LearnAction {
         /// Skip the convergence figure.
         #[arg(long)]
         no_plots: bool,
+        /// Replay every recorded trial from u_0 instead of resuming `loop.json`, and check
+        /// that the stored loop is the one the replay gives.
+        #[arg(long)]
+        verify: bool,
     },
     /// Print the iteration, the errors so far and the file expected next (writes nothing).
     Status {
@@ -220,7 +224,16 @@ fn learn_command(action: LearnAction) -> Result<i32> {
             out,
             no_plots,
         } => learn::init(&config, &run, &out, !no_plots)?,
-        LearnAction::Step { dir, no_plots } => learn::step(&dir, !no_plots)?,
+        LearnAction::Step {
+            dir,
+            no_plots,
+            verify: false,
+        } => learn::step(&dir, !no_plots)?,
+        LearnAction::Step {
+            dir,
+            no_plots,
+            verify: true,
+        } => learn::step_verified(&dir, !no_plots)?,
         LearnAction::Status { dir, json } => {
             let state = learn::status(&dir)?;
             if json {

@@ -12,12 +12,11 @@ use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-/// The seed, with the gradient's cap lowered (every `step` replays all trials, so 4000
-/// trials would make the test quadratic) and a constrained run added.
+/// The seed with a constrained run added (the model-free gradient runs its full 2000
+/// iterations: a `step` reads one measurement and does one update, whatever the trial).
 fn seed_config(dir: &Path) -> PathBuf {
     let text = std::fs::read_to_string(common::workspace().join("configs/seed.toml")).unwrap();
-    let text = text.replace("max_iterations = 2000", "max_iterations = 40");
-    assert!(text.contains("max_iterations = 40"));
+    assert!(text.contains("max_iterations = 2000"));
     let text = format!(
         "{text}\n[[run]]\nname = \"ilc-con\"\nkind = \"constrained\"\nq = 1.0\nr = 1e-6\nalpha = 2.0\nu_max = 2.0\nmax_iterations = 30\n"
     );
@@ -99,7 +98,9 @@ fn drive(dir: &Path, machine: &mut Machine, cli: bool) -> usize {
             let o = ilc(dir, &["learn", "step", "."]);
             assert_exit(&o, 0);
         } else {
-            ilc_run::learn::step(dir, false).unwrap();
+            // One measurement read, one update: the recorded trials are not replayed.
+            let state = ilc_run::learn::step(dir, false).unwrap();
+            assert_eq!(state.read, 1, "{}", dir.display());
         }
     }
     probes
@@ -180,6 +181,23 @@ fn the_learn_loop_reproduces_ilc_run() {
         let before = files(&dir);
         assert_exit(&ilc(&dir, &["learn", "step", ".", "--no-plots"]), 0);
         same_files(&before, &files(&dir), &format!("{name}: a repeated step"));
+        // Replaying every recorded trial from u_0 gives the stored loop, and the same files.
+        let o = ilc(&dir, &["learn", "step", "--verify", ".", "--no-plots"]);
+        assert_exit(&o, 0);
+        same_files(&before, &files(&dir), &format!("{name}: --verify"));
+        // So does a folder without its loop.json (an older folder, or one copied without it).
+        std::fs::remove_file(dir.join("loop.json")).unwrap();
+        let state = ilc_run::learn::step(&dir, false).unwrap();
+        assert_eq!(
+            state.read,
+            w.len() + probes,
+            "{name}: the replay reads every output"
+        );
+        same_files(
+            &before,
+            &files(&dir),
+            &format!("{name}: replayed without loop.json"),
+        );
     }
 }
 

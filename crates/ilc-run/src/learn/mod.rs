@@ -3,36 +3,39 @@
 //!
 //! The folder is the whole state: `config.toml` (a copy of the config), `learn.json` (the run
 //! and the fingerprint), the inputs `ilc learn` wrote (`u_k.csv`, `probe_k.csv`, and `.npy`
-//! copies) and the outputs the user measured (`y_k.csv`, `y_probe_k.csv`). `step` re-designs
-//! the run's law on the nominal model and replays the recorded trials through the same trial
-//! loop as `ilc run` (the laws are deterministic, see [`machine`]); it stops at the first
-//! experiment without a measured output and writes its input. So a crash, a reboot or a copy
-//! to another computer loses nothing, and `history.csv`, `summary.json` and the convergence
-//! figure are derived files, rewritten by every `step`.
+//! copies), the outputs the user measured (`y_k.csv`, `y_probe_k.csv`), and `loop.json`, the
+//! stepped trial loop ([`ilc_laws::Session`]) and the law's memory after the last output
+//! read. `step` designs the run's law on the nominal model again, restores the loop and the
+//! memory, reads the output of the experiment the loop asks for and does that one update:
+//! the recorded trials are not replayed, so a step costs the same at trial 100 as at trial 1.
+//! Without `loop.json` (or with `--verify`), the loop starts from u_0 and reads every
+//! recorded output in order — the laws are deterministic, so it asks for the recorded inputs
+//! again, and `--verify` checks that the result is the stored loop. `history.csv`,
+//! `summary.json` and the convergence figure are derived files, rewritten by every `step`.
 //!
 //! Every output file is checked before anything is written: its shape (a header, one row per
 //! output step, one column per output), finite numbers, and, when it carries the input's
-//! `# ilc learn:` line, the folder's fingerprint and the input it measured. A bad file is
-//! refused (exit 2) and nothing in the folder changes.
+//! `# ilc learn:` line, the folder's fingerprint and the input it measured; the input file of
+//! an experiment the loop reads must be the input the law computes. A bad file is refused
+//! (exit 2) and nothing in the folder changes.
 use crate::engine;
 use crate::figures::{self, Look, Panel, Series, PALETTE};
-use crate::methods::RunSpec;
-use crate::record::{RunResult, RunStatus};
+use crate::methods::{self, DesignModel, Designed, RunSpec, Runs};
+use crate::record::RunResult;
 use crate::results::{self, fnv1a64_hex, write_atomic};
 use crate::scenario::Scenario;
 use crate::schema::{from_tree, load_str, InputError, Loaded};
 use crate::source::Source;
 use anyhow::{Context, Result};
-use ilc_laws::Snapshot;
+use ilc_laws::{LearningLaw, Session, Snapshot};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex};
 
 pub mod files;
-pub mod machine;
+pub mod names;
 
-pub use machine::{take_machine, with_machine, Label};
+pub use names::Label;
 
 /// `learn.json`: what the folder learns.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -54,6 +57,20 @@ pub struct Meta {
 const FORMAT: u32 = 1;
 const META: &str = "learn.json";
 const CONFIG: &str = "config.toml";
+const LOOP: &str = "loop.json";
+
+/// `loop.json`: the trial loop and the law's memory after the last output read.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct Stored {
+    /// Format version (1).
+    format: u32,
+    /// The folder's fingerprint (a loop of another config is refused).
+    fingerprint: String,
+    /// The stepped loop.
+    session: Session,
+    /// The law's memory ([`LearningLaw::memory`]).
+    memory: serde_json::Value,
+}
 
 /// The next experiment to run on the machine.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -91,6 +108,11 @@ pub struct State {
     pub next_u: Option<Vec<f64>>,
     /// Measured trials and probes.
     pub measured: (usize, usize),
+    /// Outputs read (and updates run) by this evaluation: 1 per new measurement when
+    /// `loop.json` was current, every recorded one on a replay.
+    pub read: usize,
+    /// What `loop.json` gets (None: the law could not be designed).
+    stored: Option<Stored>,
     /// Inputs channels m, input rows N, output channels p, output rows, first output step.
     shape: Shape,
     dt: f64,
@@ -341,7 +363,7 @@ pub fn init(config: &Path, run: &str, out: &Path, plots: bool) -> Result<State> 
         write_atomic(&stage.join(CONFIG), text.as_bytes())?;
         let json = serde_json::to_vec_pretty(&meta).context("encoding learn.json")?;
         write_atomic(&stage.join(META), &json)?;
-        let state = written(evaluate(&stage)?);
+        let state = written(evaluate(&stage, false)?);
         write_state(&stage, &state, plots)?;
         if out.exists() {
             std::fs::remove_dir(out).with_context(|| format!("replacing {}", out.display()))?;
@@ -352,17 +374,31 @@ pub fn init(config: &Path, run: &str, out: &Path, plots: bool) -> Result<State> 
         std::fs::remove_dir_all(&stage).ok();
         return Err(e);
     }
-    evaluate(out)
+    evaluate(out, false)
 }
 
-/// `ilc learn step DIR`: replays every measurement in DIR and writes the next input (if the
-/// run goes on), `history.csv`, `summary.json` and the convergence figure.
+/// `ilc learn step DIR`: restores the loop of DIR, reads the measurement it waits for (one
+/// update per new measurement), and writes the next input (if the run goes on),
+/// `loop.json`, `history.csv`, `summary.json` and the convergence figure.
 ///
 /// # Errors
 /// [`InputError`] for a bad or foreign measurement, an edited config or input (nothing is
 /// written then); I/O errors.
 pub fn step(dir: &Path, plots: bool) -> Result<State> {
-    let state = written(evaluate(dir)?);
+    step_with(dir, plots, false)
+}
+
+/// `ilc learn step --verify DIR`: as [`step`], but the loop starts from u_0 and reads every
+/// recorded output again, and the stored `loop.json` must be the loop this replay gives.
+///
+/// # Errors
+/// As [`step`], and an [`InputError`] when `loop.json` differs from the replay.
+pub fn step_verified(dir: &Path, plots: bool) -> Result<State> {
+    step_with(dir, plots, true)
+}
+
+fn step_with(dir: &Path, plots: bool, verify: bool) -> Result<State> {
+    let state = written(evaluate(dir, verify)?);
     remove_leftovers(dir);
     write_state(dir, &state, plots)?;
     Ok(state)
@@ -381,7 +417,7 @@ fn written(state: State) -> State {
 /// # Errors
 /// As [`step`].
 pub fn status(dir: &Path) -> Result<State> {
-    evaluate(dir)
+    evaluate(dir, false)
 }
 
 /// Temporary files of a writer that was killed (`.<name>.tmp-<pid>…`).
@@ -399,6 +435,13 @@ fn remove_leftovers(dir: &Path) {
 
 fn write_state(dir: &Path, state: &State, plots: bool) -> Result<()> {
     let sh = state.shape;
+    // The loop first: an input written without it is computed again, and equal, next time.
+    if let Some(stored) = &state.stored {
+        let json = serde_json::to_vec(stored).context("encoding loop.json")?;
+        if std::fs::read(dir.join(LOOP)).ok().as_deref() != Some(json.as_slice()) {
+            write_atomic(&dir.join(LOOP), &json)?;
+        }
+    }
     if let (Some(next), Some(u)) = (&state.next, &state.next_u) {
         let stem = next.label.input_stem();
         write_atomic(
@@ -459,13 +502,13 @@ fn write_state(dir: &Path, state: &State, plots: bool) -> Result<()> {
     Ok(())
 }
 
-/// The folder's files, read and checked.
-struct Book {
-    trials: Vec<machine::Recorded>,
-    probes: BTreeMap<(usize, usize), machine::Recorded>,
+/// The folder's experiment files, by label (names checked, contents read on demand).
+struct Index {
+    inputs: BTreeMap<Label, PathBuf>,
+    outputs: BTreeMap<Label, PathBuf>,
 }
 
-fn read_book(dir: &Path, meta: &Meta, sh: Shape) -> Result<Book> {
+fn index(dir: &Path) -> Result<Index> {
     let shown = dir.display();
     let entries =
         std::fs::read_dir(dir).map_err(|e| input_err(format!("{shown}: cannot be read: {e}")))?;
@@ -505,7 +548,46 @@ fn read_book(dir: &Path, meta: &Meta, sh: Shape) -> Result<Book> {
             inputs.insert(l, e.path());
         }
     }
-    let read = |label: Label, path: &Path, output: bool| -> Result<Vec<f64>> {
+    for (label, path) in &outputs {
+        if !inputs.contains_key(label) {
+            return Err(input_err(format!(
+                "{}: there is no {}.csv it could be the output of; `ilc learn status {shown}` says which output is expected",
+                path.display(),
+                label.input_stem()
+            )));
+        }
+    }
+    for (expected, (label, path)) in inputs
+        .iter()
+        .filter(|(l, _)| matches!(l, Label::Trial(_)))
+        .enumerate()
+    {
+        if *label != Label::Trial(expected) {
+            return Err(input_err(format!(
+                "{}: {}.csv is missing before it; the inputs must be u_000.csv, u_001.csv, … without gaps",
+                path.display(),
+                Label::Trial(expected).input_stem()
+            )));
+        }
+    }
+    Ok(Index { inputs, outputs })
+}
+
+impl Index {
+    /// The lifted numbers of `label`'s input file (`output` false) or output file.
+    fn read(
+        &self,
+        dir: &Path,
+        meta: &Meta,
+        sh: Shape,
+        label: Label,
+        output: bool,
+    ) -> Result<Option<Vec<f64>>> {
+        let shown = dir.display();
+        let files = if output { &self.outputs } else { &self.inputs };
+        let Some(path) = files.get(&label) else {
+            return Ok(None);
+        };
         let (rows, cols, what) = if output {
             (sh.rows_out, sh.p, "output step")
         } else {
@@ -513,6 +595,7 @@ fn read_book(dir: &Path, meta: &Meta, sh: Shape) -> Result<Book> {
         };
         if output && path.extension().is_some_and(|x| x == "npy") {
             return files::read_npy(path, rows, cols)
+                .map(Some)
                 .map_err(|m| input_err(format!("{shown}/{m}")));
         }
         let s = files::read_signal(path, rows, cols, what)
@@ -523,49 +606,27 @@ fn read_book(dir: &Path, meta: &Meta, sh: Shape) -> Result<Book> {
             .unwrap_or_default();
         files::check_tag(&name, &s, &meta.fingerprint, &label.input_stem())
             .map_err(|m| input_err(format!("{shown}/{m}")))?;
-        Ok(s.values)
-    };
-    let mut book = Book {
-        trials: Vec::new(),
-        probes: BTreeMap::new(),
-    };
-    for (label, path) in &outputs {
-        if !inputs.contains_key(label) {
-            return Err(input_err(format!(
-                "{}: there is no {}.csv it could be the output of; `ilc learn status {shown}` says which output is expected",
-                path.display(),
-                label.input_stem()
-            )));
-        }
+        Ok(Some(s.values))
     }
-    for (label, path) in &inputs {
-        let u = read(*label, path, false)?;
-        let y = outputs
-            .get(label)
-            .map(|p| read(*label, p, true))
-            .transpose()?;
-        let rec = machine::Recorded { u, y };
-        match *label {
-            Label::Trial(k) => {
-                if k != book.trials.len() {
-                    return Err(input_err(format!(
-                        "{}: {}.csv is missing before it; the inputs must be u_000.csv, u_001.csv, … without gaps",
-                        path.display(),
-                        Label::Trial(book.trials.len()).input_stem()
-                    )));
-                }
-                book.trials.push(rec);
-            }
-            Label::Probe(k, j) => {
-                book.probes.insert((k, j), rec);
-            }
-        }
-    }
-    Ok(book)
 }
 
-/// Reads the folder and replays it: the state, nothing written.
-fn evaluate(dir: &Path) -> Result<State> {
+/// max |a − b| / max(1, max |b|).
+fn relative_gap(a: &[f64], b: &[f64]) -> f64 {
+    let scale = b.iter().fold(1.0_f64, |m, v| m.max(v.abs()));
+    a.iter()
+        .zip(b)
+        .fold(0.0_f64, |m, (x, y)| m.max((x - y).abs()))
+        / scale
+}
+
+/// Relative tolerance of the comparison of a recorded input with the law's (the folder may
+/// have been copied to a computer whose floating point rounds differently).
+const INPUT_TOLERANCE: f64 = 1e-9;
+
+/// Reads the folder, restores its loop and reads the outputs it asks for: the state, nothing
+/// written. `verify`: start from u_0 and read every recorded output instead of `loop.json`,
+/// then check that the stored loop is the one the replay gives.
+fn evaluate(dir: &Path, verify: bool) -> Result<State> {
     let shown = dir.display();
     let meta_path = dir.join(META);
     let meta_text = std::fs::read(&meta_path).map_err(|e| {
@@ -611,7 +672,7 @@ fn evaluate(dir: &Path) -> Result<State> {
     let s: &Scenario = own.as_ref().unwrap_or(&scenario);
     let m = s.nominal_model.n_inputs();
     let p = s.nominal_model.n_outputs();
-    let reference = s.reference.lifted().to_vec();
+    let reference = s.reference.lifted();
     let n_inputs = s.nominal.n_inputs();
     let shape = Shape {
         m,
@@ -620,87 +681,183 @@ fn evaluate(dir: &Path) -> Result<State> {
         rows_out: reference.len() / p.max(1),
         first_step: s.reference.window().step(0),
     };
-    let book = read_book(dir, &meta, shape)?;
-    let measured = (
-        book.trials.iter().filter(|r| r.y.is_some()).count(),
-        book.probes.values().filter(|r| r.y.is_some()).count(),
-    );
-    let log: machine::Shared = Arc::new(Mutex::new(machine::Log::default()));
-    let replay = machine::Replay {
-        trials: book.trials.clone(),
-        probes: book.probes.clone(),
-        reference,
-        n_inputs,
-        tolerance: 1e-9,
-        log: Arc::clone(&log),
+    let files = index(dir)?;
+    let count = |probe: bool| {
+        files
+            .outputs
+            .keys()
+            .filter(|l| matches!(l, Label::Probe(..)) == probe)
+            .count()
     };
-    let observe_log = Arc::clone(&log);
-    let mut observe = move |k: usize, e: f64| machine::Replay::observe(&observe_log, k, e);
-    let mut result = with_machine(Box::new(replay), || {
-        engine::run_one(&scenario, &spec, &mut observe)
-    });
-    let log = machine::lock(&log);
-    if let Some(m) = &log.mismatch {
-        return Err(input_err(format!("{shown}/{m}")));
-    }
-    let n = log.errors.len();
-    let label = log.pending_label();
-    let next = label.map(|l| Next {
-        label: l,
-        input: format!("{}.csv", l.input_stem()),
-        output: format!("{}.csv", l.output_stem()),
-        probe: matches!(l, Label::Probe(..)),
-        written: log.pending.as_ref().is_some_and(|p| p.recorded),
-    });
-    let next_u = log.pending.as_ref().map(|p| p.u.clone());
-    truncate(&mut result, n, &book.trials);
-    if next.is_some() {
-        // The loop was stopped at the pending experiment: not an outcome.
-        if let RunStatus::Law(_) = result.status {
-            result.trace.message = None;
-        }
-    }
-    Ok(State {
+    let measured = (count(false), count(true));
+    let mut state = State {
         dir: dir.to_path_buf(),
         name: loaded.config.name.clone(),
         kind: spec.method.kind(),
         meta,
-        result,
-        next,
-        next_u,
+        result: engine::failed(&spec, crate::record::Stage::Design, String::new()),
+        next: None,
+        next_u: None,
         measured,
+        read: 0,
+        stored: None,
         shape,
         dt: loaded.config.scenario.dt,
-    })
-}
-
-/// Keeps the first `n` trials of the replayed result (a trial answered with y = r by the
-/// replay is not a measurement); wall times are not the machine's, so they are dropped.
-fn truncate(r: &mut RunResult, n: usize, trials: &[machine::Recorded]) {
-    let h = &mut r.trace.history;
-    h.error_2.truncate(n);
-    h.error_inf.truncate(n);
-    h.trials.truncate(n);
-    h.step.truncate(n);
-    h.seconds.clear();
-    r.trace.iterations = n.saturating_sub(1);
-    r.trace.trials = h.trials.last().copied().unwrap_or(0);
-    r.trace.snapshots.retain(|s| s.iteration < n);
-    if let Some(k) = n.checked_sub(1) {
-        if r.trace.snapshots.last().map(|s| s.iteration) != Some(k) {
-            if let Some(rec) = trials.get(k) {
-                r.trace.snapshots.push(Snapshot {
-                    iteration: k,
-                    u: rec.u.clone(),
-                    y: rec.y.clone().unwrap_or_default(),
-                });
+    };
+    let Runs::Law(learn) = spec.method.runs() else {
+        return Err(input_err(format!(
+            "{}: run {:?} does not learn across trials",
+            config_path.display(),
+            spec.name
+        )));
+    };
+    let Designed { mut law, extras } = match learn.law(&DesignModel::of(s)) {
+        Ok(d) => d,
+        Err(e) => {
+            state.result =
+                engine::failed(&spec, crate::record::Stage::Design, format!("design: {e}"));
+            return Ok(state);
+        }
+    };
+    let stored = if verify {
+        None
+    } else {
+        read_stored(dir, &state.meta)?
+    };
+    let (mut session, memory) = match stored.clone() {
+        Some(st) => (st.session, st.memory),
+        None => {
+            let fresh = methods::session(s, &spec.stop)
+                .unclocked(true)
+                .start(reference, &s.initial.u0)
+                .map_err(|e| input_err(format!("{shown}: {e}")))?;
+            (fresh, serde_json::Value::Null)
+        }
+    };
+    law.restore(&memory)
+        .map_err(|e| input_err(format!("{shown}/{LOOP}: {e}")))?;
+    let mut read = 0;
+    while let Some((experiment, u)) = session.ask() {
+        let label = Label::of(experiment);
+        let recorded = files.read(dir, &state.meta, shape, label, false)?;
+        if let Some(rec) = &recorded {
+            let gap = relative_gap(u, rec);
+            if gap > INPUT_TOLERANCE || u.len() != rec.len() {
+                return Err(input_err(format!(
+                    "{shown}/{}.csv is not the input the law computes now (relative difference {gap:.1e}): the folder was edited, or this ilc computes differently; start a new folder with `ilc learn init`",
+                    label.input_stem()
+                )));
+            }
+        }
+        let Some(y) = files.read(dir, &state.meta, shape, label, true)? else {
+            state.next = Some(Next {
+                label,
+                input: format!("{}.csv", label.input_stem()),
+                output: format!("{}.csv", label.output_stem()),
+                probe: matches!(label, Label::Probe(..)),
+                written: recorded.is_some(),
+            });
+            state.next_u = Some(u.to_vec());
+            break;
+        };
+        session
+            .tell(law.as_mut(), &y)
+            .map_err(|e| input_err(format!("{shown}/{}.csv: {e}", label.output_stem())))?;
+        read += 1;
+    }
+    let now = Stored {
+        format: FORMAT,
+        fingerprint: state.meta.fingerprint.clone(),
+        session,
+        memory: law.memory(),
+    };
+    if verify {
+        if let Some(old) = read_stored(dir, &state.meta)? {
+            if old != now {
+                return Err(input_err(format!(
+                    "{shown}/{LOOP}: is not the loop that replaying the recorded trials gives (the folder was edited, or this ilc computes differently); remove it to continue from the replay"
+                )));
             }
         }
     }
+    state.read = read;
+    state.result = result_of(
+        &now.session,
+        s,
+        &spec,
+        extras,
+        law.as_ref(),
+        &files,
+        dir,
+        &state.meta,
+        shape,
+    )?;
+    state.stored = Some(now);
+    Ok(state)
+}
+
+/// `loop.json`, if the folder has one (one of another fingerprint is refused).
+fn read_stored(dir: &Path, meta: &Meta) -> Result<Option<Stored>> {
+    let path = dir.join(LOOP);
+    let Ok(bytes) = std::fs::read(&path) else {
+        return Ok(None);
+    };
+    let stored: Stored = serde_json::from_slice(&bytes).map_err(|e| {
+        input_err(format!(
+            "{}: {e}; remove it to replay the recorded trials",
+            path.display()
+        ))
+    })?;
+    if stored.format != FORMAT || stored.fingerprint != meta.fingerprint {
+        return Err(input_err(format!(
+            "{}: not this folder's loop (format {}, fingerprint {}); remove it to replay the recorded trials",
+            path.display(),
+            stored.format,
+            stored.fingerprint
+        )));
+    }
+    Ok(Some(stored))
+}
+
+/// The run so far, as `ilc run` reports it: the measured trials, the law's records; wall
+/// times are not the machine's, so they are dropped.
+#[allow(clippy::too_many_arguments)]
+fn result_of(
+    session: &Session,
+    s: &Scenario,
+    spec: &RunSpec,
+    extras: serde_json::Map<String, serde_json::Value>,
+    law: &dyn LearningLaw,
+    files: &Index,
+    dir: &Path,
+    meta: &Meta,
+    shape: Shape,
+) -> Result<RunResult> {
+    let running = session.status().is_none();
+    let done = methods::finished(session.clone().into_outcome(), 0.0, extras, law);
+    let mut r = engine::completed(s, spec, done, 0.0);
+    if running {
+        // The loop waits for a measurement: not an outcome (the folder's status says so).
+        r.trace.message = None;
+        // The last snapshot is the last measured trial's.
+        if let Some(k) = r.trace.history.error_2.len().checked_sub(1) {
+            if r.trace.snapshots.last().map(|s| s.iteration) != Some(k) {
+                let label = Label::Trial(k);
+                if let (Some(u), Some(y)) = (
+                    files.read(dir, meta, shape, label, false)?,
+                    files.read(dir, meta, shape, label, true)?,
+                ) {
+                    r.trace.snapshots.push(Snapshot { iteration: k, u, y });
+                }
+            }
+        }
+    }
+    r.trace.history.seconds.clear();
     r.seconds = crate::record::Seconds::default();
     for v in r.extras.values_mut() {
         drop_seconds(v);
     }
+    Ok(r)
 }
 
 /// Removes the `seconds` of a method's numbers (e.g. each QP solve's time): they time the

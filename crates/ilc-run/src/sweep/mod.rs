@@ -410,7 +410,7 @@ pub fn cmd_sweep(
 mod tests {
     use super::*;
     use crate::check::{ConfigError, Ctx};
-    use crate::methods::{Dims, Failure, Finished, Info, Method, MethodKind, Observe};
+    use crate::methods::{DesignModel, Designed, Dims, Info, Learn, Method, MethodKind, Runs};
     use crate::record::RunResult;
     use crate::source::KeyPath;
     use ilc_laws::StopRules;
@@ -537,13 +537,13 @@ mod tests {
         fn verdict(&self, _: &RunResult, _: &[RunResult]) -> Option<String> {
             None
         }
-        fn run(
-            &self,
-            _: &Scenario,
-            _: &StopRules,
-            _: Option<usize>,
-            _: Observe<'_>,
-        ) -> Result<Finished, Failure> {
+        fn runs(&self) -> Runs<'_> {
+            Runs::Law(self)
+        }
+    }
+
+    impl Learn for Panicking {
+        fn law(&self, _: &DesignModel<'_>) -> Result<Designed, ilc_laws::LawError> {
             panic!("injected failure")
         }
     }
