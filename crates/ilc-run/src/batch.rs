@@ -264,15 +264,13 @@ fn run_config(path: &Path, loaded: &Loaded, dir: &Path, o: &RunOptions<'_>) -> R
             bar
         })
         .collect();
+    // Once, before any worker starts: faer's parallelism is process-wide.
+    faer::set_global_parallelism(engine::parallelism_for(&scenario));
     let (contraction, fresh): (Result<_>, Vec<Finished>) = rayon::join(
-        || {
-            engine::faer_for_runs(&scenario);
-            scenario.certificate()
-        },
+        || scenario.certificate(),
         || {
             todo.par_iter()
                 .map(|&i| {
-                    engine::faer_for_runs(&scenario);
                     let bar = bars[i].clone();
                     let mut observe = move |k: usize, e: f64| {
                         if k % 16 == 0 {
@@ -410,11 +408,10 @@ pub fn summary_value(config: &Path, out: Option<&Path>) -> Result<serde_json::Va
     let loaded = load_with_overrides(config, &[])?;
     let cfg = &loaded.config;
     let scenario = build_scenario(&loaded)?;
+    // Once, before any worker starts: faer's parallelism is process-wide.
+    faer::set_global_parallelism(engine::parallelism_for(&scenario));
     let (contraction, results) = rayon::join(
-        || {
-            engine::faer_for_runs(&scenario);
-            scenario.certificate()
-        },
+        || scenario.certificate(),
         || engine::run_all(&scenario, &cfg.runs, |_| Box::new(|_, _| {})),
     );
     let (contraction, contraction_error) = certificate_fields(contraction);

@@ -145,7 +145,6 @@ fn monte_carlo(
     let (results, streams): (Vec<Option<RunResult>>, Vec<Vec<TrialRecord>>) = (0..noise.seeds)
         .into_par_iter()
         .map(|i| {
-            faer_sequential();
             let stream = Stream::new(Arc::clone(noise), &spec.name, i);
             let log = Arc::clone(&stream.log);
             let r = match scenario.with_stream(stream) {
@@ -217,8 +216,8 @@ pub fn schedule(runs: &[RunSpec], which: impl IntoIterator<Item = usize>) -> Vec
     order
 }
 
-/// Runs all entries, in parallel (rayon; faer sequential inside the workers below 1000 lifted
-/// outputs, on rayon's shared pool from there up).
+/// Runs all entries, in parallel (rayon). faer's parallelism is the caller's, set once before
+/// the workers start ([`parallelism_for`]); no worker changes it.
 /// `observer(i)` gives the progress callback of run `i`.
 pub fn run_all<F>(scenario: &Scenario, runs: &[RunSpec], observer: F) -> Vec<RunResult>
 where
@@ -228,7 +227,6 @@ where
     let mut results: Vec<(usize, RunResult)> = order
         .par_iter()
         .map(|&i| {
-            faer_for_runs(scenario);
             let mut obs = observer(i);
             (i, run_guarded(scenario, &runs[i], &mut *obs))
         })
@@ -240,27 +238,23 @@ where
 /// Lifted outputs (N·p) from which the runs of one scenario let faer use rayon's pool.
 const PARALLEL_DENSE_MIN: usize = 1000;
 
-/// faer's parallelism for the runs of `scenario`, decided once per scenario so that every
-/// worker of one batch sets the same process-wide value. Sequential for small lifted systems
-/// (a parallel kernel's fork costs more than a 400 × 400 product saves, and the runs already
-/// fill the cores) and for any scenario with `[noise]` (its streams run in parallel
-/// themselves, and their statistics must not depend on the thread count). Rayon's shared pool
-/// from [`PARALLEL_DENSE_MIN`] lifted outputs up: there one run's O(N³) design (the LQR gain's
+/// faer's parallelism for the runs of `scenario`: the batch sets it once, on its own thread,
+/// before the workers start (faer's setting is process-wide, so a worker that changed it
+/// would change it under its neighbours). Sequential for small lifted systems (a parallel
+/// kernel's fork costs more than a 400 × 400 product saves, and the runs already fill the
+/// cores) and for any scenario with `[noise]` (its streams run in parallel themselves, and
+/// their statistics must not depend on the thread count). Rayon's shared pool from
+/// [`PARALLEL_DENSE_MIN`] lifted outputs up: there one run's O(N³) design (the LQR gain's
 /// eigendecomposition: 4.1 s sequential, 2.2 s on both cores at N = 2000) would otherwise hold
 /// one core while the other idles. Rayon nests, so this never oversubscribes. faer's parallel
 /// reductions round differently from its sequential ones, so such a run is reproducible to
-/// rounding across thread counts, not bit for bit.
-pub(crate) fn faer_for_runs(scenario: &Scenario) {
+/// rounding across thread counts, not bit for bit; below [`PARALLEL_DENSE_MIN`] (every config
+/// in `configs/` but `large-n`'s matrix-free runs) every result is bit-identical.
+pub fn parallelism_for(scenario: &Scenario) -> faer::Par {
     let large = scenario.nominal.n_outputs() >= PARALLEL_DENSE_MIN;
-    faer::set_global_parallelism(if large && scenario.spec.noise.is_none() {
+    if large && scenario.spec.noise.is_none() {
         faer::Par::rayon(0)
     } else {
         faer::Par::Seq
-    });
-}
-
-/// Sequential faer, for workers that are many independent problems (sweep points, noise
-/// streams): they fill the cores themselves.
-pub(crate) fn faer_sequential() {
-    faer::set_global_parallelism(faer::Par::Seq);
+    }
 }

@@ -346,10 +346,12 @@ pub fn cmd_sweep(
     } else {
         ProgressBar::new(selected.len() as u64)
     };
+    // Once, before the workers: they are many independent problems and fill the cores
+    // themselves (faer's parallelism is process-wide; no worker changes it).
+    faer::set_global_parallelism(faer::Par::Seq);
     let results: Vec<Result<Vec<SweepRow>, String>> = selected
         .par_iter()
         .map(|(i, values)| {
-            crate::engine::faer_sequential();
             let r = run_point(&loaded, &axes, *i, values);
             bar.inc(1);
             r
