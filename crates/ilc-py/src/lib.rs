@@ -1,7 +1,8 @@
 //! The `ilc` Python package's native module `ilc._ilc` (PyO3, abi3 for CPython ≥ 3.9): run a
 //! config, build and lift state-space models, design learning laws by kind with their TOML
-//! keys, update them from measured trials, and run the trial loop on a Python callable as
-//! the plant. Arrays cross as numpy arrays; a C-contiguous float64 array is read in place.
+//! keys (through the runner's registry, `ilc_run::methods::law_from_keys`: the law `ilc run`
+//! runs, refused in the config's words), update them from measured trials, and run the trial
+//! loop on a Python callable as the plant. Arrays cross as numpy arrays; a C-contiguous float64 array is read in place.
 //! Every error is a Python `ValueError` carrying the Rust message.
 //!
 //! The pure-Python layer (`python/ilc/__init__.py`) re-exports these names, parses the
@@ -10,12 +11,9 @@
 // this crate cannot `forbid(unsafe_code)`; it writes no `unsafe` itself.
 #![deny(unsafe_op_in_unsafe_fn)]
 
-use ilc_laws::{
-    ConstrainedParams, Design, FilterParams, GradientParams, InverseParams, InverseSolver,
-    LearningFunction, LearningLaw, LqrMethod, LqrParams, NominalGradientParams, NormOptimalParams,
-    Plant, PlantError, QFilter, StepRule, StopRules, TrialLoop, TrialView,
-};
+use ilc_laws::{LearningLaw, Plant, PlantError, StopRules, TrialLoop, TrialView};
 use ilc_model::{Discretization, StateSpace, TimeDomain};
+use ilc_run::methods::{law_from_keys, learning_kinds, DesignModel};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
@@ -108,15 +106,16 @@ impl PyStateSpace {
             .map_err(value_error)
     }
 
-    /// The discrete model for sample time `dt` ("zoh" or "euler").
+    /// The discrete model for sample time `dt`: "zoh" or "forward_euler" (the TOML's
+    /// `discretization` values; "euler" is kept as an alias of "forward_euler").
     #[pyo3(signature = (dt, method="zoh"))]
     fn discretize(&self, dt: f64, method: &str) -> PyResult<Self> {
         let method = match method {
             "zoh" => Discretization::ZeroOrderHold,
-            "euler" => Discretization::ForwardEuler,
+            "forward_euler" | "euler" => Discretization::ForwardEuler,
             other => {
                 return Err(value_error(format!(
-                    "method: {other:?}, expected \"zoh\" or \"euler\""
+                    "method: {other:?}, expected \"zoh\" or \"forward_euler\""
                 )))
             }
         };
@@ -229,261 +228,74 @@ impl PyNominal {
     }
 }
 
-/// A TOML-like key set, read strictly: every key must be used.
-struct Keys<'a, 'py> {
-    kind: &'a str,
-    dict: Option<&'a Bound<'py, PyDict>>,
-    used: Vec<String>,
+/// A keyword argument of `ilc.law` as the TOML value of its `[[run]]` key: bool → Boolean,
+/// int → Integer, float → Float, str → String, list/tuple → Array, dict → Table. `key` is
+/// its path (`u_max[1]`, `table.key`) for the message when a value has no TOML form.
+fn toml_value(key: &str, v: &Bound<'_, PyAny>) -> Result<toml::Value, String> {
+    use pyo3::types::{PyBool, PyFloat, PyInt, PyList, PyString, PyTuple};
+    let repr = || v.repr().map(|r| r.to_string()).unwrap_or_default();
+    if let Ok(b) = v.cast::<PyBool>() {
+        return Ok(toml::Value::Boolean(b.is_true()));
+    }
+    if v.is_instance_of::<PyInt>() {
+        return v.extract::<i64>().map(toml::Value::Integer).map_err(|_| {
+            format!(
+                "{key}: {}: an int outside the 64-bit range of TOML integers",
+                repr()
+            )
+        });
+    }
+    if let Ok(f) = v.cast::<PyFloat>() {
+        return Ok(toml::Value::Float(f.value()));
+    }
+    if v.is_instance_of::<PyString>() {
+        return v
+            .extract::<String>()
+            .map(toml::Value::String)
+            .map_err(|e| format!("{key}: {e}"));
+    }
+    if v.is_instance_of::<PyList>() || v.is_instance_of::<PyTuple>() {
+        let items = v.try_iter().map_err(|e| format!("{key}: {e}"))?;
+        return items
+            .enumerate()
+            .map(|(i, item)| {
+                let at = format!("{key}[{i}]");
+                item.map_err(|e| format!("{at}: {e}"))
+                    .and_then(|item| toml_value(&at, &item))
+            })
+            .collect::<Result<Vec<_>, _>>()
+            .map(toml::Value::Array);
+    }
+    if let Ok(d) = v.cast::<PyDict>() {
+        return toml_table(Some(key), d).map(toml::Value::Table);
+    }
+    let type_name = v
+        .get_type()
+        .name()
+        .map(|n| n.to_string())
+        .unwrap_or_else(|_| "?".into());
+    Err(format!(
+        "{key}: {}: a Python {type_name}, which has no TOML value (a bool, int, float, str, list, tuple or dict)",
+        repr()
+    ))
 }
 
-impl<'py> Keys<'_, 'py> {
-    fn get<T: FromPyObjectOwned<'py>>(&mut self, key: &str) -> PyResult<Option<T>> {
-        self.used.push(key.to_string());
-        let Some(d) = self.dict else { return Ok(None) };
-        match d.get_item(key)? {
-            None => Ok(None),
-            Some(v) => v.extract::<T>().map(Some).map_err(|_| {
-                value_error(format!(
-                    "law {:?}: `{key}` = {}: wrong type",
-                    self.kind,
-                    v.repr().map(|r| r.to_string()).unwrap_or_default()
-                ))
-            }),
-        }
+/// The keyword arguments of `ilc.law` (or a dict among them, at `path`) as a TOML table.
+fn toml_table(path: Option<&str>, d: &Bound<'_, PyDict>) -> Result<toml::Table, String> {
+    let mut table = toml::Table::new();
+    for (k, v) in d.iter() {
+        let Ok(k) = k.extract::<String>() else {
+            return Err(format!(
+                "{}: {}: a key that is not a str",
+                path.unwrap_or("keys"),
+                k.repr().map(|r| r.to_string()).unwrap_or_default()
+            ));
+        };
+        let key = path.map_or_else(|| k.clone(), |p| format!("{p}.{k}"));
+        let value = toml_value(&key, &v)?;
+        table.insert(k, value);
     }
-    fn positive(&mut self, key: &str, default: Option<f64>) -> PyResult<f64> {
-        let v = self
-            .get::<f64>(key)?
-            .or(default)
-            .ok_or_else(|| value_error(format!("law {:?}: `{key}` is required", self.kind)))?;
-        if !(v.is_finite() && v > 0.0) {
-            return Err(value_error(format!(
-                "law {:?}: `{key}` = {v}: must be a finite number > 0",
-                self.kind
-            )));
-        }
-        Ok(v)
-    }
-    fn finish(self, known: &str) -> PyResult<()> {
-        if let Some(d) = self.dict {
-            for k in d.keys() {
-                let k: String = k.extract()?;
-                if !self.used.contains(&k) {
-                    return Err(value_error(format!(
-                        "law {:?}: unknown key `{k}` (its keys: {known})",
-                        self.kind
-                    )));
-                }
-            }
-        }
-        Ok(())
-    }
-}
-
-/// The kinds `ilc.law` designs, with their keys (those of `[[run]]` in a config).
-const KINDS: &str = "qp (gain, solver), norm_optimal (q, r), lqr (q, r, method), gradient (step, alpha, fallback_step, model), filter (learning, gamma, kp, kd, q_filter, order, cutoff_hz, time_constant), constrained (q, r, alpha, u_max, du_max, y_max)";
-
-fn design(
-    kind: &str,
-    nominal: &ilc_laws::Nominal,
-    dict: Option<&Bound<'_, PyDict>>,
-) -> PyResult<Box<dyn LearningLaw>> {
-    let mut k = Keys {
-        kind,
-        dict,
-        used: Vec::new(),
-    };
-    let law: Result<Box<dyn LearningLaw>, ilc_laws::LawError> = match kind {
-        "qp" => {
-            let gain = k.positive("gain", Some(1.0))?;
-            let solver = match k.get::<String>("solver")?.as_deref() {
-                None | Some("recursion") => InverseSolver::Recursion,
-                Some("lu") => InverseSolver::Lu,
-                Some("qp") => InverseSolver::Qp,
-                Some(o) => {
-                    return Err(value_error(format!(
-                        "law \"qp\": `solver` = {o:?}, expected \"lu\", \"recursion\" or \"qp\""
-                    )))
-                }
-            };
-            k.finish("gain, solver")?;
-            InverseParams { solver, gain }
-                .design(nominal)
-                .map(|l| Box::new(l) as Box<dyn LearningLaw>)
-        }
-        "norm_optimal" => {
-            let q = k.positive("q", Some(1.0))?;
-            let r = k.positive("r", Some(1e-6))?;
-            k.finish("q, r")?;
-            NormOptimalParams {
-                q,
-                r,
-                ..NormOptimalParams::default()
-            }
-            .design(nominal)
-            .map(|l| Box::new(l) as Box<dyn LearningLaw>)
-        }
-        "lqr" => {
-            let q = k.positive("q", Some(10.0))?;
-            let r = k.positive("r", Some(0.1))?;
-            let method = match k.get::<String>("method")?.as_deref() {
-                None | Some("structured") => LqrMethod::Structured,
-                Some("dare") => LqrMethod::Dare,
-                Some(o) => {
-                    return Err(value_error(format!(
-                        "law \"lqr\": `method` = {o:?}, expected \"structured\" or \"dare\""
-                    )))
-                }
-            };
-            k.finish("q, r, method")?;
-            LqrParams { q, r, method }
-                .design_lqr(nominal)
-                .map(|l| Box::new(l) as Box<dyn LearningLaw>)
-        }
-        "gradient" => {
-            let model = k.get::<String>("model")?;
-            let step = k.get::<String>("step")?;
-            let alpha = k.get::<f64>("alpha")?;
-            let fallback = k.get::<f64>("fallback_step")?;
-            k.finish("step, alpha, fallback_step, model")?;
-            let positive = |key: &str, v: f64| {
-                if v.is_finite() && v > 0.0 {
-                    Ok(v)
-                } else {
-                    Err(value_error(format!(
-                        "law \"gradient\": `{key}` = {v}: must be a finite number > 0"
-                    )))
-                }
-            };
-            let rule = match step.as_deref().unwrap_or("barzilai_borwein") {
-                "fixed" => StepRule::Fixed {
-                    alpha: positive(
-                        "alpha",
-                        alpha.ok_or_else(|| {
-                            value_error("law \"gradient\": `alpha` is required for step = \"fixed\"")
-                        })?,
-                    )?,
-                },
-                "barzilai_borwein" => StepRule::BarzilaiBorwein {
-                    fallback: positive("fallback_step", fallback.unwrap_or(0.01))?,
-                },
-                "safeguarded" => StepRule::Safeguarded {
-                    fallback: positive("fallback_step", fallback.unwrap_or(0.01))?,
-                },
-                o => {
-                    return Err(value_error(format!(
-                        "law \"gradient\": `step` = {o:?}, expected \"barzilai_borwein\", \"safeguarded\" or \"fixed\""
-                    )))
-                }
-            };
-            match (model.as_deref().unwrap_or("none"), rule) {
-                ("none", _) => GradientParams { step: rule }
-                    .design(nominal)
-                    .map(|l| Box::new(l) as Box<dyn LearningLaw>),
-                ("nominal", StepRule::Fixed { alpha }) => NominalGradientParams { alpha }
-                    .design(nominal)
-                    .map(|l| Box::new(l) as Box<dyn LearningLaw>),
-                ("nominal", _) => {
-                    return Err(value_error(
-                        "law \"gradient\": `model = \"nominal\"` needs `step = \"fixed\"` (with `alpha`)",
-                    ))
-                }
-                (o, _) => {
-                    return Err(value_error(format!(
-                        "law \"gradient\": `model` = {o:?}, expected \"none\" or \"nominal\""
-                    )))
-                }
-            }
-        }
-        "constrained" => {
-            let q = k.positive("q", Some(1.0))?;
-            let r = k.positive("r", Some(1e-6))?;
-            let alpha = k.positive("alpha", Some(2.0))?;
-            let mut bounds = |key: &str, required: bool| -> PyResult<Option<Vec<f64>>> {
-                let v = match k.get::<f64>(key) {
-                    Ok(Some(x)) => Some(vec![x]),
-                    Ok(None) => None,
-                    Err(_) => k.get::<Vec<f64>>(key)?,
-                };
-                match v {
-                    None if required => Err(value_error(format!(
-                        "law \"constrained\": `{key}` is required (a bound > 0, or one per channel)"
-                    ))),
-                    Some(v) if v.is_empty() || v.iter().any(|x| !(x.is_finite() && *x > 0.0)) => {
-                        Err(value_error(format!(
-                            "law \"constrained\": `{key}` = {v:?}: every bound must be a finite number > 0"
-                        )))
-                    }
-                    v => Ok(v),
-                }
-            };
-            let u_max = bounds("u_max", true)?.unwrap_or_default();
-            let du_max = bounds("du_max", false)?;
-            let y_max = bounds("y_max", false)?;
-            k.finish("q, r, alpha, u_max, du_max, y_max")?;
-            // The runner's QP settings, so that a law from Python is the one `ilc run` runs.
-            ConstrainedParams {
-                q,
-                r,
-                alpha,
-                u_max,
-                du_max,
-                y_max,
-                ..ConstrainedParams::default()
-            }
-            .design_with_offset(nominal, None, &ConstrainedParams::qp_settings())
-            .map(|l| Box::new(l) as Box<dyn LearningLaw>)
-        }
-        "filter" => {
-            let learning = k.get::<String>("learning")?;
-            let q_filter = k.get::<String>("q_filter")?;
-            let learning = match learning.as_deref().unwrap_or("d2") {
-                "d2" => LearningFunction::D2 {
-                    gamma: k.positive("gamma", Some(1.0))?,
-                },
-                "p" => LearningFunction::P {
-                    kp: k.positive("kp", None)?,
-                },
-                "pd" => LearningFunction::Pd {
-                    kp: k.positive("kp", None)?,
-                    kd: k.positive("kd", None)?,
-                },
-                "inverse" => LearningFunction::Inverse {
-                    gamma: k.positive("gamma", Some(1.0))?,
-                },
-                o => {
-                    return Err(value_error(format!(
-                        "law \"filter\": `learning` = {o:?}, expected \"d2\", \"p\", \"pd\" or \"inverse\""
-                    )))
-                }
-            };
-            let q_filter = match q_filter.as_deref().unwrap_or("none") {
-                "none" => QFilter::Identity,
-                "butterworth" => QFilter::Butterworth {
-                    order: k.get::<usize>("order")?.unwrap_or(2),
-                    cutoff_hz: k.positive("cutoff_hz", None)?,
-                },
-                "first_order" => QFilter::FirstOrder {
-                    time_constant: k.positive("time_constant", None)?,
-                },
-                o => {
-                    return Err(value_error(format!(
-                        "law \"filter\": `q_filter` = {o:?}, expected \"none\", \"butterworth\" or \"first_order\""
-                    )))
-                }
-            };
-            k.finish("learning, gamma, kp, kd, q_filter, order, cutoff_hz, time_constant")?;
-            FilterParams { learning, q_filter }
-                .design(nominal)
-                .map(|l| Box::new(l) as Box<dyn LearningLaw>)
-        }
-        other => {
-            return Err(value_error(format!(
-                "unknown law kind {other:?}; the kinds: {KINDS}"
-            )))
-        }
-    };
-    law.map_err(|e| value_error(format!("law {kind:?}: design: {e}")))
+    Ok(table)
 }
 
 /// A Python callable as the plant: called with u as an (N, m) array, it returns y as an
@@ -660,7 +472,7 @@ impl PyLaw {
             .map(|a| a.into_pyarray(py))
             .map_err(value_error)
     }
-    /// The kind, e.g. "qp".
+    /// The kind, as passed to `ilc.law` (one of `ilc.kinds()`).
     #[getter]
     fn kind(&self) -> &str {
         &self.kind
@@ -701,16 +513,23 @@ impl Plant for NoPlant {
     }
 }
 
-/// A learning law by kind, with the keys of its `[[run]]` table as keyword arguments.
+/// A learning law by kind, with the keys of its `[[run]]` table as keyword arguments: parsed,
+/// checked and designed by the runner's registry (`ilc_run::methods::law_from_keys`), so it is
+/// the law `ilc run` runs and a refused key has the words of the config's error.
 #[pyfunction]
 #[pyo3(signature = (kind, nominal, **keys))]
 fn law(kind: &str, nominal: &PyNominal, keys: Option<&Bound<'_, PyDict>>) -> PyResult<PyLaw> {
     let n = &nominal.inner;
-    let boxed = design(kind, n, keys)?;
+    let refused = |e: &dyn std::fmt::Display| value_error(format!("law {kind:?}: {e}"));
+    let table = match keys {
+        Some(d) => toml_table(None, d).map_err(|e| refused(&e))?,
+        None => toml::Table::new(),
+    };
+    let designed = law_from_keys(kind, table, &DesignModel::nominal(n)).map_err(|e| refused(&e))?;
     let p = n.model().n_outputs();
     Ok(PyLaw {
         kind: kind.to_string(),
-        law: boxed,
+        law: designed.law,
         n_steps: n.n_steps(),
         m: n.model().n_inputs(),
         p_rows: n.n_outputs() / p.max(1),
@@ -719,6 +538,17 @@ fn law(kind: &str, nominal: &PyNominal, keys: Option<&Bound<'_, PyDict>>) -> PyR
         e: vec![0.0; n.n_outputs()],
         next: vec![0.0; n.n_inputs()],
     })
+}
+
+/// The kinds `ilc.law` designs, each with its keys (those of its `[[run]]` table besides the
+/// common ones), in the registry's order.
+#[pyfunction]
+fn kinds(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    let d = PyDict::new(py);
+    for (kind, keys) in learning_kinds() {
+        d.set_item(kind, keys.to_vec())?;
+    }
+    Ok(d)
 }
 
 /// The trial loop: run, measure, update, until a stopping rule.
@@ -861,6 +691,7 @@ fn _ilc(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(run_json, m)?)?;
     m.add_function(wrap_pyfunction!(lift, m)?)?;
     m.add_function(wrap_pyfunction!(law, m)?)?;
+    m.add_function(wrap_pyfunction!(kinds, m)?)?;
     m.add_function(wrap_pyfunction!(simulate_plant, m)?)?;
     m.add_class::<PyStateSpace>()?;
     m.add_class::<PyNominal>()?;

@@ -138,9 +138,9 @@ def test_the_constrained_law_from_python_is_the_runners(tmp_path):
     assert out["status"] == want["status"]
     np.testing.assert_allclose(out["error_norms"], want["error_norms"], rtol=0, atol=1e-12)
     assert max(inputs[1:]) <= 2.0 + 1e-9
-    with pytest.raises(ValueError, match="`u_max` is required"):
+    with pytest.raises(ValueError, match="u_max: missing: required for kind `constrained`"):
         ilc.law("constrained", ilc.Nominal(nominal, N))
-    with pytest.raises(ValueError, match="every bound must be a finite number > 0"):
+    with pytest.raises(ValueError, match=r"u_max\[1\]: must be > 0, got -1"):
         ilc.law("constrained", ilc.Nominal(nominal, N), u_max=[2.0, -1.0])
 
 
@@ -205,11 +205,11 @@ def test_bad_inputs_raise_value_error_with_the_message(tmp_path):
         ilc.run(bad)
     nominal, _ = seed_models()
     nom = ilc.Nominal(nominal, N)
-    with pytest.raises(ValueError, match="unknown law kind \"nope\""):
+    with pytest.raises(ValueError, match="law \"nope\": kind: unknown variant `nope`"):
         ilc.law("nope", nom)
-    with pytest.raises(ValueError, match="`gain` = -1: must be a finite number > 0"):
+    with pytest.raises(ValueError, match="gain: must be > 0, got -1"):
         ilc.law("qp", nom, gain=-1.0)
-    with pytest.raises(ValueError, match="unknown key `gian`"):
+    with pytest.raises(ValueError, match="gian: not a key of kind `qp`"):
         ilc.law("qp", nom, gian=0.5)
     with pytest.raises(ValueError, match="needs `step = \"fixed\"`"):
         ilc.law("gradient", nom, model="nominal")

@@ -3,9 +3,19 @@
 The native module ``ilc._ilc`` (Rust, PyO3) does the work; this layer re-exports it and
 parses ``run``'s summary into a dict. Every error is a ``ValueError`` with the Rust message.
 
+``law(kind, nominal, **keys)`` designs a learning law through the runner's own registry: the
+keyword arguments are the keys of a TOML ``[[run]]`` table of that kind (see
+crates/ilc-run/README.md and the module docs of crates/ilc-run/src/methods/<kind>.rs), the law
+is the one ``ilc run`` runs from them, and a refused key raises ``ValueError('law "KIND": KEY:
+MESSAGE')`` with the config error's words. The kinds: ``qp``, ``norm_optimal``, ``lqr``,
+``gradient``, ``filter``, ``constrained`` and ``newton`` (nonlinear models only, so refused on
+a linear ``Nominal``); ``kinds()`` returns each kind's keys, from the registry.
+
 >>> import ilc
 >>> ilc.run("configs/seed.toml")["runs"][1]["iterations"]   # doctest: +SKIP
 4
+>>> ilc.kinds()["qp"]                                        # doctest: +SKIP
+['solver', 'gain']
 """
 import json as _json
 import os as _os
@@ -16,6 +26,7 @@ from ._ilc import (
     SimulatedPlant,
     StateSpace,
     TrialLoop,
+    kinds,
     law,
     lift,
     simulate_plant,
@@ -28,6 +39,7 @@ __all__ = [
     "SimulatedPlant",
     "StateSpace",
     "TrialLoop",
+    "kinds",
     "law",
     "lift",
     "run",

@@ -7,6 +7,7 @@ from ._ilc import (
     SimulatedPlant as SimulatedPlant,
     StateSpace as StateSpace,
     TrialLoop as TrialLoop,
+    kinds as kinds,
     law as law,
     lift as lift,
     simulate_plant as simulate_plant,

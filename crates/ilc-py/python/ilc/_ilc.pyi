@@ -26,7 +26,8 @@ class StateSpace:
     def double_integrator_2d(velocity_gain: float = 1.0) -> "StateSpace":
         """The seed's planar double integrator (continuous; 4 states, 2 inputs, 2 outputs)."""
     def discretize(self, dt: float, method: str = "zoh") -> "StateSpace":
-        """The discrete model for sample time ``dt`` (``"zoh"`` or ``"euler"``)."""
+        """The discrete model for sample time ``dt``: ``"zoh"`` or ``"forward_euler"`` (the
+        TOML's ``discretization`` values; ``"euler"`` is an alias of ``"forward_euler"``)."""
     @property
     def n_states(self) -> int: ...
     @property
@@ -75,11 +76,24 @@ class Law:
     def iteration(self) -> int: ...
 
 def law(kind: str, nominal: Nominal, **keys: Any) -> Law:
-    """A law by kind with the keys of its ``[[run]]`` table: ``qp`` (gain, solver),
-    ``norm_optimal`` (q, r), ``lqr`` (q, r, method), ``gradient`` (step, alpha, fallback_step,
-    model), ``filter`` (learning, gamma, kp, kd, q_filter, order, cutoff_hz, time_constant),
-    ``constrained`` (q, r, alpha, u_max, du_max, y_max: a bound or one per channel).
-    Unknown keys and invalid values raise ``ValueError``."""
+    """The law of ``kind`` designed on ``nominal``, with the keys of a TOML ``[[run]]`` table
+    of that kind as keyword arguments (without ``name``, ``kind`` and the common keys).
+
+    The runner's registry parses, checks and designs it (``ilc_run::methods::law_from_keys``),
+    so it is the law ``ilc run`` runs from the same keys, and a refused key has the config's
+    words: ``ValueError('law "KIND": KEY: MESSAGE')``, the message of ``ilc run`` after its
+    ``file:line:col: run[i].`` prefix. The kinds (``kinds()`` lists each one's keys):
+    ``qp``, ``norm_optimal``, ``lqr``, ``gradient``, ``filter``, ``constrained`` and
+    ``newton`` (a nonlinear model only: refused on a ``Nominal``). The keys, their defaults
+    and ranges: the ``[[run]]`` rows of crates/ilc-run/README.md and the module docs of
+    crates/ilc-run/src/methods/<kind>.rs.
+
+    Values: bool, int, float, str, list/tuple (a TOML array, e.g. ``u_max=[2.0, 1.5]``) and
+    dict (a TOML table); any other type is a ``ValueError`` naming the key and the type."""
+
+def kinds() -> Dict[str, List[str]]:
+    """The kinds ``law`` designs, each with its own ``[[run]]`` keys, in the registry's order:
+    ``{"qp": ["solver", "gain"], ..., "newton": [...]}``."""
 
 class TrialLoop:
     """Run, measure, update, until ‖e‖₂ ≤ tolerance or another stopping rule."""
