@@ -211,6 +211,9 @@ def test_bad_inputs_raise_value_error_with_the_message(tmp_path):
         ilc.law("qp", nom, gain=-1.0)
     with pytest.raises(ValueError, match="gian: not a key of kind `qp`"):
         ilc.law("qp", nom, gian=0.5)
+    # A [[run]] key around the law (its stopping rules) belongs to the trial loop.
+    with pytest.raises(ValueError, match="max_iterations: a key of the \\[\\[run\\]\\] table around the law"):
+        ilc.law("qp", nom, max_iterations=5)
     with pytest.raises(ValueError, match="needs `step = \"fixed\"`"):
         ilc.law("gradient", nom, model="nominal")
     with pytest.raises(ValueError, match="A"):

@@ -156,6 +156,12 @@ pub fn law_from_keys(
         key: String::new(),
         message,
     };
+    if let Some(common) = COMMON_KEYS.iter().find(|k| keys.contains_key(**k)) {
+        return Err(KeysError {
+            key: (*common).to_string(),
+            message: "a key of the [[run]] table around the law, not of the law: the stopping rules belong to the trial loop (ilc.TrialLoop's tolerance, max_iterations, divergence_factor, stall_window)".into(),
+        });
+    }
     keys.insert("kind".into(), toml::Value::String(kind.to_string()));
     let text = toml::to_string(&keys).unwrap_or_default();
     let source = crate::source::Source::new(std::path::Path::new("ilc.law"), text);
