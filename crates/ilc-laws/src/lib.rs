@@ -7,9 +7,9 @@
 //! ([`inverse`], [`norm_optimal`], [`lqr`], [`gradient`], [`filter`], `constrained`, with
 //! the Riccati designs of [`lqr`] in [`riccati`]), [`nonlinear`] for the laws that
 //! re-linearize a nonlinear nominal model every iteration (one file each), the [`law`]
-//! interface and the [`trial`] loop. The linear laws' items are also re-exported at the
-//! crate root, and [`prelude`] brings what the example above uses in with one `use`;
-//! [`newton`] is the former path of [`nonlinear`].
+//! interface and the [`trial`] loop (run on a plant, or stepped: [`Session`]). The linear
+//! laws' items are also re-exported at the crate root, and [`prelude`] brings what the
+//! example above uses in with one `use`.
 //!
 //! The plant abstraction lives in [`ilc_model::plant`] (so that other crates, e.g. an MPC
 //! baseline, share it) and is re-exported here: [`Plant`], [`PlantError`],

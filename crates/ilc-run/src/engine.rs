@@ -236,7 +236,7 @@ where
 }
 
 /// Lifted outputs (N·p) from which the runs of one scenario let faer use rayon's pool.
-const PARALLEL_DENSE_MIN: usize = 1000;
+pub const PARALLEL_DENSE_MIN: usize = 1000;
 
 /// faer's parallelism for the runs of `scenario`: the batch sets it once, on its own thread,
 /// before the workers start (faer's setting is process-wide, so a worker that changed it

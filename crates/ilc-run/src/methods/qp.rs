@@ -3,12 +3,12 @@
 //! | key | default | range |
 //! |---|---|---|
 //! | `solver` | the recursion where it applies, else `lu` | `lu` (dense LU of G, O(N²) per update), `recursion` (O(N·n²), matrix-free), `qp` (clarabel) |
+//! | `gain` | 1 | γ > 0; converges on the seed for 0 < γ < 2/m, γ < 1 trades speed for noise |
 //!
 //! Without `solver`, the plant-inversion recursion runs whenever the nominal model allows it
 //! (square, strictly proper, an invertible first Markov parameter) — it is exact for the same
 //! plants, O(N·n²) instead of an O(N³) factorization and O(N²) solves — and the dense LU
 //! otherwise. `summary.json` names the path that ran (`runs[].solver`).
-//! | `gain` | 1 | γ > 0; converges on the seed for 0 < γ < 2/m, γ < 1 trades speed for noise |
 use super::{Claim, DesignModel, Designed, Dims, Info, Learn, Method, MethodKind, Runs};
 use crate::check::{ConfigError, Ctx};
 use crate::record::{RunResult, RunStatus};
