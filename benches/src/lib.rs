@@ -118,8 +118,9 @@ pub fn signal(len: usize, seed: u64) -> Vec<f64> {
         .collect()
 }
 
-/// Makes faer run sequentially, so that the benches measure single-threaded kernels (the
-/// `ilc` binary also runs faer sequentially inside its rayon workers).
+/// Makes faer run sequentially, so that the benches measure single-threaded kernels. The
+/// workspace builds faer without its `rayon` feature, so this is what faer does anyway; the
+/// call keeps the benches right should a build turn that feature on.
 pub fn sequential_faer() {
     faer::set_global_parallelism(Par::Seq);
 }

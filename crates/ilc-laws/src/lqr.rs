@@ -48,7 +48,7 @@ fn scalar_markov(nominal: &Nominal) -> Result<Option<(Vec<f64>, usize)>, LawErro
     Ok(Some((hs.col(0).iter().copied().collect(), p)))
 }
 use crate::{Design, LawError, LearningLaw, Nominal, Plant, TrialView, UpdateInfo};
-use faer::{get_global_parallelism, Accum, Mat, MatMut, MatRef};
+use faer::{Accum, Mat, MatMut, MatRef, Par};
 use serde::{Deserialize, Serialize};
 
 /// How the LQR gain is computed.
@@ -167,14 +167,7 @@ impl LearningLaw for LqrLaw {
         // −E K_sᵀ read the same way.
         let e = MatRef::from_column_major_slice(trial.e, p, self.k_s.ncols());
         let du = MatMut::from_column_major_slice_mut(&mut self.du, p, self.k_s.nrows());
-        matmul(
-            du,
-            Accum::Replace,
-            e,
-            self.k_s.transpose(),
-            1.0,
-            get_global_parallelism(),
-        );
+        matmul(du, Accum::Replace, e, self.k_s.transpose(), 1.0, Par::Seq);
         apply_step(next, trial.u, &self.du, true);
         Ok(UpdateInfo::default())
     }

@@ -72,7 +72,7 @@
 
 use faer::linalg::matmul::matmul;
 use faer::linalg::matmul::triangular::{matmul as tri_matmul, BlockStructure};
-use faer::{get_global_parallelism, Accum, Mat, MatRef, Side};
+use faer::{Accum, Mat, MatRef, Par, Side};
 use ilc_opt::riccati::{check_finite, check_positive, symmetrize};
 
 pub use ilc_opt::riccati::{dare_residual, solve_dare, DareSettings, DareSolution, RiccatiError};
@@ -183,7 +183,7 @@ impl IlcLqrGain {
             scaled.as_ref(),
             u.transpose(),
             1.0,
-            get_global_parallelism(),
+            Par::Seq,
         );
         symmetrize(p_s.as_mut());
         kron_identity(p_s.as_ref(), self.block_size)
@@ -581,7 +581,7 @@ fn exchanged_factor(
         qv.transpose(),
         BlockStructure::Rectangular,
         1.0,
-        get_global_parallelism(),
+        Par::Seq,
     );
     drop(scaled);
     // K_s = M P, in place: M's upper triangle from its lower one, then column j ↔ column P(j)
@@ -642,7 +642,7 @@ fn svd_factor(
         v_scaled.as_ref(),
         svd.U().transpose(),
         1.0,
-        get_global_parallelism(),
+        Par::Seq,
     );
     Ok(LqrFactor {
         k_s,

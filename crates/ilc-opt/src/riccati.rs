@@ -40,7 +40,7 @@
 
 use faer::linalg::matmul::matmul;
 use faer::linalg::solvers::Solve;
-use faer::{c64, get_global_parallelism, Accum, Mat, MatMut, MatRef, Side};
+use faer::{c64, Accum, Mat, MatMut, MatRef, Par, Side};
 
 /// Relative tolerance (max-norm) for the symmetry of `Q` and `R`.
 const SYMMETRY_TOL: f64 = 1e-10;
@@ -350,14 +350,7 @@ fn checked_r_solve(r: MatRef<'_, f64>, x: MatRef<'_, f64>) -> Result<Mat<f64>, R
 /// Product `a · b` into a new matrix, with the global parallelism.
 fn mul(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> Mat<f64> {
     let mut out = Mat::zeros(a.nrows(), b.ncols());
-    matmul(
-        out.as_mut(),
-        Accum::Replace,
-        a,
-        b,
-        1.0,
-        get_global_parallelism(),
-    );
+    matmul(out.as_mut(), Accum::Replace, a, b, 1.0, Par::Seq);
     out
 }
 
@@ -442,7 +435,7 @@ fn doubling(
     settings: &DareSettings,
 ) -> Result<(Mat<f64>, usize), RiccatiError> {
     let n = a.nrows();
-    let par = get_global_parallelism();
+    let par = Par::Seq;
     let mut ak = a.to_owned();
     let mut w = Mat::<f64>::zeros(n, n);
     let mut rhs = Mat::<f64>::zeros(n, 2 * n);
@@ -557,14 +550,7 @@ fn finish(
 /// `A − BK`.
 fn closed_loop(a: MatRef<'_, f64>, b: MatRef<'_, f64>, k: MatRef<'_, f64>) -> Mat<f64> {
     let mut acl = a.to_owned();
-    matmul(
-        acl.as_mut(),
-        Accum::Add,
-        b,
-        k,
-        -1.0,
-        get_global_parallelism(),
-    );
+    matmul(acl.as_mut(), Accum::Add, b, k, -1.0, Par::Seq);
     acl
 }
 
@@ -572,7 +558,7 @@ fn closed_loop(a: MatRef<'_, f64>, b: MatRef<'_, f64>, k: MatRef<'_, f64>) -> Ma
 /// (`X ← X + A_kᵀ X A_k`, `A_k ← A_k²`); `None` if it does not converge (unstable `A_c`).
 fn stein(acl: MatRef<'_, f64>, c: MatRef<'_, f64>, settings: &DareSettings) -> Option<Mat<f64>> {
     let n = acl.nrows();
-    let par = get_global_parallelism();
+    let par = Par::Seq;
     let mut x = c.to_owned();
     symmetrize(x.as_mut());
     let mut ak = acl.to_owned();
@@ -645,7 +631,7 @@ fn evaluate(
         b.transpose(),
         pb.as_ref(),
         1.0,
-        get_global_parallelism(),
+        Par::Seq,
     );
     symmetrize(s.as_mut());
     let bt_pa = mul(b.transpose(), pa.as_ref());

@@ -684,10 +684,8 @@ impl PySimulated {
 /// The native module.
 #[pymodule]
 fn _ilc(m: &Bound<'_, PyModule>) -> PyResult<()> {
-    // One update at N = 200 is tens of microseconds: faer's thread pool would cost more
-    // than it saves (and Python users parallelize across processes). `ilc.run` runs its
-    // runs in parallel by rayon as the CLI does.
-    faer::set_global_parallelism(faer::Par::Seq);
+    // faer is built without its thread pool (the workspace's choice): nothing to set here.
+    // `ilc.run` runs its runs in parallel by rayon as the CLI does.
     m.add_function(wrap_pyfunction!(run_json, m)?)?;
     m.add_function(wrap_pyfunction!(lift, m)?)?;
     m.add_function(wrap_pyfunction!(law, m)?)?;

@@ -264,8 +264,6 @@ fn run_config(path: &Path, loaded: &Loaded, dir: &Path, o: &RunOptions<'_>) -> R
             bar
         })
         .collect();
-    // Once, before any worker starts: faer's parallelism is process-wide.
-    faer::set_global_parallelism(engine::parallelism_for(&scenario));
     let (contraction, fresh): (Result<_>, Vec<Finished>) = rayon::join(
         || scenario.certificate(),
         || {
@@ -408,8 +406,6 @@ pub fn summary_value(config: &Path, out: Option<&Path>) -> Result<serde_json::Va
     let loaded = load_with_overrides(config, &[])?;
     let cfg = &loaded.config;
     let scenario = build_scenario(&loaded)?;
-    // Once, before any worker starts: faer's parallelism is process-wide.
-    faer::set_global_parallelism(engine::parallelism_for(&scenario));
     let (contraction, results) = rayon::join(
         || scenario.certificate(),
         || engine::run_all(&scenario, &cfg.runs, |_| Box::new(|_, _| {})),

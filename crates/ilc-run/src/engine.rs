@@ -216,8 +216,8 @@ pub fn schedule(runs: &[RunSpec], which: impl IntoIterator<Item = usize>) -> Vec
     order
 }
 
-/// Runs all entries, in parallel (rayon). faer's parallelism is the caller's, set once before
-/// the workers start ([`parallelism_for`]); no worker changes it.
+/// Runs all entries, in parallel (rayon). faer itself runs sequentially (the workspace builds
+/// it without its `rayon` feature), so the results do not depend on the thread count.
 /// `observer(i)` gives the progress callback of run `i`.
 pub fn run_all<F>(scenario: &Scenario, runs: &[RunSpec], observer: F) -> Vec<RunResult>
 where
@@ -233,28 +233,4 @@ where
         .collect();
     results.sort_by_key(|(i, _)| *i);
     results.into_iter().map(|(_, r)| r).collect()
-}
-
-/// Lifted outputs (N·p) from which the runs of one scenario let faer use rayon's pool.
-pub const PARALLEL_DENSE_MIN: usize = 1000;
-
-/// faer's parallelism for the runs of `scenario`: the batch sets it once, on its own thread,
-/// before the workers start (faer's setting is process-wide, so a worker that changed it
-/// would change it under its neighbours). Sequential for small lifted systems (a parallel
-/// kernel's fork costs more than a 400 × 400 product saves, and the runs already fill the
-/// cores) and for any scenario with `[noise]` (its streams run in parallel themselves, and
-/// their statistics must not depend on the thread count). Rayon's shared pool from
-/// [`PARALLEL_DENSE_MIN`] lifted outputs up: there one run's O(N³) design (the LQR gain's
-/// eigendecomposition: 4.1 s sequential, 2.2 s on both cores at N = 2000) would otherwise hold
-/// one core while the other idles. Rayon nests, so this never oversubscribes. faer's parallel
-/// reductions round differently from its sequential ones, so such a run is reproducible to
-/// rounding across thread counts, not bit for bit; below [`PARALLEL_DENSE_MIN`] (every config
-/// in `configs/` but `large-n`'s matrix-free runs) every result is bit-identical.
-pub fn parallelism_for(scenario: &Scenario) -> faer::Par {
-    let large = scenario.nominal.n_outputs() >= PARALLEL_DENSE_MIN;
-    if large && scenario.spec.noise.is_none() {
-        faer::Par::rayon(0)
-    } else {
-        faer::Par::Seq
-    }
 }

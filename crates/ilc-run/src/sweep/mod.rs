@@ -346,9 +346,6 @@ pub fn cmd_sweep(
     } else {
         ProgressBar::new(selected.len() as u64)
     };
-    // Once, before the workers: they are many independent problems and fill the cores
-    // themselves (faer's parallelism is process-wide; no worker changes it).
-    faer::set_global_parallelism(faer::Par::Seq);
     let results: Vec<Result<Vec<SweepRow>, String>> = selected
         .par_iter()
         .map(|(i, values)| {
