@@ -44,7 +44,7 @@
 //! # Ok::<(), ilc_laws::LawError>(())
 //! ```
 #![allow(non_snake_case)]
-use crate::law::positive;
+use crate::law::{positive, positive_entries};
 use crate::{Design, LawError, LearningLaw, Nominal, Plant, TrialView, UpdateInfo};
 use ilc_model::{LiftedOperator, StateSpaceLifted};
 use ilc_opt::{QpMatrix, QpProblem, QpSettings, QpSolver, QpStatus};
@@ -133,20 +133,6 @@ fn lifted(
     Ok((0..n_steps * channels).map(|i| v[i % v.len()]).collect())
 }
 
-fn all_positive(what: &'static str, v: &[f64]) -> Result<(), LawError> {
-    v.iter().try_for_each(|&x| {
-        if x > 0.0 && !x.is_nan() {
-            Ok(())
-        } else {
-            Err(LawError::InvalidParameter {
-                what,
-                expected: "> 0",
-                value: x,
-            })
-        }
-    })
-}
-
 /// Row layout of the QP's inequalities, for naming the culprit of an infeasible QP.
 #[derive(Debug, Clone, Copy)]
 struct Layout {
@@ -192,26 +178,9 @@ impl std::fmt::Debug for ConstrainedLaw {
 impl ConstrainedParams {
     /// Checks the parameters against the model's channel counts.
     fn validate(&self, m: usize, p: usize) -> Result<(), LawError> {
-        positive("q", self.q)?;
-        positive("r", self.r)?;
-        if !(self.alpha > 0.0 && self.alpha <= 2.0) {
-            return Err(LawError::InvalidParameter {
-                what: "alpha",
-                expected: "in (0, 2]",
-                value: self.alpha,
-            });
-        }
-        all_positive("u_max", &self.u_max)?;
+        crate::Checked::check(self)?;
         lifted("u_max", &self.u_max, m, 1)?;
         if let Some(du) = &self.du_max {
-            all_positive("du_max", du)?;
-            if du.iter().any(|v| v.is_infinite()) {
-                return Err(LawError::InvalidParameter {
-                    what: "du_max",
-                    expected: "finite",
-                    value: f64::INFINITY,
-                });
-            }
             lifted("du_max", du, m, 1)?;
         }
         if let PreviousInput::Value(prev) = &self.previous_input {
@@ -230,7 +199,6 @@ impl ConstrainedParams {
             }
         }
         if let Some(y) = &self.y_max {
-            all_positive("y_max", y)?;
             lifted("y_max", y, p, 1)?;
         }
         Ok(())
@@ -668,5 +636,45 @@ impl LearningLaw for ConstrainedLaw {
             serde_json::to_value(&self.log).unwrap_or_default(),
         );
         map
+    }
+}
+
+/// The ranges of the keys; the bounds' lengths against the plant's channels are the design's.
+impl crate::Checked for ConstrainedParams {
+    fn check(&self) -> Result<(), LawError> {
+        positive("q", self.q)?;
+        positive("r", self.r)?;
+        if !(self.alpha > 0.0 && self.alpha <= 2.0) {
+            return Err(LawError::InvalidParameter {
+                what: "alpha",
+                expected: "in (0, 2] (2: one-step optimal, 1: half step)",
+                value: self.alpha,
+            });
+        }
+        positive_entries("u_max", &self.u_max, false)?;
+        if let Some(du) = &self.du_max {
+            positive_entries("du_max", du, true)?;
+        }
+        if let Some(y) = &self.y_max {
+            positive_entries("y_max", y, false)?;
+        }
+        if let PreviousInput::Value(prev) = &self.previous_input {
+            for (i, &v) in prev.iter().enumerate() {
+                let bound = self
+                    .u_max
+                    .get(i % self.u_max.len().max(1))
+                    .copied()
+                    .unwrap_or(f64::INFINITY);
+                if !v.is_finite() || v.abs() > bound {
+                    return Err(LawError::InvalidEntry {
+                        what: "previous_input",
+                        index: i,
+                        expected: "finite and within ±u_max",
+                        value: v,
+                    });
+                }
+            }
+        }
+        Ok(())
     }
 }

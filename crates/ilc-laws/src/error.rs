@@ -23,6 +23,18 @@ pub enum LawError {
         /// The value found.
         value: f64,
     },
+    /// One entry of a per-channel parameter outside its admissible range.
+    #[error("{what}[{index}] must be {expected}, got {value}")]
+    InvalidEntry {
+        /// Which parameter.
+        what: &'static str,
+        /// The entry (channel).
+        index: usize,
+        /// The admissible range, in words.
+        expected: &'static str,
+        /// The value found.
+        value: f64,
+    },
     /// A vector of the wrong length reached the law or the loop.
     #[error("{what} has length {found}, expected {expected}")]
     Length {

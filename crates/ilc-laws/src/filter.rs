@@ -66,6 +66,12 @@ pub enum LearningFunction {
     },
 }
 
+impl LearningFunction {
+    /// γ of `d2` and `inverse` when not given: 1 inverts the nominal model (at low frequency,
+    /// for `d2`'s double integrator).
+    pub const DEFAULT_GAMMA: f64 = 1.0;
+}
+
 /// The robustness filter Q(q), applied to u_k + L e_k.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case", tag = "type")]
@@ -92,6 +98,11 @@ pub enum QFilter {
     },
 }
 
+impl QFilter {
+    /// The Butterworth filter's order when not given.
+    pub const DEFAULT_ORDER: usize = 2;
+}
+
 /// Parameters of the L(q)/Q(q) law.
 ///
 /// | key | default | range |
@@ -109,7 +120,9 @@ pub struct FilterParams {
 impl Default for FilterParams {
     fn default() -> Self {
         Self {
-            learning: LearningFunction::D2 { gamma: 1.0 },
+            learning: LearningFunction::D2 {
+                gamma: LearningFunction::DEFAULT_GAMMA,
+            },
             q_filter: QFilter::Identity,
         }
     }
@@ -240,41 +253,16 @@ enum Learner {
 }
 
 impl FilterParams {
+    /// The learning function's taps (its parameters are [`Checked`] before).
     fn taps(&self, dt: f64) -> Result<(Vec<f64>, i64), LawError> {
-        let finite = |what: &'static str, v: f64| {
-            if v.is_finite() {
-                Ok(v)
-            } else {
-                Err(LawError::InvalidParameter {
-                    what,
-                    expected: "finite",
-                    value: v,
-                })
-            }
-        };
         Ok(match &self.learning {
-            LearningFunction::P { kp } => (vec![finite("kp", *kp)?], 0),
-            LearningFunction::Pd { kp, kd } => {
-                let (kp, kd) = (finite("kp", *kp)?, finite("kd", *kd)?);
-                (vec![kp - kd, kd], 0)
-            }
+            LearningFunction::P { kp } => (vec![*kp], 0),
+            LearningFunction::Pd { kp, kd } => (vec![kp - kd, *kd], 0),
             LearningFunction::D2 { gamma } => {
-                let g = positive("gamma", *gamma)? / (dt * dt);
+                let g = gamma / (dt * dt);
                 (vec![g, -2.0 * g, g], -2)
             }
-            LearningFunction::Taps { taps, start } => {
-                if taps.is_empty() {
-                    return Err(LawError::InvalidParameter {
-                        what: "taps",
-                        expected: "at least one coefficient",
-                        value: 0.0,
-                    });
-                }
-                for t in taps {
-                    finite("taps", *t)?;
-                }
-                (taps.clone(), *start)
-            }
+            LearningFunction::Taps { taps, start } => (taps.clone(), *start),
             LearningFunction::Inverse { .. } => {
                 return Err(LawError::Unsupported(
                     "learning = inverse has no taps: it needs the nominal model".into(),
@@ -286,7 +274,7 @@ impl FilterParams {
     fn learner(&self, dt: f64, nominal: &Nominal) -> Result<Learner, LawError> {
         Ok(match &self.learning {
             LearningFunction::Inverse { gamma } => Learner::Inverse {
-                gamma: positive("gamma", *gamma)?,
+                gamma: *gamma,
                 recursion: Box::new(Recursion::new(nominal)?),
             },
             _ => {
@@ -521,6 +509,7 @@ pub struct FilterLaw {
 
 impl FilterLaw {
     fn designed(params: &FilterParams, nominal: &Nominal) -> Result<Self, LawError> {
+        crate::Checked::check(params)?;
         let sys = nominal.model();
         let dt = sys.dt().ok_or(LawError::Unsupported(
             "the filter law needs a discrete model".into(),
@@ -644,6 +633,59 @@ impl LearningLaw for FilterLaw {
         }
         self.q_filter(next);
         Ok(UpdateInfo::default())
+    }
+}
+
+/// The ranges of the learning function's and the Q-filter's keys (the cutoff against the
+/// Nyquist frequency, which needs dt, is the design's).
+impl crate::Checked for FilterParams {
+    fn check(&self) -> Result<(), LawError> {
+        match &self.learning {
+            LearningFunction::P { kp } => {
+                crate::law::finite("kp", *kp)?;
+            }
+            LearningFunction::Pd { kp, kd } => {
+                crate::law::finite("kp", *kp)?;
+                crate::law::finite("kd", *kd)?;
+            }
+            LearningFunction::D2 { gamma } | LearningFunction::Inverse { gamma } => {
+                positive("gamma", *gamma)?;
+            }
+            LearningFunction::Taps { taps, .. } => {
+                if taps.is_empty() {
+                    return Err(LawError::InvalidParameter {
+                        what: "taps",
+                        expected: "at least one coefficient",
+                        value: 0.0,
+                    });
+                }
+                if let Some(index) = taps.iter().position(|t| !t.is_finite()) {
+                    return Err(LawError::InvalidEntry {
+                        what: "taps",
+                        index,
+                        expected: "finite",
+                        value: taps[index],
+                    });
+                }
+            }
+        }
+        match self.q_filter {
+            QFilter::Identity => {}
+            QFilter::Butterworth { order, cutoff_hz } => {
+                if !(1..=8).contains(&order) {
+                    return Err(LawError::InvalidParameter {
+                        what: "order",
+                        expected: "in 1..=8",
+                        value: order as f64,
+                    });
+                }
+                positive("cutoff_hz", cutoff_hz)?;
+            }
+            QFilter::FirstOrder { time_constant } => {
+                positive("time_constant", time_constant)?;
+            }
+        }
+        Ok(())
     }
 }
 

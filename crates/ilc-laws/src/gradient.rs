@@ -55,6 +55,12 @@ pub enum StepRule {
     },
 }
 
+impl StepRule {
+    /// The step of the Barzilai–Borwein rules when the curvature estimate is unusable (its
+    /// first iteration among them): `fallback_step`'s default.
+    pub const DEFAULT_FALLBACK: f64 = 0.01;
+}
+
 /// Parameters of the model-free gradient law.
 ///
 /// | key | default | range |
@@ -69,7 +75,9 @@ pub struct GradientParams {
 impl Default for GradientParams {
     fn default() -> Self {
         Self {
-            step: StepRule::BarzilaiBorwein { fallback: 0.01 },
+            step: StepRule::BarzilaiBorwein {
+                fallback: StepRule::DEFAULT_FALLBACK,
+            },
         }
     }
 }
@@ -120,14 +128,7 @@ impl GradientParams {
         n_inputs: usize,
         n_outputs: usize,
     ) -> Result<GradientLaw, LawError> {
-        match self.step {
-            StepRule::BarzilaiBorwein { fallback } | StepRule::Safeguarded { fallback } => {
-                positive("fallback_step", fallback)?;
-            }
-            StepRule::Fixed { alpha } => {
-                positive("step", alpha)?;
-            }
-        }
+        crate::Checked::check(self)?;
         require_square("the time-reversal adjoint", n_inputs, n_outputs)?;
         if n_steps == 0 || n_inputs == 0 {
             return Err(LawError::InvalidParameter {
@@ -304,6 +305,17 @@ impl LearningLaw for GradientLaw {
     }
 }
 
+impl crate::Checked for GradientParams {
+    fn check(&self) -> Result<(), LawError> {
+        match self.step {
+            StepRule::BarzilaiBorwein { fallback } | StepRule::Safeguarded { fallback } => {
+                positive("fallback_step", fallback).map(drop)
+            }
+            StepRule::Fixed { alpha } => positive("alpha", alpha).map(drop),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -395,7 +407,8 @@ pub struct NominalGradientLaw {
 
 impl Design for NominalGradientParams {
     fn design(&self, nominal: &Nominal) -> Result<Box<dyn LearningLaw>, LawError> {
-        let alpha = positive("alpha", self.alpha)?;
+        crate::Checked::check(self)?;
+        let alpha = self.alpha;
         let lifted =
             ilc_model::StateSpaceLifted::new(nominal.model(), nominal.n_steps(), nominal.x0())?;
         let g = vec![0.0; ilc_model::LiftedOperator::n_inputs(&lifted)];
@@ -417,5 +430,11 @@ impl LearningLaw for NominalGradientLaw {
             *n = u + self.alpha * g;
         }
         Ok(UpdateInfo::default())
+    }
+}
+
+impl crate::Checked for NominalGradientParams {
+    fn check(&self) -> Result<(), LawError> {
+        positive("alpha", self.alpha).map(drop)
     }
 }

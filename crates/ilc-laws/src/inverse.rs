@@ -28,7 +28,8 @@
 //! }
 //! # Ok::<(), ilc_laws::LawError>(())
 //! ```
-use crate::law::{apply_step, require_square};
+use crate::law::{apply_step, positive, require_square};
+use crate::Checked;
 use crate::{Design, LawError, LearningLaw, Nominal, Plant, TrialView, UpdateInfo};
 use faer::linalg::solvers::PartialPivLu;
 use faer::prelude::*;
@@ -387,6 +388,7 @@ impl InverseParams {
     }
 
     fn design_impl(&self, nominal: &Nominal, qp: &QpConfig) -> Result<InverseLaw, LawError> {
+        self.check()?;
         let path = match self.solver {
             InverseSolver::Lu => {
                 let g = nominal.dense()?.matrix();
@@ -417,13 +419,6 @@ impl InverseParams {
                 ));
             }
         };
-        if !(self.gain.is_finite() && self.gain > 0.0) {
-            return Err(LawError::InvalidParameter {
-                what: "gain",
-                expected: "finite and > 0",
-                value: self.gain,
-            });
-        }
         Ok(InverseLaw {
             path,
             gain: self.gain,
@@ -484,6 +479,12 @@ impl LearningLaw for InverseLaw {
             }
         }
         Ok(info)
+    }
+}
+
+impl Checked for InverseParams {
+    fn check(&self) -> Result<(), LawError> {
+        positive("gain", self.gain).map(drop)
     }
 }
 

@@ -25,10 +25,68 @@ pub(crate) fn positive(what: &'static str, value: f64) -> Result<f64, LawError> 
     } else {
         Err(LawError::InvalidParameter {
             what,
-            expected: "finite and > 0",
+            expected: if value.is_finite() {
+                "> 0"
+            } else {
+                "a finite number > 0"
+            },
             value,
         })
     }
+}
+
+/// `value` if finite (any sign).
+pub(crate) fn finite(what: &'static str, value: f64) -> Result<f64, LawError> {
+    if value.is_finite() {
+        Ok(value)
+    } else {
+        Err(LawError::InvalidParameter {
+            what,
+            expected: "finite",
+            value,
+        })
+    }
+}
+
+/// Every entry of a per-channel parameter > 0 (`finite`: and finite).
+pub(crate) fn positive_entries(
+    what: &'static str,
+    values: &[f64],
+    finite: bool,
+) -> Result<(), LawError> {
+    match values
+        .iter()
+        .position(|&x| x.is_nan() || x <= 0.0 || (finite && x.is_infinite()))
+    {
+        None => Ok(()),
+        Some(index) => Err(LawError::InvalidEntry {
+            what,
+            index,
+            expected: if finite { "a finite number > 0" } else { "> 0" },
+            value: values[index],
+        }),
+    }
+}
+
+/// linfa's `ParamGuard`: a law's parameters are range-checked here, once, for every caller —
+/// the law's own design, the TOML runner (which names the key and the line) and the Python
+/// package. Defaults come from each parameter type's `Default`.
+///
+/// ```
+/// use ilc_laws::{Checked, InverseParams, LawError};
+/// let bad = InverseParams { gain: -1.0, ..InverseParams::default() };
+/// assert!(matches!(bad.check(), Err(LawError::InvalidParameter { what: "gain", .. })));
+/// assert_eq!(bad.check().unwrap_err().to_string(), "gain must be > 0, got -1");
+/// assert!(InverseParams::default().check().is_ok());
+/// ```
+pub trait Checked {
+    /// Checks every parameter that does not depend on the model (the model-dependent
+    /// checks, e.g. one bound per input channel, are the design's).
+    ///
+    /// # Errors
+    /// [`LawError::InvalidParameter`] or [`LawError::InvalidEntry`], named by the parameter's
+    /// TOML key.
+    fn check(&self) -> Result<(), LawError>;
 }
 
 /// The last trial, as a law sees it.

@@ -52,7 +52,7 @@ pub use gradient::{
 pub use ilc_model::plant::NoisyPlant;
 pub use ilc_model::plant::{Plant, PlantError, Saturating, SimulatedPlant};
 pub use inverse::{InverseLaw, InverseParams, InverseSolver};
-pub use law::{Design, LearningLaw, Nominal, TrialView, UpdateInfo};
+pub use law::{Checked, Design, LearningLaw, Nominal, TrialView, UpdateInfo};
 pub use lqr::{LqrLaw, LqrMethod, LqrParams};
 pub use norm_optimal::{NormOptimalLaw, NormOptimalParams};
 pub use trial::{Experiment, History, Outcome, Session, Snapshot, Status, StopRules, TrialLoop};

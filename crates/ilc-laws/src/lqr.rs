@@ -120,8 +120,8 @@ impl LqrParams {
     /// # Errors
     /// [`LawError`] for invalid weights or a Riccati equation without a stabilizing solution.
     pub fn design_lqr(&self, nominal: &Nominal) -> Result<LqrLaw, LawError> {
-        let q = positive("q", self.q)?;
-        let r = positive("r", self.r)?;
+        crate::Checked::check(self)?;
+        let (q, r) = (self.q, self.r);
         let (k_s, block, modes) = match self.method {
             LqrMethod::Structured => {
                 let (k_s, block, modes) = match scalar_markov(nominal)? {
@@ -170,5 +170,12 @@ impl LearningLaw for LqrLaw {
         matmul(du, Accum::Replace, e, self.k_s.transpose(), 1.0, Par::Seq);
         apply_step(next, trial.u, &self.du, true);
         Ok(UpdateInfo::default())
+    }
+}
+
+impl crate::Checked for LqrParams {
+    fn check(&self) -> Result<(), LawError> {
+        positive("q", self.q)?;
+        positive("r", self.r).map(drop)
     }
 }

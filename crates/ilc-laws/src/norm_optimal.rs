@@ -88,16 +88,8 @@ pub struct NormOptimalLaw {
 
 impl Design for NormOptimalParams {
     fn design(&self, nominal: &Nominal) -> Result<Box<dyn LearningLaw>, LawError> {
-        let q = positive("q", self.q)?;
-        let r = positive("r", self.r)?;
-        let effort = self.effort;
-        if !(effort.is_finite() && effort >= 0.0) {
-            return Err(LawError::InvalidParameter {
-                what: "effort",
-                expected: "finite and ≥ 0",
-                value: effort,
-            });
-        }
+        crate::Checked::check(self)?;
+        let (q, r, effort) = (self.q, self.r, self.effort);
         let g = nominal.dense()?.matrix().to_owned();
         let llt = weighted_gram(g.as_ref(), q, r + effort)
             .llt(Side::Lower)
@@ -124,5 +116,21 @@ impl LearningLaw for NormOptimalLaw {
         self.llt.solve_in_place(&mut rhs);
         apply_step(next, trial.u, rhs.col_as_slice(0), false);
         Ok(UpdateInfo::default())
+    }
+}
+
+impl crate::Checked for NormOptimalParams {
+    fn check(&self) -> Result<(), LawError> {
+        positive("q", self.q)?;
+        positive("r", self.r)?;
+        let effort = crate::law::finite("effort", self.effort)?;
+        if effort < 0.0 {
+            return Err(LawError::InvalidParameter {
+                what: "effort",
+                expected: "≥ 0",
+                value: effort,
+            });
+        }
+        Ok(())
     }
 }

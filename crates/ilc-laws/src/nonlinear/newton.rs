@@ -38,7 +38,8 @@ impl NewtonParams {
         x0: &[f64],
         n_steps: usize,
     ) -> Result<NewtonLaw<M>, LawError> {
-        let gain = positive("gain", self.gain)?;
+        crate::Checked::check(self)?;
+        let gain = self.gain;
         Ok(NewtonLaw {
             along: Along::new(model, x0, n_steps)?,
             gain,
@@ -146,6 +147,12 @@ impl<M: NonlinearModel> LearningLaw for NewtonLaw<M> {
             *n += u;
         }
         Ok(UpdateInfo::default())
+    }
+}
+
+impl crate::Checked for NewtonParams {
+    fn check(&self) -> Result<(), LawError> {
+        positive("gain", self.gain).map(drop)
     }
 }
 

@@ -21,7 +21,7 @@
 //!
 //! A u_0 outside `u_max` (or `du_max`) is refused at design, naming the samples; a QP that
 //! does not solve ends the run (`status` failed, `qp_status`) with the history so far.
-use super::{DesignModel, Designed, Dims, Info, Learn, Method, MethodKind, Runs};
+use super::{checked, DesignModel, Designed, Dims, Info, Learn, Method, MethodKind, Runs};
 use crate::check::{ConfigError, Ctx};
 use crate::record::{RunResult, RunStatus};
 use crate::scenario::Scenario;
@@ -86,7 +86,7 @@ pub struct Keys {
     y_max: Option<PerChannel>,
 }
 
-/// Positive entries, one or `channels` of them (`what` names the channels).
+/// One entry or `channels` of them (`what` names the channels; their range is the law's).
 fn per_channel(
     ctx: &Ctx<'_>,
     path: &KeyPath,
@@ -106,11 +106,6 @@ fn per_channel(
             ));
         }
         ctx.len(path, list, channels, &format!("one per {what} channel"))?;
-        for (i, x) in list.iter().enumerate() {
-            ctx.positive(&path.index(i), *x)?;
-        }
-    } else {
-        ctx.positive(path, values[0])?;
     }
     Ok(values)
 }
@@ -127,15 +122,6 @@ impl MethodKind for Constrained {
     type Keys = Keys;
     fn validate(k: Keys, ctx: &Ctx<'_>, path: &KeyPath, dims: Dims) -> Result<Self, ConfigError> {
         let d = ConstrainedParams::default();
-        let q = ctx.positive(&path.key("q"), k.q.unwrap_or(d.q))?;
-        let r = ctx.positive(&path.key("r"), k.r.unwrap_or(d.r))?;
-        let alpha = k.alpha.unwrap_or(d.alpha);
-        if !(alpha > 0.0 && alpha <= 2.0) {
-            return Err(ctx.err(
-                &path.key("alpha"),
-                format!("must be in (0, 2] (2: one-step optimal, 1: half step), got {alpha}"),
-            ));
-        }
         let u_max = per_channel(ctx, &path.key("u_max"), &k.u_max, dims.inputs, "input")?;
         let du_max = k
             .du_max
@@ -166,16 +152,6 @@ impl MethodKind for Constrained {
                 if values.len() != 1 {
                     ctx.len(&prev_path, &values, dims.inputs, "one per input channel")?;
                 }
-                ctx.finite(&prev_path, &values)?;
-                for (i, x) in values.iter().enumerate() {
-                    let bound = u_max[i % u_max.len()];
-                    if x.abs() > bound {
-                        return Err(ctx.err(
-                            &prev_path,
-                            format!("channel {i}: {x} is outside ±u_max = ±{bound}"),
-                        ));
-                    }
-                }
                 PreviousInput::Value(values)
             }
         };
@@ -184,16 +160,17 @@ impl MethodKind for Constrained {
             .as_ref()
             .map(|v| per_channel(ctx, &path.key("y_max"), v, dims.outputs, "output"))
             .transpose()?;
+        let params = ConstrainedParams {
+            q: k.q.unwrap_or(d.q),
+            r: k.r.unwrap_or(d.r),
+            alpha: k.alpha.unwrap_or(d.alpha),
+            u_max,
+            du_max,
+            previous_input,
+            y_max,
+        };
         Ok(Self {
-            params: ConstrainedParams {
-                q,
-                r,
-                alpha,
-                u_max,
-                du_max,
-                previous_input,
-                y_max,
-            },
+            params: checked(ctx, path, params)?,
         })
     }
 }

@@ -14,7 +14,9 @@
 //! `learning = "inverse"` is refused when the nominal model (the loop, for a feedback plant)
 //! has a zero outside the unit circle: its exact inverse grows like |z|^N over the trial. A
 //! zero on the circle (a PID loop's integrator zero at z = 1 on the input path) is a warning.
-use super::{DesignModel, Designed, Dims, Info, Learn, Method, MethodKind, ModelRefusal, Runs};
+use super::{
+    checked, DesignModel, Designed, Dims, Info, Learn, Method, MethodKind, ModelRefusal, Runs,
+};
 use crate::check::{ConfigError, Ctx};
 use crate::record::{RunResult, RunStatus};
 use crate::scenario::Scenario;
@@ -94,7 +96,7 @@ fn learning(k: &Keys, ctx: &Ctx<'_>, path: &KeyPath) -> Result<LearningFunction,
                 format!("missing: required for `learning = \"{}\"`", name.as_str()),
             )
         })?;
-        ctx.finite_scalar(&path.key(key), v)
+        Ok(v)
     };
     let unused = format!("not used by `learning = \"{}\"`", name.as_str());
     let (gamma, kp, kd) = (k.gamma.is_some(), k.kp.is_some(), k.kd.is_some());
@@ -104,7 +106,7 @@ fn learning(k: &Keys, ctx: &Ctx<'_>, path: &KeyPath) -> Result<LearningFunction,
             let others = [("kp", kp), ("kd", kd), ("taps", taps), ("start", start)];
             ctx.reject(path, &others, &unused)?;
             LearningFunction::D2 {
-                gamma: ctx.positive(&path.key("gamma"), k.gamma.unwrap_or(1.0))?,
+                gamma: k.gamma.unwrap_or(LearningFunction::DEFAULT_GAMMA),
             }
         }
         LearningName::P => {
@@ -134,7 +136,7 @@ fn learning(k: &Keys, ctx: &Ctx<'_>, path: &KeyPath) -> Result<LearningFunction,
             let others = [("kp", kp), ("kd", kd), ("taps", taps), ("start", start)];
             ctx.reject(path, &others, &unused)?;
             LearningFunction::Inverse {
-                gamma: ctx.positive(&path.key("gamma"), k.gamma.unwrap_or(1.0))?,
+                gamma: k.gamma.unwrap_or(LearningFunction::DEFAULT_GAMMA),
             }
         }
         LearningName::Taps => {
@@ -144,10 +146,6 @@ fn learning(k: &Keys, ctx: &Ctx<'_>, path: &KeyPath) -> Result<LearningFunction,
                 .taps
                 .clone()
                 .ok_or_else(|| ctx.err(&key, "missing: required for `learning = \"taps\"`"))?;
-            if taps.is_empty() {
-                return Err(ctx.err(&key, "must not be empty"));
-            }
-            ctx.finite(&key, &taps)?;
             LearningFunction::Taps {
                 taps,
                 start: k.start.unwrap_or(0),
@@ -178,24 +176,19 @@ fn q_filter(k: &Keys, ctx: &Ctx<'_>, path: &KeyPath) -> Result<QFilter, ConfigEr
             let tau = k.time_constant.ok_or_else(|| {
                 ctx.err(&key, "missing: required for `q_filter = \"first_order\"`")
             })?;
-            QFilter::FirstOrder {
-                time_constant: ctx.positive(&key, tau)?,
-            }
+            QFilter::FirstOrder { time_constant: tau }
         }
         QFilterName::Butterworth => {
             let keys = [("time_constant", k.time_constant.is_some())];
             ctx.reject(path, &keys, "only for `q_filter = \"first_order\"`")?;
-            let order = k.order.unwrap_or(2);
-            if !(1..=8).contains(&order) {
-                return Err(ctx.err(&path.key("order"), format!("must be in 1..=8, got {order}")));
-            }
+            let order = k.order.unwrap_or(QFilter::DEFAULT_ORDER);
             let key = path.key("cutoff_hz");
             let cutoff = k.cutoff_hz.ok_or_else(|| {
                 ctx.err(&key, "missing: required for `q_filter = \"butterworth\"`")
             })?;
             QFilter::Butterworth {
                 order,
-                cutoff_hz: ctx.positive(&key, cutoff)?,
+                cutoff_hz: cutoff,
             }
         }
     })
@@ -212,11 +205,12 @@ impl MethodKind for Filter {
     };
     type Keys = Keys;
     fn validate(k: Keys, ctx: &Ctx<'_>, path: &KeyPath, _: Dims) -> Result<Self, ConfigError> {
+        let params = FilterParams {
+            learning: learning(&k, ctx, path)?,
+            q_filter: q_filter(&k, ctx, path)?,
+        };
         Ok(Self {
-            params: FilterParams {
-                learning: learning(&k, ctx, path)?,
-                q_filter: q_filter(&k, ctx, path)?,
-            },
+            params: checked(ctx, path, params)?,
         })
     }
 }

@@ -11,7 +11,7 @@
 //! On a nonlinear plant only `model = "nominal"` runs, with G the nominal Jacobian J(u_k)
 //! (u⁺ = u + α J(u_k)ᵀ e); the measured gradient is refused: its time-reversed trial gives
 //! Gᵀe only because a linear G's adjoint is its time reversal.
-use super::{Claim, DesignModel, Designed, Dims, Info, Learn, Method, MethodKind, Runs};
+use super::{checked, Claim, DesignModel, Designed, Dims, Info, Learn, Method, MethodKind, Runs};
 use crate::check::{ConfigError, Ctx};
 use crate::record::{RunResult, RunStatus};
 use crate::scenario::Scenario;
@@ -103,16 +103,13 @@ impl MethodKind for Gradient {
                         "missing: required for `step = \"fixed\"`",
                     )
                 })?;
-                StepRule::Fixed {
-                    alpha: ctx.positive(&path.key("alpha"), alpha)?,
-                }
+                StepRule::Fixed { alpha }
             }
             name => {
                 if k.alpha.is_some() {
                     return Err(ctx.err(&path.key("alpha"), "only for `step = \"fixed\"`"));
                 }
-                let fallback =
-                    ctx.positive(&path.key("fallback_step"), k.fallback_step.unwrap_or(0.01))?;
+                let fallback = k.fallback_step.unwrap_or(StepRule::DEFAULT_FALLBACK);
                 if name == StepName::Safeguarded {
                     StepRule::Safeguarded { fallback }
                 } else {
@@ -128,7 +125,7 @@ impl MethodKind for Gradient {
             ));
         }
         Ok(Self {
-            params: GradientParams { step },
+            params: checked(ctx, path, GradientParams { step })?,
             nominal,
         })
     }

@@ -7,7 +7,8 @@
 //! | `r` | 0.1 | > 0 |
 //! | `method` | `structured` | `structured` (closed form via the SVD of G), `dare` |
 use super::{
-    scalar_weight, Claim, DesignModel, Designed, Dims, Info, Learn, Method, MethodKind, Runs,
+    checked, scalar_weight, Claim, DesignModel, Designed, Dims, Info, Learn, Method, MethodKind,
+    Runs,
 };
 use crate::check::{ConfigError, Ctx};
 use crate::record::{RunResult, RunStatus};
@@ -101,12 +102,14 @@ impl MethodKind for Lqr {
     };
     type Keys = Keys;
     fn validate(k: Keys, ctx: &Ctx<'_>, path: &KeyPath, _: Dims) -> Result<Self, ConfigError> {
+        let d = LqrParams::default();
+        let params = LqrParams {
+            q: scalar_weight(ctx, &path.key("q"), k.q.as_ref(), d.q)?,
+            r: scalar_weight(ctx, &path.key("r"), k.r.as_ref(), d.r)?,
+            method: k.method.unwrap_or(d.method),
+        };
         Ok(Self {
-            params: LqrParams {
-                q: scalar_weight(ctx, &path.key("q"), k.q.as_ref(), 10.0)?,
-                r: scalar_weight(ctx, &path.key("r"), k.r.as_ref(), 0.1)?,
-                method: k.method.unwrap_or_default(),
-            },
+            params: checked(ctx, path, params)?,
         })
     }
 }

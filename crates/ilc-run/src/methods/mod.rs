@@ -574,10 +574,48 @@ pub fn finished(
     }
 }
 
-/// A weight that must be a multiple of I (a number > 0), or `default` when absent.
+/// The law's own range check of its parameters ([`ilc_laws::Checked`], the one place they
+/// are checked), located at the run's keys: `what` is the key; an entry of a per-channel key
+/// is `key[i]` when the config wrote a list there.
 ///
 /// # Errors
-/// A list, or a number that is not > 0.
+/// The law's refusal, at its key under `path`.
+pub fn checked<P: ilc_laws::Checked>(
+    ctx: &Ctx<'_>,
+    path: &KeyPath,
+    params: P,
+) -> Result<P, ConfigError> {
+    match params.check() {
+        Ok(()) => Ok(params),
+        Err(LawError::InvalidParameter {
+            what,
+            expected,
+            value,
+        }) => Err(ctx.err(&path.key(what), format!("must be {expected}, got {value}"))),
+        Err(LawError::InvalidEntry {
+            what,
+            index,
+            expected,
+            value,
+        }) => {
+            // The entry's own span exists only where the config wrote a list.
+            let (key, entry) = (path.key(what), path.key(what).index(index));
+            let at = if ctx.source.span_of(&entry) != ctx.source.span_of(&key) {
+                entry
+            } else {
+                key
+            };
+            Err(ctx.err(&at, format!("must be {expected}, got {value}")))
+        }
+        Err(other) => Err(ctx.err(path, other.to_string())),
+    }
+}
+
+/// A weight that must be a multiple of I (a number; its range is the law's
+/// [`ilc_laws::Checked`]), or `default` when absent.
+///
+/// # Errors
+/// A list.
 pub fn scalar_weight(
     ctx: &Ctx<'_>,
     path: &KeyPath,
@@ -586,7 +624,7 @@ pub fn scalar_weight(
 ) -> Result<f64, ConfigError> {
     match w {
         None => Ok(default),
-        Some(ilc_mpc::Weight::Scalar(v)) => ctx.positive(path, *v),
+        Some(ilc_mpc::Weight::Scalar(v)) => Ok(*v),
         Some(ilc_mpc::Weight::Diagonal(_)) => {
             Err(ctx.err(path, "must be a number (a multiple of I)"))
         }

@@ -6,7 +6,7 @@
 //! | key | default | range |
 //! |---|---|---|
 //! | `gain` | 1 | γ > 0 (1: the full Newton step) |
-use super::{DesignModel, Designed, Dims, Info, Learn, Method, MethodKind, Runs};
+use super::{checked, DesignModel, Designed, Dims, Info, Learn, Method, MethodKind, Runs};
 use crate::check::{ConfigError, Ctx};
 use crate::record::RunResult;
 use crate::scenario::Scenario;
@@ -40,10 +40,11 @@ impl MethodKind for Newton {
     };
     type Keys = Keys;
     fn validate(k: Keys, ctx: &Ctx<'_>, path: &KeyPath, _: Dims) -> Result<Self, ConfigError> {
+        let params = NewtonParams {
+            gain: k.gain.unwrap_or(NewtonParams::default().gain),
+        };
         Ok(Self {
-            params: NewtonParams {
-                gain: ctx.positive(&path.key("gain"), k.gain.unwrap_or(1.0))?,
-            },
+            params: checked(ctx, path, params)?,
         })
     }
 }

@@ -9,7 +9,9 @@
 //! On a nonlinear plant G is the nominal Jacobian J(u_k), re-linearized every iteration and
 //! solved as the LQ tracking problem of the linearized trial (a Riccati sweep, O(N·(n + m)³),
 //! [`ilc_laws::nonlinear::lq_tracking_step`]); `effort` must be 0 there.
-use super::{scalar_weight, DesignModel, Designed, Dims, Info, Learn, Method, MethodKind, Runs};
+use super::{
+    checked, scalar_weight, DesignModel, Designed, Dims, Info, Learn, Method, MethodKind, Runs,
+};
 use crate::check::{ConfigError, Ctx};
 use crate::record::RunResult;
 use crate::scenario::Scenario;
@@ -47,23 +49,13 @@ impl MethodKind for NormOptimal {
     type Keys = Keys;
     fn validate(k: Keys, ctx: &Ctx<'_>, path: &KeyPath, _: Dims) -> Result<Self, ConfigError> {
         let d = NormOptimalParams::default();
+        let params = NormOptimalParams {
+            q: scalar_weight(ctx, &path.key("q"), k.q.as_ref(), d.q)?,
+            r: scalar_weight(ctx, &path.key("r"), k.r.as_ref(), d.r)?,
+            effort: k.effort.unwrap_or(d.effort),
+        };
         Ok(Self {
-            params: NormOptimalParams {
-                q: scalar_weight(ctx, &path.key("q"), k.q.as_ref(), d.q)?,
-                r: scalar_weight(ctx, &path.key("r"), k.r.as_ref(), d.r)?,
-                effort: match k.effort {
-                    None => 0.0,
-                    Some(v) => {
-                        let v = ctx.finite_scalar(&path.key("effort"), v)?;
-                        if v < 0.0 {
-                            return Err(
-                                ctx.err(&path.key("effort"), format!("must be ≥ 0, got {v}"))
-                            );
-                        }
-                        v
-                    }
-                },
-            },
+            params: checked(ctx, path, params)?,
         })
     }
 }

@@ -9,7 +9,7 @@
 //! (square, strictly proper, an invertible first Markov parameter) — it is exact for the same
 //! plants, O(N·n²) instead of an O(N³) factorization and O(N²) solves — and the dense LU
 //! otherwise. `summary.json` names the path that ran (`runs[].solver`).
-use super::{Claim, DesignModel, Designed, Dims, Info, Learn, Method, MethodKind, Runs};
+use super::{checked, Claim, DesignModel, Designed, Dims, Info, Learn, Method, MethodKind, Runs};
 use crate::check::{ConfigError, Ctx};
 use crate::record::{RunResult, RunStatus};
 use crate::scenario::Scenario;
@@ -56,15 +56,13 @@ impl MethodKind for Qp {
     };
     type Keys = Keys;
     fn validate(k: Keys, ctx: &Ctx<'_>, path: &KeyPath, _: Dims) -> Result<Self, ConfigError> {
-        let gain = match k.gain {
-            Some(g) => ctx.positive(&path.key("gain"), g)?,
-            None => 1.0,
+        let d = InverseParams::default();
+        let params = InverseParams {
+            solver: k.solver.unwrap_or(InverseSolver::Recursion),
+            gain: k.gain.unwrap_or(d.gain),
         };
         Ok(Self {
-            params: InverseParams {
-                solver: k.solver.unwrap_or(InverseSolver::Recursion),
-                gain,
-            },
+            params: checked(ctx, path, params)?,
             solver: k.solver,
         })
     }
