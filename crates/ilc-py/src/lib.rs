@@ -183,6 +183,26 @@ fn lift<'py>(
 #[derive(Debug)]
 struct PyNominal {
     inner: std::sync::Arc<ilc_laws::Nominal>,
+    /// The config's scenario, for a nominal model read from a config (a nonlinear plant's
+    /// model, a feedback loop's offset, u_0 and the actual plant come with it).
+    scenario: Option<std::sync::Arc<ilc_run::scenario::Scenario>>,
+}
+
+impl PyNominal {
+    /// What `ilc.law` designs on.
+    fn design_model(&self) -> DesignModel<'_> {
+        match &self.scenario {
+            Some(s) => DesignModel::of(s),
+            None => DesignModel::nominal(&self.inner),
+        }
+    }
+    fn scenario(&self, what: &str) -> PyResult<&ilc_run::scenario::Scenario> {
+        self.scenario.as_deref().ok_or_else(|| {
+            value_error(format!(
+                "{what}: only a nominal model read by ilc.Nominal.from_config has one"
+            ))
+        })
+    }
 }
 
 #[pymethods]
@@ -194,8 +214,67 @@ impl PyNominal {
         ilc_laws::Nominal::new(sys.inner.clone(), n, x0)
             .map(|inner| Self {
                 inner: std::sync::Arc::new(inner),
+                scenario: None,
             })
             .map_err(value_error)
+    }
+
+    /// The nominal model of a config, as `ilc run` designs on it: linear, a feedback loop, or
+    /// a nonlinear plant (e.g. `kind = "unicycle"`, which `newton` needs); with the config's
+    /// `reference`, `u0` and its actual plant (`plant()`).
+    #[staticmethod]
+    fn from_config(py: Python<'_>, config: PathBuf) -> PyResult<Self> {
+        let scenario = py
+            .detach(|| -> Result<ilc_run::scenario::Scenario, String> {
+                let loaded = ilc_run::schema::load(&config).map_err(|e| e.to_string())?;
+                ilc_run::batch::build_scenario(&loaded).map_err(|e| e.to_string())
+            })
+            .map_err(value_error)?;
+        let inner = ilc_laws::Nominal::new(
+            scenario.nominal_model.clone(),
+            scenario.spec.steps,
+            scenario.x0.clone(),
+        )
+        .map_err(value_error)?;
+        Ok(Self {
+            inner: std::sync::Arc::new(inner),
+            scenario: Some(std::sync::Arc::new(scenario)),
+        })
+    }
+
+    /// The config's sampled reference, (output steps, p) (a config's nominal model only).
+    #[getter]
+    fn reference<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let s = self.scenario("reference")?;
+        let p = s.nominal_model.n_outputs().max(1);
+        let r = s.reference.lifted().to_vec();
+        Array2::from_shape_vec((r.len() / p, p), r)
+            .map(|a| a.into_pyarray(py))
+            .map_err(value_error)
+    }
+
+    /// The config's initial input u_0, (N, m) (a config's nominal model only).
+    #[getter]
+    fn u0<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let s = self.scenario("u0")?;
+        let m = s.nominal_model.n_inputs().max(1);
+        let u = s.initial.u0.clone();
+        Array2::from_shape_vec((u.len() / m, m), u)
+            .map(|a| a.into_pyarray(py))
+            .map_err(value_error)
+    }
+
+    /// The config's actual plant as a callable u → y (a config's nominal model only): the
+    /// machine `ilc run` simulates, linear or not.
+    fn plant(&self) -> PyResult<PySimulated> {
+        let s = self.scenario("plant")?;
+        let plant = s.actual_plant().map_err(value_error)?;
+        Ok(PySimulated {
+            y: vec![0.0; plant.n_outputs()],
+            m: s.nominal_model.n_inputs().max(1),
+            p: s.nominal_model.n_outputs(),
+            plant: std::sync::Mutex::new(plant),
+        })
     }
     /// Trial length N.
     #[getter]
@@ -525,7 +604,7 @@ fn law(kind: &str, nominal: &PyNominal, keys: Option<&Bound<'_, PyDict>>) -> PyR
         Some(d) => toml_table(None, d).map_err(|e| refused(&e))?,
         None => toml::Table::new(),
     };
-    let designed = law_from_keys(kind, table, &DesignModel::nominal(n)).map_err(|e| refused(&e))?;
+    let designed = law_from_keys(kind, table, &nominal.design_model()).map_err(|e| refused(&e))?;
     let p = n.model().n_outputs();
     Ok(PyLaw {
         kind: kind.to_string(),
@@ -640,19 +719,20 @@ impl PyTrialLoop {
 #[pyo3(signature = (sys, n, x0=None))]
 fn simulate_plant(sys: &PyStateSpace, n: usize, x0: Option<Vec<f64>>) -> PyResult<PySimulated> {
     let x0 = x0_or_zero(&sys.inner, x0);
-    let plant = ilc_laws::SimulatedPlant::new(&sys.inner, n, &x0).map_err(value_error)?;
+    let plant: Box<dyn Plant> =
+        Box::new(ilc_laws::SimulatedPlant::new(&sys.inner, n, &x0).map_err(value_error)?);
     Ok(PySimulated {
         y: vec![0.0; plant.n_outputs()],
         m: sys.inner.n_inputs().max(1),
         p: sys.inner.n_outputs(),
-        plant,
+        plant: std::sync::Mutex::new(plant),
     })
 }
 
 /// A simulated plant, called with u ((N, m) or flat) and returning y ((N, p)).
 #[pyclass(name = "SimulatedPlant", module = "ilc")]
 struct PySimulated {
-    plant: ilc_laws::SimulatedPlant,
+    plant: std::sync::Mutex<Box<dyn Plant>>,
     y: Vec<f64>,
     m: usize,
     p: usize,
@@ -666,10 +746,14 @@ impl PySimulated {
         u: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let u = floats("u", u)?;
-        let n_in = self.plant.n_inputs();
+        let mut plant = self
+            .plant
+            .lock()
+            .map_err(|_| value_error("the plant failed in an earlier call"))?;
+        let n_in = plant.n_inputs();
         let mut buf = Vec::new();
         let u = signal("u", &u, n_in / self.m, self.m, &mut buf)?;
-        self.plant.run(u, &mut self.y).map_err(value_error)?;
+        plant.run(u, &mut self.y).map_err(value_error)?;
         Array2::from_shape_vec((self.y.len() / self.p.max(1), self.p), self.y.clone())
             .map(|a| a.into_pyarray(py))
             .map_err(value_error)
@@ -677,7 +761,7 @@ impl PySimulated {
     /// Trials run so far.
     #[getter]
     fn trials(&self) -> usize {
-        self.plant.trials()
+        self.plant.lock().map_or(0, |p| p.trials())
     }
 }
 

@@ -196,3 +196,38 @@ def test_discretize_accepts_the_tomls_method_names():
     assert not np.allclose(a, ilc.lift(sys.discretize(DT, "zoh"), 5)[0])
     with pytest.raises(ValueError, match='expected "zoh" or "forward_euler"'):
         sys.discretize(DT, "tustin")
+
+
+def test_every_law_of_the_nonlinear_robot_from_python_is_ilc_runs():
+    """configs/unicycle.toml's laws (Newton, norm-optimal, the nominal gradient, constrained)
+    designed by ``ilc.law`` on ``ilc.Nominal.from_config`` and run on its ``plant()`` give
+    ``ilc run``'s error history to 1e-12."""
+    import tomllib
+
+    config = ROOT / "configs" / "unicycle.toml"
+    text = tomllib.loads(config.read_text())
+    summary = ilc.run(str(config))
+    nominal = ilc.Nominal.from_config(str(config))
+    assert nominal.u0.shape == (200, 2) and nominal.reference.shape == (200, 2)
+    common = {"name", "kind", "max_iterations", "tolerance", "divergence_factor", "stall_window", "signal"}
+    kinds = []
+    for spec in text["run"]:
+        want = next(r for r in summary["runs"] if r["name"] == spec["name"])
+        keys = {k: v for k, v in spec.items() if k not in common}
+        law = ilc.law(spec["kind"], nominal, **keys)
+        cap = spec.get("max_iterations", text["stop"]["max_iterations"])
+        out = ilc.TrialLoop(tolerance=text["stop"]["tolerance"], max_iterations=cap).run(
+            law, plant=nominal.plant(), reference=nominal.reference, u0=nominal.u0
+        )
+        got, ref = np.array(out["error_norms"]), np.array(want["error_norms"])
+        assert out["status"] == want["status"], spec["name"]
+        assert got.shape == ref.shape, spec["name"]
+        assert np.max(np.abs(got - ref)) <= 1e-12, spec["name"]
+        kinds.append(spec["kind"])
+    assert "newton" in kinds
+
+
+def test_a_linear_nominal_has_no_config_parts():
+    nominal = ilc.Nominal(ilc.StateSpace.double_integrator_2d(1.0).discretize(DT), N)
+    with pytest.raises(ValueError, match="only a nominal model read by ilc.Nominal.from_config"):
+        nominal.plant()

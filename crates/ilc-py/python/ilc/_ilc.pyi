@@ -54,6 +54,19 @@ class Nominal:
     @property
     def first_output_step(self) -> int:
         """The first output step of the trial's window (the relative degree)."""
+    @staticmethod
+    def from_config(config: Union[str, "PathLike[str]"]) -> "Nominal":
+        """The nominal model of a config as ``ilc run`` designs on it (linear, a feedback
+        loop, or a nonlinear plant such as ``kind = "unicycle"``, which ``newton`` needs),
+        with the config's ``reference``, ``u0`` and actual plant (``plant()``)."""
+    @property
+    def reference(self) -> Array:
+        """The config's sampled reference, (output steps, p); a config's nominal model only."""
+    @property
+    def u0(self) -> Array:
+        """The config's initial input u_0, (N, m); a config's nominal model only."""
+    def plant(self) -> "SimulatedPlant":
+        """The config's actual plant as a callable u -> y; a config's nominal model only."""
 
 Plant = Callable[[Array], ArrayLike]
 
