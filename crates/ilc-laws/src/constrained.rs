@@ -133,6 +133,44 @@ fn lifted(
     Ok((0..n_steps * channels).map(|i| v[i % v.len()]).collect())
 }
 
+/// The QP log of the constrained laws (linear and nonlinear) as their memory and report.
+pub(crate) struct QpLog;
+
+impl QpLog {
+    /// The log without its wall times, so that a stored loop is the same file whatever the
+    /// computer's speed.
+    pub(crate) fn memory(log: &[QpRecord]) -> serde_json::Value {
+        let untimed: Vec<QpRecord> = log
+            .iter()
+            .map(|r| QpRecord { seconds: 0.0, ..*r })
+            .collect();
+        serde_json::to_value(untimed).unwrap_or_default()
+    }
+
+    /// Takes back [`QpLog::memory`] (`Null`: a fresh law's, left as it is).
+    pub(crate) fn restore(
+        log: &mut Vec<QpRecord>,
+        memory: &serde_json::Value,
+    ) -> Result<(), LawError> {
+        if !memory.is_null() {
+            *log = serde_json::from_value(memory.clone()).map_err(|e| {
+                LawError::Unsupported(format!("the constrained law's stored QP log: {e}"))
+            })?;
+        }
+        Ok(())
+    }
+
+    /// `qp_solves`, with the times.
+    pub(crate) fn report(log: &[QpRecord]) -> serde_json::Map<String, serde_json::Value> {
+        let mut map = serde_json::Map::new();
+        map.insert(
+            "qp_solves".into(),
+            serde_json::to_value(log).unwrap_or_default(),
+        );
+        map
+    }
+}
+
 /// Row layout of the QP's inequalities, for naming the culprit of an infeasible QP.
 #[derive(Debug, Clone, Copy)]
 struct Layout {
@@ -607,35 +645,18 @@ impl LearningLaw for ConstrainedLaw {
         })
     }
 
-    /// The QP log without its wall times, so that a stored loop is the same file whatever the
-    /// machine's speed (the update itself depends on the last trial alone).
+    /// The QP log without its wall times (the update itself depends on the last trial alone).
     fn memory(&self) -> serde_json::Value {
-        let untimed: Vec<QpRecord> = self
-            .log
-            .iter()
-            .map(|r| QpRecord { seconds: 0.0, ..*r })
-            .collect();
-        serde_json::to_value(untimed).unwrap_or_default()
+        QpLog::memory(&self.log)
     }
 
     fn restore(&mut self, memory: &serde_json::Value) -> Result<(), LawError> {
-        if memory.is_null() {
-            return Ok(()); // a fresh law's
-        }
-        self.log = serde_json::from_value(memory.clone()).map_err(|e| {
-            LawError::Unsupported(format!("the constrained law's stored QP log: {e}"))
-        })?;
-        Ok(())
+        QpLog::restore(&mut self.log, memory)
     }
 
     /// `qp_solves`: every solve's status, iterations and time.
     fn report(&self) -> serde_json::Map<String, serde_json::Value> {
-        let mut map = serde_json::Map::new();
-        map.insert(
-            "qp_solves".into(),
-            serde_json::to_value(&self.log).unwrap_or_default(),
-        );
-        map
+        QpLog::report(&self.log)
     }
 }
 

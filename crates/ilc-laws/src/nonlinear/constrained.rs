@@ -130,35 +130,18 @@ impl<M: NonlinearModel> LearningLaw for NonlinearConstrained<M> {
         })
     }
 
-    /// The QP log without its wall times, so that a stored loop is the same file whatever the
-    /// machine's speed (the update itself depends on the last trial alone).
+    /// The QP log without its wall times (the update itself depends on the last trial alone).
     fn memory(&self) -> serde_json::Value {
-        let untimed: Vec<crate::QpRecord> = self
-            .log
-            .iter()
-            .map(|r| crate::QpRecord { seconds: 0.0, ..*r })
-            .collect();
-        serde_json::to_value(untimed).unwrap_or_default()
+        crate::constrained::QpLog::memory(&self.log)
     }
 
     fn restore(&mut self, memory: &serde_json::Value) -> Result<(), LawError> {
-        if memory.is_null() {
-            return Ok(()); // a fresh law's
-        }
-        self.log = serde_json::from_value(memory.clone()).map_err(|e| {
-            LawError::Unsupported(format!("the constrained law's stored QP log: {e}"))
-        })?;
-        Ok(())
+        crate::constrained::QpLog::restore(&mut self.log, memory)
     }
 
     /// `qp_solves`: every solve's status, iterations and time.
     fn report(&self) -> serde_json::Map<String, serde_json::Value> {
-        let mut map = serde_json::Map::new();
-        map.insert(
-            "qp_solves".into(),
-            serde_json::to_value(&self.log).unwrap_or_default(),
-        );
-        map
+        crate::constrained::QpLog::report(&self.log)
     }
 }
 
