@@ -62,7 +62,11 @@ pub(crate) fn positive_entries(
         Some(index) => Err(LawError::InvalidEntry {
             what,
             index,
-            expected: if finite { "a finite number > 0" } else { "> 0" },
+            expected: if values[index].is_infinite() {
+                "a finite number > 0"
+            } else {
+                "> 0"
+            },
             value: values[index],
         }),
     }

@@ -476,19 +476,23 @@ impl Session {
                 expected: self.reference.len(),
             });
         }
-        self.measured += 1;
-        if self.probe_u.take().is_some() {
+        if self.probe_u.is_some() {
+            // The update runs again from the law's memory before it (restored first, so that
+            // a refused memory changes nothing here).
+            if let Some(memory) = &self.before_update {
+                law.restore(memory)?;
+            }
+            self.probe_u = None;
+            self.measured += 1;
             self.probes.push(y.to_vec());
         } else {
+            self.measured += 1;
             self.y.copy_from_slice(y);
             if self.record_trial(self.measured, &mut |_, _| {}) {
                 return Ok(());
             }
             self.probes.clear();
             self.before_update = Some(law.memory());
-        }
-        if let Some(memory) = &self.before_update {
-            law.restore(memory)?;
         }
         let started = Instant::now();
         let mut served = Probes {
@@ -524,9 +528,10 @@ impl Session {
         plant: &mut dyn Plant,
         observe: &mut dyn FnMut(usize, f64),
     ) {
-        let trials_before = plant.trials().saturating_sub(self.measured);
+        // Experiments before this plant's first (a resumed session's) count on.
+        let (base, start) = (self.measured, plant.trials());
         while self.status.is_none() {
-            if let Some(u) = self.probe_u.take() {
+            if let Some(u) = self.probe_u.clone() {
                 // A session resumed mid-update: its probe runs, then the update again.
                 let mut y = vec![0.0; self.reference.len()];
                 if let Err(err) = plant.run(&u, &mut y) {
@@ -540,7 +545,7 @@ impl Session {
             }
             let started = Instant::now();
             let ran = plant.run(&self.u, &mut self.y);
-            self.measured = plant.trials() - trials_before;
+            self.measured = base + plant.trials().saturating_sub(start);
             if let Err(err) = ran {
                 self.fail(err.to_string());
                 break;
@@ -560,7 +565,7 @@ impl Session {
                 error_norm: self.history.error_2[self.k],
             };
             let result = law.update(&view, plant, &mut self.next);
-            self.measured = plant.trials() - trials_before;
+            self.measured = base + plant.trials().saturating_sub(start);
             self.finish_update(result, started.elapsed().as_secs_f64());
         }
     }
@@ -662,6 +667,67 @@ impl Session {
                 y: self.y.clone(),
             });
         }
+    }
+
+    /// Checks a session read back from storage against the loop it must continue: the
+    /// reference, the input length and the stopping rules, and its own bookkeeping (the
+    /// history's entries against the iteration, every buffer's length), so that a stored
+    /// session edited by hand is refused instead of running on inconsistent numbers.
+    ///
+    /// # Errors
+    /// [`LawError::Unsupported`] naming the first inconsistency.
+    pub fn check_resumable(
+        &self,
+        reference: &[f64],
+        n_inputs: usize,
+        rules: &StopRules,
+    ) -> Result<(), LawError> {
+        let bad = |what: &str| Err(LawError::Unsupported(format!("the stored loop: {what}")));
+        let h = &self.history;
+        let n = h.error_2.len();
+        if self.reference.len() != reference.len()
+            || self
+                .reference
+                .iter()
+                .zip(reference)
+                .any(|(a, b)| a.to_bits() != b.to_bits())
+        {
+            return bad("its reference is not the config's");
+        }
+        if self.rules != *rules {
+            return bad("its stopping rules are not the config's");
+        }
+        if self.u.len() != n_inputs || self.next.len() != n_inputs {
+            return bad("its inputs do not have the trial's length");
+        }
+        if self.y.len() != reference.len() || self.e.len() != reference.len() {
+            return bad("its outputs do not have the reference's length");
+        }
+        if [
+            h.error_inf.len(),
+            h.trials.len(),
+            h.step.len(),
+            h.seconds.len(),
+        ]
+        .iter()
+        .any(|&l| l != n)
+        {
+            return bad("its history's columns differ in length");
+        }
+        let expected = match (self.status, self.probe_u.is_some()) {
+            (Some(_), _) => n == self.k + 1 || n == self.k,
+            (None, true) => n == self.k + 1,
+            (None, false) => n == self.k,
+        };
+        if !expected || self.measured < n {
+            return bad("its history does not match its iteration");
+        }
+        if self.probe_u.as_ref().is_some_and(|u| u.len() != n_inputs)
+            || self.probes.iter().any(|y| y.len() != reference.len())
+        {
+            return bad("a probe does not have the trial's length");
+        }
+        Ok(())
     }
 
     /// How the loop ended (None while it runs).

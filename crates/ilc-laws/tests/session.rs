@@ -159,3 +159,54 @@ fn a_measured_output_of_the_wrong_length_is_refused_and_changes_nothing() {
     assert_eq!(session.ask().map(|(e, _)| e), Some(Experiment::Trial(0)));
     assert_eq!(session.ask().map(|(_, u)| u.len()), Some(2 * N));
 }
+
+#[test]
+fn a_session_stopped_at_a_probe_is_driven_to_the_end_by_a_new_plant() {
+    let s = seed();
+    let design = || GradientParams::default().design(&s.nominal).unwrap();
+    let rules = rules(20);
+    let mut law = design();
+    let driven = TrialLoop::new(rules)
+        .run(law.as_mut(), &mut actual(0.8), &s.reference, &s.u0)
+        .unwrap();
+    // Trial 0 told: the BB update waits for its probe; the session goes to storage.
+    let mut session = TrialLoop::new(rules).start(&s.reference, &s.u0).unwrap();
+    let mut law = design();
+    let mut y = vec![0.0; s.reference.len()];
+    actual(0.8).run(&s.u0, &mut y).unwrap();
+    session.tell(law.as_mut(), &y).unwrap();
+    assert!(matches!(session.ask(), Some((Experiment::Probe { .. }, _))));
+    let stored = serde_json::to_string(&(&session, law.memory())).unwrap();
+    let (mut session, memory): (Session, serde_json::Value) =
+        serde_json::from_str(&stored).unwrap();
+    session
+        .check_resumable(&s.reference, s.u0.len(), &rules)
+        .unwrap();
+    let mut law = design();
+    law.restore(&memory).unwrap();
+    // Driven on another plant object, which has run nothing yet.
+    session.drive(law.as_mut(), &mut actual(0.8), &mut |_, _| {});
+    same(&driven, &session.into_outcome(), "resumed at a probe");
+}
+
+#[test]
+fn a_stored_session_that_does_not_fit_the_loop_is_refused() {
+    let s = seed();
+    let session = TrialLoop::new(rules(5)).start(&s.reference, &s.u0).unwrap();
+    assert!(session
+        .check_resumable(&s.reference, s.u0.len(), &rules(5))
+        .is_ok());
+    let other_rules = session.check_resumable(&s.reference, s.u0.len(), &rules(6));
+    assert!(other_rules
+        .unwrap_err()
+        .to_string()
+        .contains("stopping rules"));
+    let short = session.check_resumable(&s.reference[1..], s.u0.len(), &rules(5));
+    assert!(short.unwrap_err().to_string().contains("reference"));
+    // A history cut by hand: one measured trial more than its entries.
+    let mut text: serde_json::Value = serde_json::to_value(&session).unwrap();
+    text["k"] = serde_json::json!(3);
+    let edited: Session = serde_json::from_value(text).unwrap();
+    let e = edited.check_resumable(&s.reference, s.u0.len(), &rules(5));
+    assert!(e.unwrap_err().to_string().contains("iteration"));
+}

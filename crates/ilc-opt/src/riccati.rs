@@ -347,7 +347,7 @@ fn checked_r_solve(r: MatRef<'_, f64>, x: MatRef<'_, f64>) -> Result<Mat<f64>, R
     Ok(llt.solve(x))
 }
 
-/// Product `a · b` into a new matrix, with the global parallelism.
+/// Product `a · b` into a new matrix (sequential, as every faer call of the workspace).
 fn mul(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> Mat<f64> {
     let mut out = Mat::zeros(a.nrows(), b.ncols());
     matmul(out.as_mut(), Accum::Replace, a, b, 1.0, Par::Seq);

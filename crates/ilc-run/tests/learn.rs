@@ -634,3 +634,53 @@ fn a_killed_step_leaves_the_folder_readable() {
     assert_exit(&ilc(&b, &["learn", "step", "."]), 0);
     same_files(&files(&a), &files(&b), "after the killed steps");
 }
+
+/// `--verify` with a new measurement in the folder reads it as `step` does (the replay passes
+/// through the stored loop first); an output edited after it was read is found by `--verify`
+/// only; an output deleted to measure its trial again makes `step` replay the files.
+#[test]
+fn verify_step_and_a_trial_measured_again() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (dir, mut machine) = started(tmp.path());
+    machine.run(&dir, "u_001.csv", "y_001.csv");
+    let copy = tmp.path().join("copy");
+    std::fs::create_dir(&copy).unwrap();
+    for (name, bytes) in files(&dir) {
+        std::fs::write(copy.join(name), bytes).unwrap();
+    }
+    let plain = ilc_run::learn::step(&copy, false).unwrap();
+    let verified = ilc_run::learn::step_verified(&dir, false).unwrap();
+    assert_eq!((plain.read, verified.read), (1, 2));
+    same_files(
+        &files(&copy),
+        &files(&dir),
+        "--verify with a new measurement",
+    );
+    // y_000 edited after it was read: a plain step does not read it again, --verify refuses.
+    let y0 = std::fs::read_to_string(dir.join("y_000.csv")).unwrap();
+    let i = y0.rfind(',').unwrap();
+    std::fs::write(dir.join("y_000.csv"), format!("{}0.125\n", &y0[..=i])).unwrap();
+    let before = files(&dir);
+    let e = ilc_run::learn::step_verified(&dir, false).unwrap_err();
+    // The replay of the edited y_000 computes another u_001 than the one on file.
+    assert_contains(
+        &format!("{e:#}"),
+        "u_001.csv is not the input the law computes now",
+    );
+    same_files(&before, &files(&dir), "a refused --verify");
+    std::fs::write(dir.join("y_000.csv"), &y0).unwrap();
+    // Trial 1 measured again: its output and the input computed from it are removed.
+    for name in ["y_001.csv", "u_002.csv", "u_002.npy"] {
+        std::fs::remove_file(dir.join(name)).unwrap();
+    }
+    let state = ilc_run::learn::step(&dir, false).unwrap();
+    assert_eq!(state.read, 1, "the replay reads y_000 only");
+    assert_eq!(
+        state.next.as_ref().map(|n| n.output.as_str()),
+        Some("y_001.csv")
+    );
+    machine.run(&dir, "u_001.csv", "y_001.csv");
+    let state = ilc_run::learn::step(&dir, false).unwrap();
+    assert_eq!(state.read, 1);
+    same_files(&files(&copy), &files(&dir), "trial 1 measured again");
+}

@@ -719,12 +719,22 @@ fn evaluate(dir: &Path, verify: bool) -> Result<State> {
             return Ok(state);
         }
     };
-    let stored = if verify {
-        None
-    } else {
-        read_stored(dir, &state.meta)?
-    };
-    let (mut session, memory) = match stored.clone() {
+    let on_file = read_stored(dir, &state.meta)?;
+    if let Some(st) = &on_file {
+        st.session
+            .check_resumable(reference, n_inputs, &spec.stop)
+            .map_err(|e| {
+                input_err(format!(
+                    "{shown}/{LOOP}: {e}; remove it to replay the recorded trials"
+                ))
+            })?;
+    }
+    // The stored loop is resumed unless --verify asks for the replay, or an output it has
+    // read is gone (deleted to measure again): then the replay honours the files.
+    let resumable = on_file
+        .as_ref()
+        .filter(|st| !verify && has_read(&files, &st.session));
+    let (mut session, memory) = match resumable.cloned() {
         Some(st) => (st.session, st.memory),
         None => {
             let fresh = methods::session(s, &spec.stop)
@@ -736,8 +746,40 @@ fn evaluate(dir: &Path, verify: bool) -> Result<State> {
     };
     law.restore(&memory)
         .map_err(|e| input_err(format!("{shown}/{LOOP}: {e}")))?;
+    // --verify: the replay must pass through the stored loop (compared as the file it is, so
+    // that a non-finite number written as null compares equal to itself).
+    let mut check_at = on_file.as_ref().filter(|_| verify).map(|st| {
+        let bytes = serde_json::to_vec(st).unwrap_or_default();
+        (st.session.measured(), bytes)
+    });
+    let matches_stored = |session: &Session, law: &dyn LearningLaw, bytes: &[u8]| {
+        let now = Stored {
+            format: FORMAT,
+            fingerprint: state.meta.fingerprint.clone(),
+            session: session.clone(),
+            memory: law.memory(),
+        };
+        serde_json::to_vec(&now).unwrap_or_default() == bytes
+    };
+    let mismatch = || {
+        input_err(format!(
+            "{shown}/{LOOP}: is not the loop that replaying the recorded trials gives (the folder was edited, or this ilc computes differently); remove it to continue from the replay"
+        ))
+    };
     let mut read = 0;
-    while let Some((experiment, u)) = session.ask() {
+    let mut next = None;
+    loop {
+        if let Some((at, bytes)) = &check_at {
+            if session.measured() == *at {
+                if !matches_stored(&session, law.as_ref(), bytes) {
+                    return Err(mismatch());
+                }
+                check_at = None;
+            }
+        }
+        let Some((experiment, u)) = session.ask() else {
+            break;
+        };
         let label = Label::of(experiment);
         let recorded = files.read(dir, &state.meta, shape, label, false)?;
         if let Some(rec) = &recorded {
@@ -750,14 +792,16 @@ fn evaluate(dir: &Path, verify: bool) -> Result<State> {
             }
         }
         let Some(y) = files.read(dir, &state.meta, shape, label, true)? else {
-            state.next = Some(Next {
-                label,
-                input: format!("{}.csv", label.input_stem()),
-                output: format!("{}.csv", label.output_stem()),
-                probe: matches!(label, Label::Probe(..)),
-                written: recorded.is_some(),
-            });
-            state.next_u = Some(u.to_vec());
+            next = Some((
+                Next {
+                    label,
+                    input: format!("{}.csv", label.input_stem()),
+                    output: format!("{}.csv", label.output_stem()),
+                    probe: matches!(label, Label::Probe(..)),
+                    written: recorded.is_some(),
+                },
+                u.to_vec(),
+            ));
             break;
         };
         session
@@ -765,21 +809,21 @@ fn evaluate(dir: &Path, verify: bool) -> Result<State> {
             .map_err(|e| input_err(format!("{shown}/{}.csv: {e}", label.output_stem())))?;
         read += 1;
     }
+    if check_at.is_some() {
+        // The replay ended before the stored loop's count: the stored one read outputs that
+        // are not in the folder.
+        return Err(mismatch());
+    }
+    if let Some((n, u)) = next {
+        state.next = Some(n);
+        state.next_u = Some(u);
+    }
     let now = Stored {
         format: FORMAT,
         fingerprint: state.meta.fingerprint.clone(),
         session,
         memory: law.memory(),
     };
-    if verify {
-        if let Some(old) = read_stored(dir, &state.meta)? {
-            if old != now {
-                return Err(input_err(format!(
-                    "{shown}/{LOOP}: is not the loop that replaying the recorded trials gives (the folder was edited, or this ilc computes differently); remove it to continue from the replay"
-                )));
-            }
-        }
-    }
     state.read = read;
     state.result = result_of(
         &now.session,
@@ -794,6 +838,19 @@ fn evaluate(dir: &Path, verify: bool) -> Result<State> {
     )?;
     state.stored = Some(now);
     Ok(state)
+}
+
+/// Whether every output the stored loop has read is still in the folder (its trials by
+/// name, its probes by count).
+fn has_read(files: &Index, session: &Session) -> bool {
+    let trials = session.history().error_2.len();
+    let probes = session.measured().saturating_sub(trials);
+    let probe_files = files
+        .outputs
+        .keys()
+        .filter(|l| matches!(l, Label::Probe(..)))
+        .count();
+    (0..trials).all(|k| files.outputs.contains_key(&Label::Trial(k))) && probe_files >= probes
 }
 
 /// `loop.json`, if the folder has one (one of another fingerprint is refused).

@@ -107,6 +107,19 @@ fn per_channel(
         }
         ctx.len(path, list, channels, &format!("one per {what} channel"))?;
     }
+    // A config's bound is a number; "no bound" is the key left out. The other ranges are the
+    // law's (`Checked`).
+    match v {
+        PerChannel::List(list) => {
+            for (i, x) in list.iter().enumerate().filter(|(_, x)| x.is_infinite()) {
+                ctx.positive(&path.index(i), *x)?;
+            }
+        }
+        PerChannel::Scalar(x) if x.is_infinite() => {
+            ctx.positive(path, *x)?;
+        }
+        PerChannel::Scalar(_) => {}
+    }
     Ok(values)
 }
 
@@ -151,6 +164,16 @@ impl MethodKind for Constrained {
                 let values = v.values();
                 if values.len() != 1 {
                     ctx.len(&prev_path, &values, dims.inputs, "one per input channel")?;
+                }
+                ctx.finite(&prev_path, &values)?;
+                for (i, x) in values.iter().enumerate() {
+                    let bound = u_max[i % u_max.len()];
+                    if x.abs() > bound {
+                        return Err(ctx.err(
+                            &prev_path,
+                            format!("channel {i}: {x} is outside ±u_max = ±{bound}"),
+                        ));
+                    }
                 }
                 PreviousInput::Value(values)
             }

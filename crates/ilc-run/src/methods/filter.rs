@@ -146,6 +146,9 @@ fn learning(k: &Keys, ctx: &Ctx<'_>, path: &KeyPath) -> Result<LearningFunction,
                 .taps
                 .clone()
                 .ok_or_else(|| ctx.err(&key, "missing: required for `learning = \"taps\"`"))?;
+            if taps.is_empty() {
+                return Err(ctx.err(&key, "must not be empty"));
+            }
             LearningFunction::Taps {
                 taps,
                 start: k.start.unwrap_or(0),
