@@ -215,6 +215,15 @@ fn files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
         .collect()
 }
 
+/// A copy of folder `from` (its files but the figures) at `to`.
+fn copied(from: &Path, to: &Path) -> PathBuf {
+    std::fs::create_dir(to).unwrap();
+    for (name, bytes) in files(from) {
+        std::fs::write(to.join(name), bytes).unwrap();
+    }
+    to.to_path_buf()
+}
+
 /// Asserts that two folders' files are the same, naming the first difference.
 fn same_files(a: &BTreeMap<String, Vec<u8>>, b: &BTreeMap<String, Vec<u8>>, what: &str) {
     assert_eq!(
@@ -457,11 +466,7 @@ fn a_numpy_output_is_the_same_measurement() {
     let tmp = tempfile::tempdir().unwrap();
     let (dir, mut machine) = started(tmp.path());
     machine.run(&dir, "u_001.csv", "y_001.csv");
-    let copy = tmp.path().join("copy");
-    std::fs::create_dir(&copy).unwrap();
-    for (name, bytes) in files(&dir) {
-        std::fs::write(copy.join(name), bytes).unwrap();
-    }
+    let copy = copied(&dir, &tmp.path().join("copy"));
     // The copy gets the same output as y_001.npy (from the CSV's exact numbers).
     let text = std::fs::read_to_string(copy.join("y_001.csv")).unwrap();
     let y: Vec<f64> = text
@@ -610,11 +615,7 @@ fn a_killed_step_leaves_the_folder_readable() {
     let (input, output, _) = next(&a).unwrap();
     machine.run(&a, &input, &output);
     // b: a copy; a is stepped to the end once, b is killed at random moments first.
-    let b = tmp.path().join("b");
-    std::fs::create_dir(&b).unwrap();
-    for (name, bytes) in files(&a) {
-        std::fs::write(b.join(name), bytes).unwrap();
-    }
+    let b = copied(&a, &tmp.path().join("b"));
     let started = std::time::Instant::now();
     assert_exit(&ilc(&a, &["learn", "step", "."]), 0);
     let full = started.elapsed().as_micros() as u64;
@@ -643,11 +644,7 @@ fn verify_step_and_a_trial_measured_again() {
     let tmp = tempfile::tempdir().unwrap();
     let (dir, mut machine) = started(tmp.path());
     machine.run(&dir, "u_001.csv", "y_001.csv");
-    let copy = tmp.path().join("copy");
-    std::fs::create_dir(&copy).unwrap();
-    for (name, bytes) in files(&dir) {
-        std::fs::write(copy.join(name), bytes).unwrap();
-    }
+    let copy = copied(&dir, &tmp.path().join("copy"));
     let plain = ilc_run::learn::step(&copy, false).unwrap();
     let verified = ilc_run::learn::step_verified(&dir, false).unwrap();
     assert_eq!((plain.read, verified.read), (1, 2));
