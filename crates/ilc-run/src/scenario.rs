@@ -205,6 +205,9 @@ pub struct Scenario {
     pub nonlinear: Option<NonlinearPair>,
     /// x_0.
     pub x0: Vec<f64>,
+    /// The actual plant's x_0: `x0`, or zeros of its own length when it has states the
+    /// nominal model lacks (an actuator lag; the schema allows that only from rest).
+    pub actual_x0: Vec<f64>,
     /// The lifted nominal model (dense G built on first use).
     pub nominal: Nominal,
     /// The sampled reference.
@@ -411,6 +414,11 @@ impl Scenario {
                     nonlinear.as_ref().map(|p| &p.nominal),
                 )
             };
+            let x0 = if model.n_states() == x0.len() {
+                x0.clone()
+            } else {
+                vec![0.0; model.n_states()]
+            };
             plant(model, nl, limit, offset, n, &x0)
                 .map_err(PlantError::from)
                 .and_then(|mut p| p.run(&initial.u0, y))
@@ -425,12 +433,18 @@ impl Scenario {
             initial.objective = 0.0;
             initial.max_abs_input = 0.0;
         }
+        let actual_x0 = if actual_model.n_states() == x0.len() {
+            x0.clone()
+        } else {
+            vec![0.0; actual_model.n_states()]
+        };
         Ok(Self {
             spec,
             nominal_model,
             actual_model,
             nonlinear,
             x0,
+            actual_x0,
             nominal,
             reference,
             initial,
@@ -470,6 +484,7 @@ impl Scenario {
             actual_model: loops.actual_r.clone(),
             nonlinear: self.nonlinear.clone(),
             x0: self.x0.clone(),
+            actual_x0: self.actual_x0.clone(),
             nominal,
             reference: self.reference.clone(),
             initial: self.initial.clone(),
@@ -487,14 +502,14 @@ impl Scenario {
     /// If the model cannot be lifted or the limit does not fit its inputs.
     pub fn actual_plant(&self) -> Result<Box<dyn Plant>, ModelError> {
         let mut at = self.plant_at();
-        let plant = at(&self.x0)?;
+        let plant = at(&self.actual_x0)?;
         Ok(match &self.stream {
             None => plant,
             Some(stream) => Box::new(NoisyTrials::new(
                 stream.clone(),
                 plant,
                 at,
-                &self.x0,
+                &self.actual_x0,
                 self.reference.lifted(),
             )),
         })
@@ -531,6 +546,7 @@ impl Scenario {
             actual_model: self.actual_model.clone(),
             nonlinear: self.nonlinear.clone(),
             x0: self.x0.clone(),
+            actual_x0: self.actual_x0.clone(),
             nominal: Nominal::new(self.nominal_model.clone(), self.spec.steps, self.x0.clone())
                 .map_err(at("plant.nominal", "lifting the nominal model"))?,
             reference: self.reference.clone(),
@@ -567,7 +583,7 @@ impl Scenario {
         Ok(DenseLifted::new(
             &self.actual_model,
             self.spec.steps,
-            &self.x0,
+            &self.actual_x0,
         )?)
     }
 

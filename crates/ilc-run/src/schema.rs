@@ -580,11 +580,18 @@ pub fn validate(raw: &RawConfig, source: &Source) -> Result<Config, ConfigError>
     let actual = plants::parse(&ctx, &plant_path.key("actual"), raw.plant.actual.clone())?;
     let dims = nominal.dims();
     let dims_actual = actual.dims();
-    if dims != dims_actual {
+    // A linear actual plant may have states the nominal model lacks (an actuator's lag: the
+    // dynamics nobody modelled); they then start at rest, so a shared x_0 must be zero.
+    let linear_pair = nominal.nonlinear(dt).is_none()
+        && actual.nonlinear(dt).is_none()
+        && nominal.reference_inputs() == 0
+        && actual.reference_inputs() == 0;
+    let states_may_differ = linear_pair && (dims.1, dims.2) == (dims_actual.1, dims_actual.2);
+    if dims != dims_actual && !states_may_differ {
         return Err(ctx.err(
             &plant_path.key("actual"),
             format!(
-                "has (states, inputs, outputs) = {dims_actual:?}, the nominal model {dims:?}: they must agree"
+                "has (states, inputs, outputs) = {dims_actual:?}, the nominal model {dims:?}: they must agree (a linear actual plant may differ in its states only)"
             ),
         ));
     }
@@ -593,6 +600,15 @@ pub fn validate(raw: &RawConfig, source: &Source) -> Result<Config, ConfigError>
         let k = plant_path.key("initial_state");
         ctx.len(&k, x0, n, "one per state")?;
         ctx.finite(&k, x0)?;
+        if dims_actual.0 != n && x0.iter().any(|x| *x != 0.0) {
+            return Err(ctx.err(
+                &k,
+                format!(
+                    "the actual plant has {} states, the nominal model {n}: the initial state they share must be zero (or left out)",
+                    dims_actual.0
+                ),
+            ));
+        }
     }
     let feedback = nominal.reference_inputs() > 0;
     if feedback != (actual.reference_inputs() > 0) {

@@ -192,7 +192,12 @@ impl Direct for MpcRun {
             let t0 = Instant::now();
             let result = match (&s.stream, rng.as_mut()) {
                 (Some(stream), Some(rng)) => noisy_trial(&mut mpc, s, stream, rng, limit.as_ref()),
-                _ => mpc.run_trial_limited(&s.actual_model, &s.x0, &s.reference, limit.as_ref()),
+                _ => mpc.run_trial_limited(
+                    &s.actual_model,
+                    &s.actual_x0,
+                    &s.reference,
+                    limit.as_ref(),
+                ),
             };
             let trial = result.map_err(|e| Failure {
                 stage: Stage::Trial,
@@ -281,7 +286,7 @@ fn noisy_trial(
     limit: Option<&ilc_model::plant::InputLimit>,
 ) -> Result<ilc_mpc::MpcTrial, ilc_mpc::MpcError> {
     let noise = &stream.spec;
-    let mut x0 = s.x0.clone();
+    let mut x0 = s.actual_x0.clone();
     crate::noise::add_noise(rng, noise.initial_state, &mut x0);
     let mut env = NoisyEnvironment {
         rng,
