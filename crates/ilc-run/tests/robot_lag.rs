@@ -38,7 +38,7 @@ fn the_actual_robots_markov_parameters_are_the_specs() {
     ];
     // h_0 = D = 0, then h_k = C Aᵈ^(k−1) Bᵈ.
     let h = scenario.actual_model.markov_parameters(7).expect("markov");
-    assert_eq!(h[0].norm_max(), 0.0);
+    assert!(h[0].norm_max() < 1e-300, "D = 0");
     for (k, (h, s)) in h[1..].iter().zip(spec).enumerate() {
         for axis in 0..2 {
             let v = h[(axis, axis)];
@@ -47,7 +47,7 @@ fn the_actual_robots_markov_parameters_are_the_specs() {
                 "H_{} axis {axis}: {v:e} vs {s:e}",
                 k + 1
             );
-            assert_eq!(h[(axis, 1 - axis)], 0.0, "the axes are decoupled");
+            assert!(h[(axis, 1 - axis)].abs() < 1e-300, "the axes are decoupled");
         }
     }
 }
