@@ -28,6 +28,7 @@ pub mod constrained;
 pub mod error;
 pub mod filter;
 pub mod gradient;
+pub mod guard;
 pub mod inverse;
 pub mod law;
 pub mod lqr;
@@ -55,7 +56,10 @@ pub use inverse::{InverseLaw, InverseParams, InverseSolver};
 pub use law::{Checked, Design, LearningLaw, Nominal, TrialView, UpdateInfo};
 pub use lqr::{LqrLaw, LqrMethod, LqrParams};
 pub use norm_optimal::{NormOptimalLaw, NormOptimalParams};
-pub use trial::{Experiment, History, Outcome, Session, Snapshot, Status, StopRules, TrialLoop};
+pub use guard::Guard;
+pub use trial::{
+    Best, Experiment, History, Outcome, Session, Snapshot, Status, StopRules, TrialLoop,
+};
 
 /// What a user needs to design a law, run it on a plant and read the outcome, plus the
 /// model-side items of [`ilc_model::prelude`] (state space, discretization, references, faer):

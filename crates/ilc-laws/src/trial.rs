@@ -16,6 +16,7 @@
 //! assert!((h[1] / h[0] - 0.2).abs() < 1e-6);
 //! # Ok::<(), ilc_laws::LawError>(())
 //! ```
+use crate::guard::{Clipped, Guard};
 use crate::{LawError, LearningLaw, Plant, TrialView, UpdateInfo};
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
@@ -71,6 +72,10 @@ pub enum Status {
     MaxIterations,
     /// ‖e‖₂ grew past the divergence factor or became non-finite.
     Diverged,
+    /// The machine guard's rule for sustained growth fired ([`crate::guard::Divergence`]):
+    /// the loop stopped early and hands back the best input measured so far
+    /// ([`Outcome::next_input`]).
+    Diverging,
     /// No progress over the stall window.
     Stalled,
     /// The law or the plant reported an error; see [`Outcome::message`].
@@ -91,6 +96,7 @@ impl Status {
             Status::Converged => "converged",
             Status::MaxIterations => "max_iterations",
             Status::Diverged => "diverged",
+            Status::Diverging => "diverging",
             Status::Stalled => "stalled",
             Status::Failed => "failed",
             #[cfg(feature = "qp")]
@@ -150,6 +156,21 @@ fn floats<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> 
     Ok(v.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect())
 }
 
+/// The trial with the smallest ‖e‖₂ so far.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Best {
+    /// Its iteration k.
+    pub iteration: usize,
+    /// Its ‖e_k‖₂.
+    pub error: f64,
+    /// u_k.
+    #[serde(deserialize_with = "floats")]
+    pub u: Vec<f64>,
+    /// y_k.
+    #[serde(deserialize_with = "floats")]
+    pub y: Vec<f64>,
+}
+
 /// The result of a trial loop: a status, the full history and the last trial.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Outcome {
@@ -166,6 +187,13 @@ pub struct Outcome {
     /// Trials 0, 1 and the last one (u, y), for figures; every trial with
     /// [`TrialLoop::keep_every_snapshot`].
     pub snapshots: Vec<Snapshot>,
+    /// The trial with the smallest finite ‖e‖₂ (None: no trial had a finite error).
+    pub best: Option<Best>,
+    /// The input the loop hands back as the next experiment when it stopped for the machine's
+    /// sake ([`Status::Diverging`]): the best input measured so far.
+    pub next_input: Option<Vec<f64>>,
+    /// Every input the guard changed before the machine ran it ([`TrialLoop::guard`]).
+    pub clipped: Vec<Clipped>,
 }
 
 impl Outcome {
@@ -179,12 +207,14 @@ impl Outcome {
     }
 }
 
-/// The loop that owns the stopping rules and the history (argmin's executor).
-#[derive(Debug, Clone, Copy, Default)]
+/// The loop that owns the stopping rules, the machine's guards and the history (argmin's
+/// executor).
+#[derive(Debug, Clone, Default)]
 pub struct TrialLoop {
     rules: StopRules,
     every_snapshot: bool,
     unclocked: bool,
+    guard: Guard,
 }
 
 fn norms(e: &[f64]) -> (f64, f64) {
@@ -205,7 +235,15 @@ impl TrialLoop {
             rules,
             every_snapshot: false,
             unclocked: false,
+            guard: Guard::default(),
         }
+    }
+    /// Guards the machine ([`crate::guard`]): no input beyond `input_limit` or
+    /// `max_input_change` is handed to it, and the loop stops at the first sustained growth
+    /// of the error. `Guard::default()` (the default) guards nothing.
+    pub fn guard(mut self, guard: Guard) -> Self {
+        self.guard = guard;
+        self
     }
     /// Keeps (u, y) of every trial instead of trials 0, 1 and the last (N·(m + p) numbers per
     /// iteration), e.g. for a figure of every iteration's trajectory.
@@ -229,7 +267,10 @@ impl TrialLoop {
     /// wherever the machine is and tells the measured outputs. See [`Session`].
     ///
     /// # Errors
-    /// [`LawError::Length`] when `u0` or `reference` is empty.
+    /// [`LawError::Length`] when `u0` or `reference` is empty; with a [`TrialLoop::guard`],
+    /// its settings' errors ([`Guard::validate`]: a limit needs one entry or one per channel,
+    /// dividing the input's length) and [`LawError::OutsideBounds`] for a `u0` beyond
+    /// `input_limit`.
     pub fn start(&self, reference: &[f64], u0: &[f64]) -> Result<Session, LawError> {
         for (what, v) in [("initial input", u0), ("reference", reference)] {
             if v.is_empty() {
@@ -240,8 +281,27 @@ impl TrialLoop {
                 });
             }
         }
+        let channels = [&self.guard.input_limit, &self.guard.max_input_change]
+            .into_iter()
+            .flatten()
+            .map(Vec::len)
+            .find(|&l| l > 1)
+            .unwrap_or(1);
+        if u0.len() % channels != 0 {
+            return Err(LawError::Length {
+                what: "a guard's per-channel limits",
+                found: channels,
+                expected: 1,
+            });
+        }
+        self.guard.validate(channels)?;
+        self.guard.check_initial(u0, channels)?;
         Ok(Session {
             rules: self.rules,
+            guard: self.guard.clone(),
+            clipped: Vec::new(),
+            best: None,
+            strikes: 0,
             every_snapshot: self.every_snapshot,
             unclocked: self.unclocked,
             reference: reference.to_vec(),
@@ -363,6 +423,18 @@ pub enum Experiment {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Session {
     rules: StopRules,
+    /// The machine's guards (none: a simulation).
+    #[serde(default)]
+    guard: Guard,
+    /// The inputs the guard changed.
+    #[serde(default)]
+    clipped: Vec<Clipped>,
+    /// The trial with the smallest ‖e‖₂ so far.
+    #[serde(default)]
+    best: Option<Best>,
+    /// Growing trials in a row (the guard's divergence rule).
+    #[serde(default)]
+    strikes: usize,
     every_snapshot: bool,
     #[serde(default)]
     unclocked: bool,
@@ -433,6 +505,50 @@ impl Plant for Probes<'_> {
     }
     fn trials(&self) -> usize {
         self.served
+    }
+}
+
+/// The plant of an update behind the machine's guard: every extra experiment's input is made
+/// to fit ([`Guard::apply`], its change measured from the trial's input) before it runs.
+struct Guarded<'a> {
+    inner: &'a mut dyn Plant,
+    guard: &'a Guard,
+    trial_u: &'a [f64],
+    iteration: usize,
+    index: usize,
+    log: &'a mut Vec<Clipped>,
+    buf: Vec<f64>,
+}
+
+impl Plant for Guarded<'_> {
+    fn n_inputs(&self) -> usize {
+        self.inner.n_inputs()
+    }
+    fn n_outputs(&self) -> usize {
+        self.inner.n_outputs()
+    }
+    fn run(&mut self, u: &[f64], y: &mut [f64]) -> Result<(), crate::PlantError> {
+        self.buf.clear();
+        self.buf.extend_from_slice(u);
+        let clip = self.guard.apply(Some(self.trial_u), &mut self.buf);
+        let experiment = Experiment::Probe {
+            iteration: self.iteration,
+            index: self.index,
+        };
+        self.index += 1;
+        // An update that runs again after a told probe asks for its probes again.
+        if clip.changed() && !self.log.iter().any(|c| c.experiment == experiment) {
+            self.log.push(Clipped {
+                experiment,
+                beyond_limit: clip.beyond_limit,
+                beyond_change: clip.beyond_change,
+                max_requested: clip.max_requested,
+            });
+        }
+        self.inner.run(&self.buf, y)
+    }
+    fn trials(&self) -> usize {
+        self.inner.trials()
     }
 }
 
@@ -509,7 +625,21 @@ impl Session {
             e: &self.e,
             error_norm: self.history.error_2[self.k],
         };
-        let result = law.update(&view, &mut served, &mut self.next);
+        let result = if self.guard.input_limit.is_some() || self.guard.max_input_change.is_some()
+        {
+            let mut guarded = Guarded {
+                inner: &mut served,
+                guard: &self.guard,
+                trial_u: &self.u,
+                iteration: self.k,
+                index: 0,
+                log: &mut self.clipped,
+                buf: Vec::new(),
+            };
+            law.update(&view, &mut guarded, &mut self.next)
+        } else {
+            law.update(&view, &mut served, &mut self.next)
+        };
         if let Some(u) = served.asked {
             self.probe_u = Some(u);
             return Ok(());
@@ -564,7 +694,21 @@ impl Session {
                 e: &self.e,
                 error_norm: self.history.error_2[self.k],
             };
-            let result = law.update(&view, plant, &mut self.next);
+            let result =
+                if self.guard.input_limit.is_some() || self.guard.max_input_change.is_some() {
+                    let mut guarded = Guarded {
+                        inner: &mut *plant,
+                        guard: &self.guard,
+                        trial_u: &self.u,
+                        iteration: self.k,
+                        index: 0,
+                        log: &mut self.clipped,
+                        buf: Vec::new(),
+                    };
+                    law.update(&view, &mut guarded, &mut self.next)
+                } else {
+                    law.update(&view, &mut *plant, &mut self.next)
+                };
             self.measured = base + plant.trials().saturating_sub(start);
             self.finish_update(result, started.elapsed().as_secs_f64());
         }
@@ -585,6 +729,14 @@ impl Session {
         history.step.push(self.info.step);
         history.seconds.push(self.seconds);
         observe(k, two);
+        if two.is_finite() && self.best.as_ref().is_none_or(|b| two < b.error) {
+            self.best = Some(Best {
+                iteration: k,
+                error: two,
+                u: self.u.clone(),
+                y: self.y.clone(),
+            });
+        }
         if k <= 1 || self.every_snapshot {
             self.snapshots.push(Snapshot {
                 iteration: k,
@@ -593,6 +745,19 @@ impl Session {
             });
         }
         let first = history.error_2[0];
+        // The best before this trial (this one cannot be a strike against itself).
+        let best_before = history.error_2[..k]
+            .iter()
+            .copied()
+            .filter(|x| x.is_finite())
+            .fold(f64::INFINITY, f64::min);
+        let mut diverging = false;
+        if let (Some(d), true) = (self.guard.divergence, k > 0) {
+            let previous = history.error_2[k - 1];
+            let (strikes, stop) = d.judge(two, previous, best_before, first, self.strikes);
+            self.strikes = strikes;
+            diverging = stop;
+        }
         let (status, message) = if !two.is_finite() {
             (
                 Status::Diverged,
@@ -606,6 +771,24 @@ impl Session {
                 Some(format!(
                     "‖e‖₂ = {two:.3e} at iteration {k} exceeds {:.0e} × max(‖e₀‖₂, 1)",
                     rules.divergence_factor
+                )),
+            )
+        } else if diverging {
+            let best = self.best.as_ref().map_or((0, f64::NAN), |b| (b.iteration, b.error));
+            let grown: Vec<String> = self.history.error_2[k + 1 - self.strikes..]
+                .iter()
+                .map(|x| format!("{x:.4e}"))
+                .collect();
+            (
+                Status::Diverging,
+                Some(format!(
+                    "sustained growth: ‖e‖₂ grew {} trials in a row above {} × the best ({:.6} at iteration {}){}: {}; the best input is handed back",
+                    self.strikes,
+                    self.guard.divergence.map_or(f64::NAN, |d| d.growth),
+                    best.1,
+                    best.0,
+                    if two > first { ", past ‖e₀‖" } else { "" },
+                    grown.join(", ")
                 )),
             )
         } else if let Some(best) = self.stalled() {
@@ -649,6 +832,26 @@ impl Session {
         self.seconds = if self.unclocked { 0.0 } else { seconds };
         std::mem::swap(&mut self.u, &mut self.next);
         self.k += 1;
+        if self.guard.input_limit.is_some() || self.guard.max_input_change.is_some() {
+            if let Some(i) = self.u.iter().position(|x| !x.is_finite()) {
+                // Nothing of it reaches the machine: u_k stays the last input it ran.
+                std::mem::swap(&mut self.u, &mut self.next);
+                self.k -= 1;
+                return self.fail(format!(
+                    "the law's input u_{} is not finite at component {i}: not handed to the machine",
+                    self.k + 1
+                ));
+            }
+            let clip = self.guard.apply(Some(&self.next), &mut self.u);
+            if clip.changed() {
+                self.clipped.push(Clipped {
+                    experiment: Experiment::Trial(self.k),
+                    beyond_limit: clip.beyond_limit,
+                    beyond_change: clip.beyond_change,
+                    max_requested: clip.max_requested,
+                });
+            }
+        }
     }
 
     fn fail(&mut self, message: String) {
@@ -681,8 +884,12 @@ impl Session {
         reference: &[f64],
         n_inputs: usize,
         rules: &StopRules,
+        guard: &Guard,
     ) -> Result<(), LawError> {
         let bad = |what: &str| Err(LawError::Unsupported(format!("the stored loop: {what}")));
+        if self.guard != *guard {
+            return bad("its machine guard is not the config's");
+        }
         let h = &self.history;
         let n = h.error_2.len();
         if self.reference.len() != reference.len()
@@ -759,6 +966,18 @@ impl Session {
     pub fn reference(&self) -> &[f64] {
         &self.reference
     }
+    /// The machine's guards.
+    pub fn guard(&self) -> &Guard {
+        &self.guard
+    }
+    /// Every input the guard changed so far.
+    pub fn clipped(&self) -> &[Clipped] {
+        &self.clipped
+    }
+    /// The trial with the smallest ‖e‖₂ so far.
+    pub fn best(&self) -> Option<&Best> {
+        self.best.as_ref()
+    }
 
     /// The outcome: how the loop ended, or, while it runs, `Status::MaxIterations` for the
     /// iterations so far (the caller says what a running loop is; `ilc learn` says
@@ -771,6 +990,9 @@ impl Session {
                 self.history.trials.last().copied().unwrap_or(0),
             ),
         };
+        let next_input = (self.status == Some(Status::Diverging))
+            .then(|| self.best.as_ref().map(|b| b.u.clone()))
+            .flatten();
         Outcome {
             status: self.status.unwrap_or(Status::MaxIterations),
             iterations,
@@ -778,6 +1000,9 @@ impl Session {
             message: self.message,
             history: self.history,
             snapshots: self.snapshots,
+            best: self.best,
+            next_input,
+            clipped: self.clipped,
         }
     }
 }

@@ -9,6 +9,7 @@ pub mod cli;
 pub mod encoding;
 pub mod engine;
 pub mod figures;
+pub mod guard;
 pub mod learn;
 pub mod methods;
 pub mod noise;

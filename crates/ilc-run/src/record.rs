@@ -1,7 +1,8 @@
 //! The typed result of one run: its status, the per-iteration history and the figures'
 //! snapshots, composed from a law's [`Outcome`] (or MPC's trials), plus the few numbers a
 //! method adds of its own (`extras`, written into `summary.json` beside the common fields).
-use ilc_laws::{History, Outcome, Snapshot, Status};
+use ilc_laws::guard::Clipped;
+use ilc_laws::{Best, History, Outcome, Snapshot, Status};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 
@@ -139,6 +140,12 @@ pub struct Trace {
     /// Input channels m of the lifted inputs (0: unknown), for per-channel input sizes.
     #[serde(default)]
     pub input_channels: usize,
+    /// The trial with the smallest ‖e‖₂ (a law's loop; None for MPC).
+    #[serde(default)]
+    pub best: Option<Best>,
+    /// The inputs the machine guard changed before the plant ran them.
+    #[serde(default)]
+    pub clipped: Vec<Clipped>,
 }
 
 impl Trace {
@@ -151,6 +158,9 @@ impl Trace {
             message,
             history,
             snapshots,
+            best,
+            next_input: _,
+            clipped,
         } = outcome;
         (
             status,
@@ -161,6 +171,8 @@ impl Trace {
                 history,
                 snapshots,
                 input_channels: 0,
+                best,
+                clipped,
             },
         )
     }
@@ -268,6 +280,26 @@ impl RunResult {
         }
         Some(max)
     }
+    /// The iteration and ‖e‖₂ of the best trial: the smallest finite ‖e‖₂ of the history
+    /// (the first of equals).
+    pub fn best(&self) -> Option<(usize, f64)> {
+        self.error_norms()
+            .iter()
+            .enumerate()
+            .filter(|(_, e)| e.is_finite())
+            .fold(None, |b: Option<(usize, f64)>, (k, &e)| match b {
+                Some((_, be)) if be <= e => b,
+                _ => Some((k, e)),
+            })
+    }
+    /// Why a run that did not converge or run out of iterations stopped (diverging,
+    /// diverged, stalled, failed), in words.
+    pub fn stop_reason(&self) -> Option<&str> {
+        match self.status.as_str() {
+            "converged" | "max_iterations" | "no_learning" => None,
+            _ => self.message(),
+        }
+    }
     /// One of the method's extras, decoded.
     pub fn extra<T: serde::de::DeserializeOwned>(&self, key: &str) -> Option<T> {
         serde_json::from_value(self.extras.get(key)?.clone()).ok()
@@ -288,6 +320,10 @@ struct Entry<'a> {
     #[serde(serialize_with = "nan_vec_opt")]
     max_abs_input: Option<Vec<f64>>,
     seconds: Seconds,
+    best_iteration: Option<usize>,
+    best_error: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    stop_reason: Option<&'a str>,
     #[serde(skip_serializing_if = "Option::is_none")]
     message: Option<&'a str>,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -313,6 +349,9 @@ impl Serialize for RunResult {
             max_abs_error: self.max_abs_error(),
             max_abs_input: self.max_abs_input(),
             seconds: self.seconds,
+            best_iteration: self.best().map(|b| b.0),
+            best_error: self.best().map(|b| b.1),
+            stop_reason: self.stop_reason(),
             message: self.message(),
             failed_stage: match &self.status {
                 RunStatus::Failed { stage, .. } => Some(stage.as_str()),

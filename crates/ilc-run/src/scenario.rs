@@ -6,7 +6,7 @@ use crate::plants::PlantModel;
 use crate::references::ReferenceModel;
 use crate::source::KeyPath;
 use anyhow::Result;
-use ilc_laws::{Nominal, Plant, PlantError, Saturating, SimulatedPlant};
+use ilc_laws::{Guard, Nominal, Plant, PlantError, Saturating, SimulatedPlant};
 use ilc_model::nonlinear::{NonlinearModel, NonlinearPlant};
 use ilc_model::{
     contraction, Contraction, DenseLifted, ModelError, Reference, StateSpace, TimeDomain, Waypoint,
@@ -95,6 +95,8 @@ pub struct ScenarioSpec {
     pub initial_input: InitialInputSpec,
     /// `[noise]` and `[disturbance]` on the actual plant (None: an ideal machine).
     pub noise: Option<Arc<NoiseSpec>>,
+    /// `[guard]`: the machine's guards.
+    pub guard: crate::guard::GuardSpec,
 }
 
 /// Why a scenario could not be built: the config key at fault and what happened.
@@ -210,6 +212,8 @@ pub struct Scenario {
     pub actual_x0: Vec<f64>,
     /// The lifted nominal model (dense G built on first use).
     pub nominal: Nominal,
+    /// The guard of every learning run's loop ([`Scenario::guard`]).
+    guard: Guard,
     /// The sampled reference.
     pub reference: Reference,
     /// u_0 and its errors.
@@ -438,7 +442,8 @@ impl Scenario {
         } else {
             vec![0.0; actual_model.n_states()]
         };
-        Ok(Self {
+        let mut built = Self {
+            guard: Guard::default(),
             spec,
             nominal_model,
             actual_model,
@@ -452,7 +457,9 @@ impl Scenario {
             loops,
             exact_certificates: false,
             stream: None,
-        })
+        };
+        built.guard_with(false)?;
+        Ok(built)
     }
 
     /// The scenario of a run whose learned signal enters at `signal`: None for the input
@@ -491,8 +498,39 @@ impl Scenario {
             offsets: self.offsets.clone(),
             loops: self.loops.clone(),
             exact_certificates: self.exact_certificates,
+            guard: self.guard.clone(),
             stream: self.stream.clone(),
         }))
+    }
+
+    /// The guard of every learning run's loop: off in `ilc run` unless `[guard] enabled =
+    /// true`; [`Scenario::on_machine`] turns it on by default (`ilc learn`).
+    pub fn guard(&self) -> &Guard {
+        &self.guard
+    }
+
+    /// The scenario of a machine (`ilc learn`): its guard is on unless `[guard] enabled =
+    /// false`.
+    ///
+    /// # Errors
+    /// A u_0 beyond the machine's `input_limit` (at `initial_input`).
+    pub fn on_machine(&mut self) -> Result<(), ScenarioError> {
+        self.guard_with(true)
+    }
+
+    fn guard_with(&mut self, by_default: bool) -> Result<(), ScenarioError> {
+        let guard = self.spec.guard.resolve(by_default, self.input_limit());
+        let m = self.nominal_model.n_inputs().max(1);
+        guard
+            .check_initial(&self.initial.u0, m)
+            .map_err(|e| ScenarioError {
+                key: KeyPath::parse("initial_input").unwrap_or_default(),
+                message: format!(
+                    "{e}: with the machine's guard on, u_0 must be within [plant.actual] input_limit (lower u_max of a collocation u_0, or turn the guard off with [guard] enabled = false)"
+                ),
+            })?;
+        self.guard = guard;
+        Ok(())
     }
 
     /// The actual plant a trial runs on: the simulated actual model (with a loop's response to
@@ -554,6 +592,7 @@ impl Scenario {
             offsets: self.offsets.clone(),
             loops: self.loops.clone(),
             exact_certificates: self.exact_certificates,
+            guard: self.guard.clone(),
             stream: Some(stream),
         })
     }

@@ -50,6 +50,9 @@ pub struct RawConfig {
     /// A repeating output disturbance (`crate::noise`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub disturbance: Option<toml::Table>,
+    /// The machine's guards (`crate::guard`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub guard: Option<toml::Table>,
 }
 
 /// `[time]`.
@@ -663,6 +666,7 @@ pub fn validate(raw: &RawConfig, source: &Source) -> Result<Config, ConfigError>
         }
     }
     let noise = crate::noise::parse(&ctx, raw.noise.as_ref(), raw.disturbance.as_ref(), steps, p)?;
+    let guard = crate::guard::parse(&ctx, raw.guard.as_ref(), m)?;
     if noise.as_ref().is_some_and(|n| n.is_random()) && raw.stop.tolerance.is_none() {
         // A tolerance on a noisy measurement is a coin flip: stop on max_iterations unless
         // the user set one (in [stop] or in the run).
@@ -690,6 +694,7 @@ pub fn validate(raw: &RawConfig, source: &Source) -> Result<Config, ConfigError>
             reference,
             initial_input,
             noise: noise.map(std::sync::Arc::new),
+            guard,
         },
         stop,
         runs,

@@ -665,7 +665,11 @@ fn evaluate(dir: &Path, verify: bool) -> Result<State> {
         ))
     })?;
     let spec = find_run(&loaded, &meta.run, &config_path.display().to_string())?.clone();
-    let scenario = crate::batch::build_scenario(&loaded)?;
+    let mut scenario = crate::batch::build_scenario(&loaded)?;
+    // The folder's plant is a machine: its guard is on unless the config turns it off.
+    scenario
+        .on_machine()
+        .map_err(|e| InputError(format!("{}: {e}", loaded.source.locate(&e.key))))?;
     let own = scenario
         .for_signal(spec.signal)
         .map_err(|e| input_err(format!("{}: {e}", config_path.display())))?;
@@ -722,7 +726,7 @@ fn evaluate(dir: &Path, verify: bool) -> Result<State> {
     let on_file = read_stored(dir, &state.meta)?;
     if let Some(st) = &on_file {
         st.session
-            .check_resumable(reference, n_inputs, &spec.stop)
+            .check_resumable(reference, n_inputs, &spec.stop, s.guard())
             .map_err(|e| {
                 input_err(format!(
                     "{shown}/{LOOP}: {e}; remove it to replay the recorded trials"

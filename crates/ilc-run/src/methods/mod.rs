@@ -553,7 +553,9 @@ pub fn session(scenario: &Scenario, stop: &StopRules) -> TrialLoop {
     let per_trial = scenario.nominal.n_inputs() + scenario.nominal.n_outputs();
     let every = scenario.nonlinear.is_some()
         && per_trial.saturating_mul(stop.max_iterations.saturating_add(1)) <= EVERY_SNAPSHOT_MAX;
-    TrialLoop::new(*stop).keep_every_snapshot(every)
+    TrialLoop::new(*stop)
+        .keep_every_snapshot(every)
+        .guard(scenario.guard().clone())
 }
 
 /// A learning run's result from its loop's outcome: the design's numbers, then the law's

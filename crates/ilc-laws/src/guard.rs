@@ -1,0 +1,261 @@
+//! Guards for a machine: what the trial loop enforces before it hands an input to the machine
+//! (an actuator limit, a limit on the change between trials), and a stopping rule fit for
+//! hardware (stop at the first sustained growth of the error, hand back the best input).
+//!
+//! A law designs with a model; the machine is not the model. On a robot with 20 ms of actuator
+//! lag the seed's ILC-QP improves for two trials and then grows by 20× per trial, and its
+//! inputs reach 10¹¹ N long before the loop's `divergence_factor` (10⁸ × ‖e₀‖) notices. The
+//! guard sits between every law and the machine, whatever the law:
+//!
+//! - **Input limit.** No component of an input handed to the machine (a trial's or a law's
+//!   extra experiment's) exceeds `input_limit`. A component beyond it is *clipped* to the limit
+//!   and the clipping is recorded ([`Clipped`]: which experiment, how many samples, the largest
+//!   |u| the law asked for). The law then learns from what the machine really ran: the loop
+//!   holds the clipped input as u_k, so the next update starts from it (a law that remembers
+//!   its own inputs, such as the Barzilai–Borwein gradient, sees the clipped one too). An
+//!   initial input beyond the limit is refused ([`LawError::OutsideBounds`]).
+//! - **Change between trials.** With `max_input_change`, each sample of u_{k+1} stays within
+//!   ±`max_input_change` of u_k's (an extra experiment's, of the trial it belongs to); applied
+//!   before the limit, so both hold.
+//! - **Divergence fit for hardware** ([`Divergence`]): a *strike* is a trial whose ‖e‖₂ is
+//!   above `growth` × the best so far *and* above the previous trial's. The loop stops with
+//!   [`Status::Diverging`](crate::Status::Diverging) after `patience` strikes in a row, or
+//!   after two in a row once ‖e‖₂ is also above ‖e₀‖ (worse than where the machine started).
+//!   A healthy non-monotone law survives it: the BB gradient on the seed spikes to 146× its
+//!   best, for up to seven trials above twice its best, but never grows for three trials in a
+//!   row above twice its best, nor twice past ‖e₀‖. The loop then hands back the best input
+//!   measured so far ([`Outcome::next_input`](crate::Outcome::next_input)).
+//!
+//! ```
+//! use ilc_laws::guard::{Divergence, Guard};
+//! let guard = Guard::machine(Some(vec![2.0]));
+//! assert_eq!(guard.divergence, Some(Divergence::default()));
+//! let mut u = vec![0.5, -3.0, 2.5, 1.0];
+//! let clipped = guard.apply(None, &mut u);
+//! assert_eq!(u, [0.5, -2.0, 2.0, 1.0]);
+//! assert_eq!((clipped.beyond_limit, clipped.max_requested), (2, 3.0));
+//! # Ok::<(), ilc_laws::LawError>(())
+//! ```
+use crate::{Experiment, LawError};
+use serde::{Deserialize, Serialize};
+
+/// The guards of a loop on a machine. `Guard::default()` guards nothing (a simulation);
+/// [`Guard::machine`] is what a machine gets by default.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct Guard {
+    /// |u| per component ≤ this (one number, or one per input channel: entry `i % len` bounds
+    /// component i of a time-major input); None: no limit.
+    pub input_limit: Option<Vec<f64>>,
+    /// |u_{k+1} − u_k| per component ≤ this (one number, or one per input channel).
+    pub max_input_change: Option<Vec<f64>>,
+    /// The stopping rule for sustained growth; None: only the loop's `divergence_factor`.
+    pub divergence: Option<Divergence>,
+}
+
+/// When the error's growth is sustained (see the [module](self) documentation).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Divergence {
+    /// A strike is a trial with ‖e‖₂ > growth × the best so far (and > the previous one). > 1.
+    pub growth: f64,
+    /// Strikes in a row that stop the loop (two suffice once ‖e‖₂ > ‖e₀‖). ≥ 1.
+    pub patience: usize,
+}
+
+impl Divergence {
+    /// The default `growth`: twice the best error so far.
+    pub const DEFAULT_GROWTH: f64 = 2.0;
+    /// The default `patience`: three growing trials in a row.
+    pub const DEFAULT_PATIENCE: usize = 3;
+
+    /// Whether the trial with error `error` (after `strikes` strikes in a row, previous error
+    /// `previous`, best `best`, initial `first`) is a strike, and whether the loop stops.
+    pub(crate) fn judge(
+        &self,
+        error: f64,
+        previous: f64,
+        best: f64,
+        first: f64,
+        strikes: usize,
+    ) -> (usize, bool) {
+        let strikes = if error > self.growth * best && error > previous {
+            strikes + 1
+        } else {
+            0
+        };
+        let stop = strikes >= self.patience || (strikes >= 2.min(self.patience) && error > first);
+        (strikes, stop)
+    }
+}
+
+impl Default for Divergence {
+    fn default() -> Self {
+        Self {
+            growth: Self::DEFAULT_GROWTH,
+            patience: Self::DEFAULT_PATIENCE,
+        }
+    }
+}
+
+/// What the guard did to one experiment's input.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Clipped {
+    /// The experiment whose input was changed.
+    pub experiment: Experiment,
+    /// Components the law asked beyond `input_limit` (clipped to it).
+    pub beyond_limit: usize,
+    /// Components whose change from the last trial's input exceeded `max_input_change`.
+    pub beyond_change: usize,
+    /// The largest |u| the law asked for.
+    pub max_requested: f64,
+}
+
+/// What [`Guard::apply`] did, before it is tied to an experiment.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Clip {
+    /// Components clipped to the limit.
+    pub beyond_limit: usize,
+    /// Components held to the change limit.
+    pub beyond_change: usize,
+    /// The largest |u| asked for.
+    pub max_requested: f64,
+}
+
+impl Clip {
+    /// Whether the input was changed.
+    pub fn changed(&self) -> bool {
+        self.beyond_limit + self.beyond_change > 0
+    }
+}
+
+fn per_channel(v: &[f64], i: usize) -> f64 {
+    v[i % v.len()]
+}
+
+impl Guard {
+    /// The guards a machine gets by default: its actuator limit (if it has one) and the
+    /// divergence rule with its defaults; no limit on the change between trials.
+    pub fn machine(input_limit: Option<Vec<f64>>) -> Self {
+        Self {
+            input_limit,
+            max_input_change: None,
+            divergence: Some(Divergence::default()),
+        }
+    }
+
+    /// Whether it guards anything.
+    pub fn is_active(&self) -> bool {
+        self.input_limit.is_some() || self.max_input_change.is_some() || self.divergence.is_some()
+    }
+
+    /// Checks the settings: limits finite and > 0, one or `channels` of them, `growth` > 1,
+    /// `patience` ≥ 1.
+    ///
+    /// # Errors
+    /// [`LawError::InvalidEntry`], [`LawError::InvalidParameter`] or [`LawError::Length`].
+    pub fn validate(&self, channels: usize) -> Result<(), LawError> {
+        for (what, v) in [
+            ("input_limit", &self.input_limit),
+            ("max_input_change", &self.max_input_change),
+        ] {
+            let Some(v) = v else { continue };
+            if v.len() != 1 && v.len() != channels {
+                return Err(LawError::Length {
+                    what,
+                    found: v.len(),
+                    expected: channels,
+                });
+            }
+            if let Some((index, &value)) =
+                v.iter().enumerate().find(|(_, x)| !(x.is_finite() && **x > 0.0))
+            {
+                return Err(LawError::InvalidEntry {
+                    what,
+                    index,
+                    expected: "a finite number > 0",
+                    value,
+                });
+            }
+        }
+        if let Some(d) = &self.divergence {
+            if !(d.growth.is_finite() && d.growth > 1.0) {
+                return Err(LawError::InvalidParameter {
+                    what: "divergence growth",
+                    expected: "a finite number > 1",
+                    value: d.growth,
+                });
+            }
+            if d.patience == 0 {
+                return Err(LawError::InvalidParameter {
+                    what: "divergence patience",
+                    expected: "≥ 1",
+                    value: 0.0,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Refuses an initial input beyond `input_limit`, naming the first samples.
+    ///
+    /// # Errors
+    /// [`LawError::OutsideBounds`].
+    pub fn check_initial(&self, u0: &[f64], channels: usize) -> Result<(), LawError> {
+        let Some(limit) = &self.input_limit else {
+            return Ok(());
+        };
+        let beyond: Vec<usize> = (0..u0.len())
+            .filter(|&i| !(u0[i].abs() <= per_channel(limit, i)))
+            .collect();
+        if beyond.is_empty() {
+            return Ok(());
+        }
+        let m = channels.max(1);
+        let mut samples: Vec<String> = beyond
+            .iter()
+            .take(5)
+            .map(|&i| format!("sample {} channel {} (u = {})", i / m, i % m, u0[i]))
+            .collect();
+        if beyond.len() > 5 {
+            samples.push(format!("and {} more", beyond.len() - 5));
+        }
+        Err(LawError::OutsideBounds {
+            bound: "the machine's input_limit",
+            samples: format!("{} (limit {limit:?})", samples.join(", ")),
+        })
+    }
+
+    /// Makes `u` fit the guards: each component first within ±`max_input_change` of
+    /// `previous` (the last trial's input, when there is one), then within ±`input_limit`.
+    /// A non-finite component becomes the previous input's (0 without one) and counts as
+    /// beyond the limit.
+    pub fn apply(&self, previous: Option<&[f64]>, u: &mut [f64]) -> Clip {
+        let mut clip = Clip::default();
+        for (i, x) in u.iter_mut().enumerate() {
+            let before = previous.map_or(0.0, |p| p[i]);
+            clip.max_requested = clip.max_requested.max(x.abs());
+            if !x.is_finite() {
+                clip.max_requested = f64::INFINITY;
+                *x = before;
+                clip.beyond_limit += 1;
+                continue;
+            }
+            if let (Some(d), Some(p)) = (&self.max_input_change, previous) {
+                let d = per_channel(d, i);
+                let lo = p[i] - d;
+                let hi = p[i] + d;
+                if *x < lo || *x > hi {
+                    *x = x.clamp(lo, hi);
+                    clip.beyond_change += 1;
+                }
+            }
+            if let Some(l) = &self.input_limit {
+                let l = per_channel(l, i);
+                if x.abs() > l {
+                    *x = x.clamp(-l, l);
+                    clip.beyond_limit += 1;
+                }
+            }
+        }
+        clip
+    }
+}
