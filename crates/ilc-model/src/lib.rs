@@ -17,6 +17,7 @@ pub mod contraction;
 pub mod discretize;
 pub mod error;
 pub mod interconnect;
+pub mod intersample;
 pub mod kernel;
 pub mod lift;
 pub mod nonlinear;
@@ -31,6 +32,10 @@ pub use faer;
 pub use contraction::{contraction, Contraction};
 pub use discretize::{expm, Discretization};
 pub use error::{check_len, DimensionError, ModelError};
+pub use intersample::{
+    intersample_error, intersample_trace, IntersampleDeviation, IntersampleSettings,
+    IntersampleTrace,
+};
 pub use lift::{markov_toeplitz, DenseLifted, LiftedOperator, OutputWindow, StateSpaceLifted};
 #[cfg(feature = "noise")]
 pub use plant::NoisyPlant;
