@@ -118,7 +118,7 @@ pub fn completed(scenario: &Scenario, spec: &RunSpec, mut done: Finished, total:
     };
     let (tolerance, max_iterations) = limits(spec);
     let seconds = Seconds::from_steps(done.setup, per_step, total);
-    RunResult {
+    let mut r = RunResult {
         name: spec.name.clone(),
         kind: spec.method.kind(),
         status: done.status,
@@ -127,7 +127,13 @@ pub fn completed(scenario: &Scenario, spec: &RunSpec, mut done: Finished, total:
         tolerance,
         max_iterations,
         extras: done.extras,
+    };
+    if spec.method.learns() && scenario.guard().is_active() {
+        r.extras
+            .insert("guard".into(), crate::guard::summary(scenario.guard(), &r));
     }
+    crate::diagnosis::annotate(scenario, &mut r);
+    r
 }
 
 /// The run repeated on S independent noise streams, in parallel; the result is stream 0's

@@ -161,7 +161,14 @@ pub fn summary(guard: &Guard, result: &RunResult) -> Value {
             })
         })
         .collect();
+    let handed_back = match (&result.status, &result.trace.best) {
+        (crate::record::RunStatus::Law(ilc_laws::Status::Diverging), Some(b)) => {
+            json!({"iteration": b.iteration, "error": b.error})
+        }
+        _ => Value::Null,
+    };
     json!({
+        "next_input": handed_back,
         "input_limit": guard.input_limit,
         "max_input_change": guard.max_input_change,
         "divergence": guard.divergence.map(|d| json!({"growth": d.growth, "patience": d.patience})),

@@ -5,6 +5,7 @@
 pub mod batch;
 pub mod certify;
 pub mod check;
+pub mod diagnosis;
 pub mod cli;
 pub mod encoding;
 pub mod engine;

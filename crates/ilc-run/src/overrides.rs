@@ -27,12 +27,22 @@ pub fn number_value(v: f64) -> toml::Value {
     }
 }
 
+/// Top-level tables whose every key has a default: `--set` creates them when the config has
+/// none (`--set guard.enabled=true` guards a config that never mentions the machine).
+const OPTIONAL_TABLES: &[&str] = &["guard"];
+
 /// Sets `key` (e.g. `plant.actual.velocity_gain`, `run[1].q`, `run[ilc-lqr].q`) in the tree.
-/// The parent must exist; the key itself may be new (validation rejects unknown keys).
+/// The parent must exist (or be one of the optional tables, `guard`); the key itself may be
+/// new (validation rejects unknown keys).
 ///
 /// # Errors
 /// A message when the path does not lead to a table.
 pub fn set_key(tree: &mut toml::Table, key: &str, value: toml::Value) -> Result<(), String> {
+    if let Some((table, _)) = key.split_once('.') {
+        if OPTIONAL_TABLES.contains(&table) && !tree.contains_key(table) {
+            tree.insert(table.to_string(), toml::Value::Table(toml::Table::new()));
+        }
+    }
     let path = parse_path(key, tree)?;
     let (last, parents) = path.0.split_last().ok_or_else(|| "empty key".to_string())?;
     let mut root = toml::Value::Table(std::mem::take(tree));
