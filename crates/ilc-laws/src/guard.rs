@@ -165,8 +165,10 @@ impl Guard {
                     expected: channels,
                 });
             }
-            if let Some((index, &value)) =
-                v.iter().enumerate().find(|(_, x)| !(x.is_finite() && **x > 0.0))
+            if let Some((index, &value)) = v
+                .iter()
+                .enumerate()
+                .find(|(_, x)| !(x.is_finite() && **x > 0.0))
             {
                 return Err(LawError::InvalidEntry {
                     what,

@@ -49,6 +49,7 @@ pub use filter::{FilterLaw, FilterParams, FrequencyCheck, LearningFunction, QFil
 pub use gradient::{
     GradientLaw, GradientParams, NominalGradientLaw, NominalGradientParams, StepRule,
 };
+pub use guard::Guard;
 #[cfg(feature = "noise")]
 pub use ilc_model::plant::NoisyPlant;
 pub use ilc_model::plant::{Plant, PlantError, Saturating, SimulatedPlant};
@@ -56,7 +57,6 @@ pub use inverse::{InverseLaw, InverseParams, InverseSolver};
 pub use law::{Checked, Design, LearningLaw, Nominal, TrialView, UpdateInfo};
 pub use lqr::{LqrLaw, LqrMethod, LqrParams};
 pub use norm_optimal::{NormOptimalLaw, NormOptimalParams};
-pub use guard::Guard;
 pub use trial::{
     Best, Experiment, History, Outcome, Session, Snapshot, Status, StopRules, TrialLoop,
 };

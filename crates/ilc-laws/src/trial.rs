@@ -625,8 +625,7 @@ impl Session {
             e: &self.e,
             error_norm: self.history.error_2[self.k],
         };
-        let result = if self.guard.input_limit.is_some() || self.guard.max_input_change.is_some()
-        {
+        let result = if self.guard.input_limit.is_some() || self.guard.max_input_change.is_some() {
             let mut guarded = Guarded {
                 inner: &mut served,
                 guard: &self.guard,
@@ -774,7 +773,10 @@ impl Session {
                 )),
             )
         } else if diverging {
-            let best = self.best.as_ref().map_or((0, f64::NAN), |b| (b.iteration, b.error));
+            let best = self
+                .best
+                .as_ref()
+                .map_or((0, f64::NAN), |b| (b.iteration, b.error));
             let grown: Vec<String> = self.history.error_2[k + 1 - self.strikes..]
                 .iter()
                 .map(|x| format!("{x:.4e}"))

@@ -180,7 +180,12 @@ fn a_session_stopped_at_a_probe_is_driven_to_the_end_by_a_new_plant() {
     let (mut session, memory): (Session, serde_json::Value) =
         serde_json::from_str(&stored).unwrap();
     session
-        .check_resumable(&s.reference, s.u0.len(), &rules, &ilc_laws::Guard::default())
+        .check_resumable(
+            &s.reference,
+            s.u0.len(),
+            &rules,
+            &ilc_laws::Guard::default(),
+        )
         .unwrap();
     let mut law = design();
     law.restore(&memory).unwrap();
@@ -194,19 +199,39 @@ fn a_stored_session_that_does_not_fit_the_loop_is_refused() {
     let s = seed();
     let session = TrialLoop::new(rules(5)).start(&s.reference, &s.u0).unwrap();
     assert!(session
-        .check_resumable(&s.reference, s.u0.len(), &rules(5), &ilc_laws::Guard::default())
+        .check_resumable(
+            &s.reference,
+            s.u0.len(),
+            &rules(5),
+            &ilc_laws::Guard::default()
+        )
         .is_ok());
-    let other_rules = session.check_resumable(&s.reference, s.u0.len(), &rules(6), &ilc_laws::Guard::default());
+    let other_rules = session.check_resumable(
+        &s.reference,
+        s.u0.len(),
+        &rules(6),
+        &ilc_laws::Guard::default(),
+    );
     assert!(other_rules
         .unwrap_err()
         .to_string()
         .contains("stopping rules"));
-    let short = session.check_resumable(&s.reference[1..], s.u0.len(), &rules(5), &ilc_laws::Guard::default());
+    let short = session.check_resumable(
+        &s.reference[1..],
+        s.u0.len(),
+        &rules(5),
+        &ilc_laws::Guard::default(),
+    );
     assert!(short.unwrap_err().to_string().contains("reference"));
     // A history cut by hand: one measured trial more than its entries.
     let mut text: serde_json::Value = serde_json::to_value(&session).unwrap();
     text["k"] = serde_json::json!(3);
     let edited: Session = serde_json::from_value(text).unwrap();
-    let e = edited.check_resumable(&s.reference, s.u0.len(), &rules(5), &ilc_laws::Guard::default());
+    let e = edited.check_resumable(
+        &s.reference,
+        s.u0.len(),
+        &rules(5),
+        &ilc_laws::Guard::default(),
+    );
     assert!(e.unwrap_err().to_string().contains("iteration"));
 }

@@ -11,7 +11,10 @@
 // this crate cannot `forbid(unsafe_code)`; it writes no `unsafe` itself.
 #![deny(unsafe_op_in_unsafe_fn)]
 
-use ilc_laws::{LearningLaw, Plant, PlantError, StopRules, TrialLoop, TrialView};
+use ilc_laws::guard::{Divergence, Guard};
+use ilc_laws::{
+    Experiment, LearningLaw, Plant, PlantError, Status, StopRules, TrialLoop, TrialView,
+};
 use ilc_model::{Discretization, StateSpace, TimeDomain};
 use ilc_run::methods::{law_from_keys, learning_kinds, DesignModel};
 use numpy::ndarray::Array2;
@@ -290,6 +293,12 @@ impl PyNominal {
     #[getter]
     fn n_outputs(&self) -> usize {
         self.inner.model().n_outputs()
+    }
+    /// The config's `[plant.actual] input_limit` per input channel, the machine's actuator
+    /// limit (None: the config declares none, or the model is not a config's).
+    #[getter]
+    fn input_limit(&self) -> Option<Vec<f64>> {
+        self.scenario.as_ref()?.input_limit()
     }
     /// The first output step of the window (the relative degree).
     #[getter]
@@ -635,17 +644,40 @@ fn kinds(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
 #[derive(Debug, Clone)]
 struct PyTrialLoop {
     rules: StopRules,
+    guard: Guard,
+}
+
+/// A limit given as a number or one per channel.
+fn limits(what: &str, v: Option<&Bound<'_, PyAny>>) -> PyResult<Option<Vec<f64>>> {
+    let Some(v) = v.filter(|v| !v.is_none()) else {
+        return Ok(None);
+    };
+    let v: Vec<f64> = match v.extract::<f64>() {
+        Ok(x) => vec![x],
+        Err(_) => v.extract::<Vec<f64>>().map_err(|_| {
+            value_error(format!(
+                "{what}: must be a number > 0 or one per input channel"
+            ))
+        })?,
+    };
+    Ok(Some(v))
 }
 
 #[pymethods]
 impl PyTrialLoop {
     #[new]
-    #[pyo3(signature = (tolerance=0.01, max_iterations=100, divergence_factor=None, stall_window=None))]
+    #[pyo3(signature = (tolerance=0.01, max_iterations=100, divergence_factor=None, stall_window=None, *, guard=true, input_limit=None, max_input_change=None, growth=None, patience=None))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         tolerance: f64,
         max_iterations: usize,
         divergence_factor: Option<f64>,
         stall_window: Option<usize>,
+        guard: bool,
+        input_limit: Option<&Bound<'_, PyAny>>,
+        max_input_change: Option<&Bound<'_, PyAny>>,
+        growth: Option<f64>,
+        patience: Option<usize>,
     ) -> PyResult<Self> {
         if !(tolerance.is_finite() && tolerance >= 0.0) {
             return Err(value_error(format!(
@@ -663,7 +695,39 @@ impl PyTrialLoop {
         if let Some(w) = stall_window {
             rules.stall_window = w;
         }
-        Ok(Self { rules })
+        let input_limit = limits("input_limit", input_limit)?;
+        let max_input_change = limits("max_input_change", max_input_change)?;
+        let guard = if guard {
+            let mut divergence = Divergence::default();
+            if let Some(g) = growth {
+                divergence.growth = g;
+            }
+            if let Some(p) = patience {
+                divergence.patience = p;
+            }
+            Guard {
+                input_limit,
+                max_input_change,
+                divergence: Some(divergence),
+            }
+        } else {
+            if input_limit.is_some()
+                || max_input_change.is_some()
+                || growth.is_some()
+                || patience.is_some()
+            {
+                return Err(value_error(
+                    "guard=False: input_limit, max_input_change, growth and patience are the guard's settings",
+                ));
+            }
+            Guard::default()
+        };
+        guard.validate(1).or_else(|e| match e {
+            // Per-channel lengths are checked against the law's channels in run().
+            ilc_laws::LawError::Length { .. } => Ok(()),
+            e => Err(value_error(e)),
+        })?;
+        Ok(Self { rules, guard })
     }
 
     /// Runs `law` on `plant` (a callable u → y) from `u0`; returns a dict with `status`,
@@ -689,12 +753,11 @@ impl PyTrialLoop {
             trials: 0,
             error: None,
         };
+        self.guard.validate(law.m).map_err(value_error)?;
         let outcome = TrialLoop::new(self.rules)
+            .guard(self.guard.clone())
             .run(law.law.as_mut(), &mut machine, &r, &u0)
             .map_err(value_error)?;
-        if let Some(e) = machine.error.take() {
-            return Err(e);
-        }
         law.iteration += outcome.iterations;
         let d = PyDict::new(py);
         d.set_item("status", outcome.status.as_str())?;
@@ -702,6 +765,34 @@ impl PyTrialLoop {
         d.set_item("trials", outcome.trials)?;
         d.set_item("error_norms", outcome.history.error_2.clone())?;
         d.set_item("message", outcome.message.clone())?;
+        d.set_item("best_iteration", outcome.best.as_ref().map(|b| b.iteration))?;
+        d.set_item("best_error", outcome.best.as_ref().map(|b| b.error))?;
+        let stopped = !matches!(outcome.status, Status::Converged | Status::MaxIterations);
+        d.set_item("stop_reason", outcome.message.clone().filter(|_| stopped))?;
+        let next = match &outcome.next_input {
+            Some(u) => Some(
+                Array2::from_shape_vec((law.n_steps, law.m), u.clone())
+                    .map_err(value_error)?
+                    .into_pyarray(py),
+            ),
+            None => None,
+        };
+        d.set_item("next_input", next)?;
+        let clipped = pyo3::types::PyList::empty(py);
+        for c in &outcome.clipped {
+            let e = PyDict::new(py);
+            match c.experiment {
+                Experiment::Trial(k) => e.set_item("trial", k)?,
+                Experiment::Probe { iteration, index } => {
+                    e.set_item("probe", (iteration, index))?
+                }
+            }
+            e.set_item("beyond_limit", c.beyond_limit)?;
+            e.set_item("beyond_change", c.beyond_change)?;
+            e.set_item("max_requested", c.max_requested)?;
+            clipped.append(e)?;
+        }
+        d.set_item("clipped", clipped)?;
         if let Some(last) = outcome.snapshots.last() {
             let u = Array2::from_shape_vec((law.n_steps, law.m), last.u.clone())
                 .map_err(value_error)?;
@@ -709,6 +800,12 @@ impl PyTrialLoop {
                 Array2::from_shape_vec((law.p_rows, law.p), last.y.clone()).map_err(value_error)?;
             d.set_item("u", u.into_pyarray(py))?;
             d.set_item("y", y.into_pyarray(py))?;
+        }
+        if let Some(e) = machine.error.take() {
+            // The machine's own exception, with the loop's record so far attached: nothing
+            // measured is lost.
+            e.value(py).setattr("ilc_outcome", &d).ok();
+            return Err(e);
         }
         Ok(d)
     }

@@ -94,7 +94,7 @@ pub fn growth_band(
         return None;
     }
     let (a, b) = band;
-    let edges = [a.max(1) as f64 * f1, ((b - 1) as f64 * f1).min(0.5 / dt)];
+    let edges = [a as f64 * f1, ((b - 1) as f64 * f1).min(0.5 / dt)];
     let before = sum(&eb, band);
     let ratio = if before > 0.0 {
         (sum(&el, band) / before).sqrt()
@@ -194,7 +194,8 @@ fn intersample(scenario: &Scenario, u: &[f64]) -> Option<ilc_model::IntersampleD
         a.nrows() == b.nrows()
             && a.ncols() == b.ncols()
             && (0..a.nrows()).all(|i| {
-                (0..a.ncols()).all(|j| (a[(i, j)] - b[(i, j)]).abs() <= 1e-12 * (1.0 + b[(i, j)].abs()))
+                (0..a.ncols())
+                    .all(|j| (a[(i, j)] - b[(i, j)]).abs() <= 1e-12 * (1.0 + b[(i, j)].abs()))
             })
     };
     let actual = &scenario.actual_model;
@@ -239,7 +240,10 @@ mod tests {
         let (band, ratio, share) = growth_band(&reference, &best, &last, 2, dt).expect("grew");
         assert!(band[0] <= 6.0 && 6.0 <= band[1], "{band:?}");
         // Bins 32..64 of 0.1 Hz: the octave 3.2–6.3 Hz.
-        assert!((band[0] - 3.2).abs() < 1e-9 && (band[1] - 6.3).abs() < 1e-9, "{band:?}");
+        assert!(
+            (band[0] - 3.2).abs() < 1e-9 && (band[1] - 6.3).abs() < 1e-9,
+            "{band:?}"
+        );
         assert!(ratio > 1e6, "nothing was there before: {ratio}");
         assert!(share > 0.99, "{share}");
         // Nothing grew: no band.

@@ -62,12 +62,7 @@ pub fn parse(
     let k: Keys = ctx.plain(&path, table.clone())?;
     let max_input_change = match k.max_input_change {
         None => None,
-        Some(v) => Some(per_channel(
-            ctx,
-            &path.key("max_input_change"),
-            &v,
-            inputs,
-        )?),
+        Some(v) => Some(per_channel(ctx, &path.key("max_input_change"), &v, inputs)?),
     };
     let mut divergence = Divergence::default();
     if let Some(g) = k.growth {

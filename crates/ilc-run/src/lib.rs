@@ -5,8 +5,8 @@
 pub mod batch;
 pub mod certify;
 pub mod check;
-pub mod diagnosis;
 pub mod cli;
+pub mod diagnosis;
 pub mod encoding;
 pub mod engine;
 pub mod figures;

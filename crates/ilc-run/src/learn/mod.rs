@@ -145,6 +145,13 @@ impl State {
         Some(format!("{}.csv", Label::Trial(k).input_stem()))
     }
 
+    /// The best measured trial's input file and its ‖e‖₂ (the input a run stopped for
+    /// sustained growth hands back).
+    pub fn best_input(&self) -> Option<(String, f64)> {
+        let (k, e) = self.result.best()?;
+        Some((format!("{}.csv", Label::Trial(k).input_stem()), e))
+    }
+
     /// `summary.json`.
     pub fn summary_json(&self) -> Result<Vec<u8>> {
         #[derive(Serialize)]
@@ -161,6 +168,7 @@ impl State {
             measured_probes: usize,
             next: Option<&'a Next>,
             last_input: Option<String>,
+            best_input: Option<String>,
             result: serde_json::Value,
         }
         // The replay stops the loop at the pending experiment, which is no outcome: the run's
@@ -185,6 +193,7 @@ impl State {
             measured_probes: self.measured.1,
             next: self.next.as_ref(),
             last_input: self.last_input(),
+            best_input: self.best_input().map(|b| b.0),
             result,
         })
         .context("encoding summary.json")
@@ -236,11 +245,49 @@ impl State {
                 n.output,
                 self.dir.display()
             )),
+            None if self.status() == "diverging" => {
+                if let Some((u, e)) = self.best_input() {
+                    s.push_str(&format!(
+                        "stopped for the machine's sake: run {u} (the best input measured, ‖e‖₂ = {e:.6}) rather than the last one\n"
+                    ));
+                }
+            }
             None => {
                 if let Some(u) = self.last_input() {
                     s.push_str(&format!("learned input: {u} (the last trial's)\n"));
                 }
             }
+        }
+        if let Some((u, e)) = self.best_input() {
+            if self.status() != "diverging" {
+                s.push_str(&format!("best so far: {u} (‖e‖₂ = {e:.6})\n"));
+            }
+        }
+        if let Some(g) = self.result.extras.get("guard") {
+            let n = g["clipped_inputs"].as_u64().unwrap_or(0);
+            if n > 0 {
+                s.push_str(&format!(
+                    "guard: {n} input{} clipped before the machine ran {} ({} samples beyond input_limit {}, {} beyond max_input_change; the largest |u| a law asked for: {})\n",
+                    if n == 1 { "" } else { "s" },
+                    if n == 1 { "it" } else { "them" },
+                    g["clipped_samples"],
+                    g["input_limit"],
+                    g["change_limited_samples"],
+                    g["max_requested_input"]
+                ));
+            }
+        }
+        if let Some(d) = self.result.extras.get("diagnosis") {
+            s.push_str(&format!(
+                "diagnosis: from trial {} to {} the error grew most in {:.2}–{:.2} Hz (×{:.3} there, {:.0} % of the last error's energy); {}\n",
+                d["from_iteration"],
+                d["to_iteration"],
+                d["band_hz"][0].as_f64().unwrap_or(f64::NAN),
+                d["band_hz"][1].as_f64().unwrap_or(f64::NAN),
+                d["growth"].as_f64().unwrap_or(f64::NAN),
+                100.0 * d["share"].as_f64().unwrap_or(f64::NAN),
+                d["advice"].as_str().unwrap_or("")
+            ));
         }
         s
     }
