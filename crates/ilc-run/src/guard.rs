@@ -59,6 +59,12 @@ pub fn parse(
             ..GuardSpec::default()
         });
     };
+    if table.contains_key("input_limit") {
+        return Err(ctx.err(
+            &path.key("input_limit"),
+            "the input limit is the machine's own: set `input_limit` on [plant.actual] (the guard enforces it)",
+        ));
+    }
     let k: Keys = ctx.plain(&path, table.clone())?;
     let max_input_change = match k.max_input_change {
         None => None,

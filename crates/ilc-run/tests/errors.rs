@@ -420,6 +420,42 @@ fn cases() -> Vec<Case> {
             "velocity_gain = 0.8\ninput_limit = 0.0",
         ),
         case(
+            "`[guard] growth` ≤ 1",
+            "`growth = 1.0`",
+            "[stop]",
+            "[guard]\ngrowth = 1.0\n\n[stop]",
+        ),
+        case(
+            "`[guard] patience` < 1",
+            "`patience = 0`",
+            "[stop]",
+            "[guard]\npatience = 0\n\n[stop]",
+        ),
+        case(
+            "`[guard] max_input_change` ≤ 0",
+            "`max_input_change = -0.5`",
+            "[stop]",
+            "[guard]\nmax_input_change = -0.5\n\n[stop]",
+        ),
+        case(
+            "`[guard] max_input_change` per channel",
+            "`max_input_change = [0.5, 0.5, 0.5]` (2 inputs)",
+            "[stop]",
+            "[guard]\nmax_input_change = [0.5, 0.5, 0.5]\n\n[stop]",
+        ),
+        case(
+            "`[guard]` rule settings with the rule off",
+            "`divergence = false`, `growth = 3.0`",
+            "[stop]",
+            "[guard]\ndivergence = false\ngrowth = 3.0\n\n[stop]",
+        ),
+        case(
+            "the machine's limit in `[guard]`",
+            "`input_limit = 2.0` under `[guard]` (it belongs to `[plant.actual]`)",
+            "[stop]",
+            "[guard]\ninput_limit = 2.0\n\n[stop]",
+        ),
+        case(
             "`input_limit` per channel",
             "`input_limit = [2.0, 2.0, 2.0]` (2 inputs)",
             "velocity_gain = 0.8",

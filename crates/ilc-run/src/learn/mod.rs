@@ -359,6 +359,10 @@ pub fn init(config: &Path, run: &str, out: &Path, plots: bool) -> Result<State> 
         .map_err(|e| input_err(format!("{}: cannot read: {e}", config.display())))?;
     let loaded = load_config(config, text.clone())?;
     find_run(&loaded, run, &config.display().to_string())?;
+    // The machine's u_0, checked against its guard here, so that a refusal names this file.
+    crate::batch::build_scenario(&loaded)?
+        .on_machine()
+        .map_err(|e| InputError(format!("{}: {e}", loaded.source.locate(&e.key))))?;
     match std::fs::read_dir(out) {
         Ok(mut entries) => {
             if entries.next().is_some() {

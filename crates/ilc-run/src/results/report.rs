@@ -199,6 +199,7 @@ pub fn report_md(
     if let Some(line) = over_bound(scenario, runs) {
         let _ = writeln!(s, "\n{line}");
     }
+    machine_section(&mut s, scenario, runs);
     let _ = writeln!(s, "\n## Row by row\n");
     for (spec, r) in specs.iter().zip(runs) {
         let _ = writeln!(
@@ -222,6 +223,79 @@ pub fn report_md(
         );
     }
     s
+}
+
+/// What each run looks like on a machine: its best trial, its last input's error between the
+/// samples (linear plants in continuous time), the guard's work, and where an error grew.
+fn machine_section(s: &mut String, scenario: &Scenario, runs: &[RunResult]) {
+    let guarded = scenario.guard().is_active();
+    let _ = writeln!(
+        s,
+        "\n## Best trial and between the samples\n\nThe sampled error is the error at the sample instants; between them the continuous output under the held (ZOH) input can stray further (`intersample_error`: max over the trial of ‖y(t) − r̂(t)‖₂, r̂ the reference interpolated linearly between its samples, 32 points per sample; its floor is the chord error of a curved reference, 0.12 mm for the seed's circle). The guard of a machine is {}.\n",
+        if guarded {
+            "on (`[guard]`): no input beyond `input_limit` reaches the plant, a run stops at its first sustained growth (status `diverging`) and hands back its best input"
+        } else {
+            "off (`ilc run`'s default; `--set guard.enabled=true` turns it on, `ilc learn` has it on)"
+        }
+    );
+    let _ = writeln!(
+        s,
+        "| run | status | best ‖e‖₂ (iteration) | last input: sampled max ‖e(t_k)‖₂ | last input: intersample max ‖e(t)‖₂ |{}",
+        if guarded { " inputs clipped by the guard |" } else { "" }
+    );
+    let _ = writeln!(
+        s,
+        "|---|---|---|---|---|{}",
+        if guarded { "---|" } else { "" }
+    );
+    for r in runs {
+        let best = r
+            .best()
+            .map_or_else(|| "—".into(), |(k, e)| format!("{e:.6} ({k})"));
+        let inter = r.extras.get("intersample");
+        let num = |key: &str| {
+            inter
+                .and_then(|v| v[key].as_f64())
+                .map_or_else(|| "—".into(), |x| format!("{x:.4e}"))
+        };
+        let clipped = r.extras.get("guard").map_or_else(
+            || " — |".into(),
+            |g| {
+                format!(
+                    " {} ({} samples) |",
+                    g["clipped_inputs"], g["clipped_samples"]
+                )
+            },
+        );
+        let _ = writeln!(
+            s,
+            "| {} | {} | {best} | {} | {} |{}",
+            r.name,
+            r.status.as_str(),
+            num("sampled_max"),
+            num("max"),
+            if guarded { clipped } else { String::new() }
+        );
+    }
+    for r in runs {
+        if let Some(why) = r.stop_reason().filter(|_| r.status.as_str() == "diverging") {
+            let _ = writeln!(s, "\n- `{}` stopped for the machine's sake: {why}.", r.name);
+        }
+        if let Some(d) = r.extras.get("diagnosis") {
+            let _ = writeln!(
+                s,
+                "\n- `{}`: from trial {} to {} the error grew most in {:.2}–{:.2} Hz (×{:.3} there, {:.0} % of the last error's energy); {}.",
+                r.name,
+                d["from_iteration"],
+                d["to_iteration"],
+                d["band_hz"][0].as_f64().unwrap_or(f64::NAN),
+                d["band_hz"][1].as_f64().unwrap_or(f64::NAN),
+                d["growth"].as_f64().unwrap_or(f64::NAN),
+                100.0 * d["share"].as_f64().unwrap_or(f64::NAN),
+                d["advice"].as_str().unwrap_or("")
+            );
+        }
+    }
 }
 
 /// Whether per-channel input sizes `max` respect the per-channel `limit` (to 1e-6 relative).

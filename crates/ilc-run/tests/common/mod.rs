@@ -4,6 +4,8 @@
 //! Every test file declares `mod common;` and uses the subset it needs.
 #![allow(dead_code)]
 
+pub mod machine;
+
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
