@@ -28,6 +28,10 @@ folder's iteration reaches ``--iterations``. ``--init RUN`` first runs
 ``ilc learn init configs/robot-mujoco.toml --run RUN --out DIR`` when DIR is not a folder yet.
 The ``ilc`` binary: ``--ilc``, else ``$ILC_BIN``, else ``ilc`` on PATH.
 
+The loop guards the robot as ``ilc learn`` does (``--no-guard`` turns it off): no input
+beyond the config's ``input_limit`` (±40 N) is handed to it, and a law whose error grows for
+good stops with status ``diverging`` and hands back its best input.
+
 Use ``MujocoRobot`` as the plant of your own loop: ``robot(u) -> y`` with u an (N, 2) array of
 forces [N] and y the (N, 2) positions [m].
 
@@ -188,15 +192,22 @@ class MujocoRobot:
         return y
 
 
-def drive(kind, keys, nominal, robot, iterations, tolerance=TOLERANCE):
-    """One learning kind on the robot with ``ilc.TrialLoop``: a row of the table."""
+def drive(kind, keys, nominal, robot, iterations, tolerance=TOLERANCE, guard=True):
+    """One learning kind on the robot with ``ilc.TrialLoop``: a row of the table.
+
+    With ``guard`` (the default) the loop guards the machine: no input beyond the config's
+    ``[plant.actual] input_limit`` reaches the robot, and a run stops at its first sustained
+    growth (status ``diverging``) and hands back its best input (``next_input``)."""
     row = {"kind": kind, "keys": keys}
     try:
         law = ilc.law(kind, nominal, **keys)
     except ValueError as e:  # newton on a linear nominal model: the registry's refusal
         return {**row, "status": "refused", "message": str(e).splitlines()[0]}
     robot.reset_counters()
-    loop = ilc.TrialLoop(tolerance=tolerance, max_iterations=iterations)
+    if guard:
+        loop = ilc.TrialLoop(tolerance=tolerance, max_iterations=iterations, input_limit=nominal.input_limit)
+    else:
+        loop = ilc.TrialLoop(tolerance=tolerance, max_iterations=iterations, guard=False)
     out = loop.run(law, plant=robot, reference=nominal.reference, u0=nominal.u0)
     e = [float(v) for v in out["error_norms"]]
     best = int(np.nanargmin(e))
@@ -213,15 +224,18 @@ def drive(kind, keys, nominal, robot, iterations, tolerance=TOLERANCE):
         "trials": robot.trials,
         "ms_per_trial": 1e3 * float(np.mean(robot.seconds)),
         "error_norms": e,
+        "stop_reason": out.get("stop_reason"),
+        "guard_clipped": len(out.get("clipped", [])),
+        "hands_back": None if out.get("next_input") is None else out["best_iteration"],
     }
 
 
-def run_loop(kinds=None, iterations=40, config=CONFIG, robot=None):
+def run_loop(kinds=None, iterations=40, config=CONFIG, robot=None, guard=True):
     """Every kind (or ``kinds``) on the robot: the rows of the ``loop`` table."""
     nominal = ilc.Nominal.from_config(str(config))
     robot = robot or MujocoRobot()
     kinds = list(ilc.kinds()) if kinds is None else list(kinds)
-    return [drive(kind, KEYS.get(kind, {}), nominal, robot, iterations) for kind in kinds]
+    return [drive(kind, KEYS.get(kind, {}), nominal, robot, iterations, guard=guard) for kind in kinds]
 
 
 def print_table(rows):
@@ -323,6 +337,7 @@ def main(argv=None):
     lp.add_argument("--kinds", nargs="+", help="only these kinds")
     lp.add_argument("--config", default=str(CONFIG), help="the nominal model, reference and u0")
     lp.add_argument("--out", help="write the table as JSON here")
+    lp.add_argument("--no-guard", action="store_true", help="run without the machine guard (to see what it prevents)")
     le = sub.add_parser("learn", help="play the machine of an `ilc learn` folder")
     le.add_argument("dir", help="the ilc learn folder")
     le.add_argument("--iterations", type=int, default=40, help="stop when the folder's iteration reaches it (default 40)")
@@ -334,7 +349,7 @@ def main(argv=None):
     if args.mode == "loop":
         kinds = args.kinds or (QUICK_KINDS if args.quick else None)
         iterations = args.iterations or (QUICK_ITERATIONS if args.quick else 40)
-        rows = run_loop(kinds, iterations, args.config)
+        rows = run_loop(kinds, iterations, args.config, guard=not args.no_guard)
         print_table(rows)
         if args.out:
             pathlib.Path(args.out).write_text(json.dumps({"iterations": iterations, "rows": rows}, indent=1) + "\n")

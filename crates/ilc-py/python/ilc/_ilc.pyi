@@ -52,6 +52,10 @@ class Nominal:
     @property
     def n_outputs(self) -> int: ...
     @property
+    def input_limit(self) -> Optional[List[float]]:
+        """A config's ``[plant.actual] input_limit`` per input channel, the machine's actuator
+        limit (None: none declared, or not a config's model): pass it to ``TrialLoop``."""
+    @property
     def first_output_step(self) -> int:
         """The first output step of the trial's window (the relative degree)."""
     @staticmethod
@@ -117,12 +121,30 @@ class TrialLoop:
         max_iterations: int = 100,
         divergence_factor: Optional[float] = None,
         stall_window: Optional[int] = None,
-    ) -> None: ...
+        *,
+        guard: bool = True,
+        input_limit: Union[float, Sequence[float], None] = None,
+        max_input_change: Union[float, Sequence[float], None] = None,
+        growth: Optional[float] = None,
+        patience: Optional[int] = None,
+    ) -> None:
+        """The loop guards the machine by default (``guard=True``): no input beyond
+        ``input_limit`` (a number or one per channel, e.g. ``Nominal.input_limit``) or
+        ``max_input_change`` (per sample, between trials) is handed to the plant (a law's
+        component beyond it is clipped, and ``clipped`` in the result says where), a ``u0``
+        beyond the limit is refused, and the loop stops with status ``diverging`` at the first
+        sustained growth of the error: ``growth`` (2) × the best so far and growing, for
+        ``patience`` (3) trials in a row, or two once past ‖e₀‖. ``guard=False``: none of it."""
     def run(self, law: Law, plant: Plant, reference: ArrayLike, u0: ArrayLike) -> Dict[str, Any]:
         """Runs ``law`` on ``plant`` (any callable u → y) from ``u0``. Returns ``status``
-        (``"converged"``, ``"max_iterations"``, ``"diverged"``, ``"stalled"``, ``"failed"``),
-        ``iterations``, ``trials``, ``error_norms`` (‖e_k‖₂), ``message`` and the last ``u``
-        and ``y``. An exception raised by the plant is re-raised."""
+        (``"converged"``, ``"max_iterations"``, ``"diverged"``, ``"diverging"``, ``"stalled"``,
+        ``"failed"``), ``iterations``, ``trials``, ``error_norms`` (‖e_k‖₂), ``message``, the last
+        ``u`` and ``y``, ``best_iteration`` and ``best_error`` (the smallest ‖e_k‖₂),
+        ``stop_reason`` (why a run that did not converge or run out of iterations stopped),
+        ``next_input`` (the best input, (N, m), when the guard stopped the run; else None) and
+        ``clipped`` (per input the guard changed: ``trial`` or ``probe`` = (iteration, index),
+        ``beyond_limit``, ``beyond_change``, ``max_requested``). An exception raised by the
+        plant is re-raised, with the result so far as its ``ilc_outcome`` attribute."""
 
 class SimulatedPlant:
     """A simulated discrete model as a plant callable: u ((N, m) or flat) → y ((N, p))."""
