@@ -111,7 +111,8 @@ def test_the_spec_twin_reproduces_robot_lag():
     start)."""
     nominal = ilc.Nominal.from_config(str(CONFIG))
     twin = ex.MujocoRobot(tau=0.02, frictionloss=0.0, integrator="RK4", ctrl_limit=float("inf"))
-    row = ex.drive("qp", {}, nominal, twin, iterations=3)
+    # The spec's unguarded sequence (no limit on the twin).
+    row = ex.drive("qp", {}, nominal, twin, iterations=3, guard=False)
     np.testing.assert_allclose(row["error_norms"], [10.982385, 6.032246, 3.890902, 73.27883], rtol=1e-6)
 
 
@@ -127,17 +128,24 @@ def test_norm_optimal_learns_the_robot_tenfold_in_ten_iterations():
 
 
 def test_the_quick_loop():
-    """The CI version of ``loop``: ILC-QP is not robust to the lag (best at k = 1, then above
-    ‖e₀‖, asking the actuator for more than its limit); norm-optimal and the D² law improve."""
+    """The CI version of ``loop``, guarded as a machine is: ILC-QP is not robust to the lag
+    (best at k = 1, then above ‖e₀‖ and growing): the guard stops it (``diverging``), hands
+    back u_1, and never lets an input beyond ±40 N reach the robot (unguarded, ILC-QP asks
+    for thousands of newtons); norm-optimal and the D² law improve."""
     rows = ex.run_loop(ex.QUICK_KINDS, ex.QUICK_ITERATIONS, CONFIG)
     by_kind = {r["kind"]: r for r in rows}
     assert list(by_kind) == list(ex.QUICK_KINDS)
     for r in rows:
-        assert r["status"] in ("max_iterations", "converged", "diverged", "stalled")
+        assert r["status"] in ("max_iterations", "converged", "diverged", "diverging", "stalled")
         assert r["trials"] == len(r["error_norms"]) and r["ms_per_trial"] > 0
     qp = by_kind["qp"]["error_norms"]
     assert by_kind["qp"]["best_iteration"] == 1 and max(qp) > qp[0]
-    assert by_kind["qp"]["max_abs_input"] > 40.0 and by_kind["qp"]["clamped_trials"] > 0
+    assert by_kind["qp"]["status"] == "diverging" and by_kind["qp"]["hands_back"] == 1
+    assert by_kind["qp"]["guard_clipped"] > 0
+    for r in rows:
+        assert r["max_abs_input"] <= 40.0 and r["clamped_trials"] == 0, r["kind"]
+    raw = ex.run_loop(["qp"], ex.QUICK_ITERATIONS, CONFIG, guard=False)[0]
+    assert raw["max_abs_input"] > 40.0 and raw["clamped_trials"] > 0
     for kind in ("norm_optimal", "filter"):
         e = by_kind[kind]["error_norms"]
         assert e[-1] < e[0] / 10, (kind, e)

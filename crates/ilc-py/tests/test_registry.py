@@ -92,7 +92,8 @@ def test_ilc_law_is_the_law_ilc_run_runs(tmp_path, case, kind, keys, cap):
     r = np.load(tmp_path / "out" / "y_ref.npy")
     law = ilc.law(kind, nominal(), **keys)
     plant = actual_plant()
-    got = ilc.TrialLoop(tolerance=TOLERANCE, max_iterations=cap).run(law, plant=plant, reference=r, u0=u0)
+    # ilc run does not guard (its default): neither does this comparison.
+    got = ilc.TrialLoop(tolerance=TOLERANCE, max_iterations=cap, guard=False).run(law, plant=plant, reference=r, u0=u0)
     assert got["status"] == want["status"]
     assert got["iterations"] == want["iterations"]
     assert got["trials"] == want["trials"] == plant.trials
@@ -216,7 +217,7 @@ def test_every_law_of_the_nonlinear_robot_from_python_is_ilc_runs():
         keys = {k: v for k, v in spec.items() if k not in common}
         law = ilc.law(spec["kind"], nominal, **keys)
         cap = spec.get("max_iterations", text["stop"]["max_iterations"])
-        out = ilc.TrialLoop(tolerance=text["stop"]["tolerance"], max_iterations=cap).run(
+        out = ilc.TrialLoop(tolerance=text["stop"]["tolerance"], max_iterations=cap, guard=False).run(
             law, plant=nominal.plant(), reference=nominal.reference, u0=nominal.u0
         )
         got, ref = np.array(out["error_norms"]), np.array(want["error_norms"])
