@@ -18,12 +18,13 @@
 //!   ±`max_input_change` of u_k's (an extra experiment's, of the trial it belongs to); applied
 //!   before the limit, so both hold.
 //! - **Divergence fit for hardware** ([`Divergence`]): a *strike* is a trial whose ‖e‖₂ is
-//!   above `growth` × the best so far *and* above the previous trial's. The loop stops with
+//!   above the previous trial's *and* either above `growth` × the best so far or above ‖e₀‖
+//!   (worse than where the machine started). The loop stops with
 //!   [`Status::Diverging`](crate::Status::Diverging) after `patience` strikes in a row, or
-//!   after two in a row once ‖e‖₂ is also above ‖e₀‖ (worse than where the machine started).
-//!   A healthy non-monotone law survives it: the BB gradient on the seed spikes to 146× its
-//!   best, for up to seven trials above twice its best, but never grows for three trials in a
-//!   row above twice its best, nor twice past ‖e₀‖. The loop then hands back the best input
+//!   after two in a row once ‖e‖₂ is above ‖e₀‖. A healthy non-monotone law survives it: the
+//!   BB gradient on the seed (`ilc run configs/seed.toml`) spikes to 146× its best, for up to
+//!   seven trials above twice its best, but never grows for three trials in a row above twice
+//!   its best, nor twice in a row past ‖e₀‖. The loop then hands back the best input
 //!   measured so far ([`Outcome::next_input`](crate::Outcome::next_input)).
 //!
 //! ```
@@ -55,7 +56,8 @@ pub struct Guard {
 /// When the error's growth is sustained (see the [module](self) documentation).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Divergence {
-    /// A strike is a trial with ‖e‖₂ > growth × the best so far (and > the previous one). > 1.
+    /// A strike is a trial with ‖e‖₂ above the previous one and above growth × the best so
+    /// far (or above ‖e₀‖). > 1.
     pub growth: f64,
     /// Strikes in a row that stop the loop (two suffice once ‖e‖₂ > ‖e₀‖). ≥ 1.
     pub patience: usize,
@@ -77,7 +79,7 @@ impl Divergence {
         first: f64,
         strikes: usize,
     ) -> (usize, bool) {
-        let strikes = if error > self.growth * best && error > previous {
+        let strikes = if (error > self.growth * best || error > first) && error > previous {
             strikes + 1
         } else {
             0

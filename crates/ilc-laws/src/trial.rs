@@ -784,13 +784,13 @@ impl Session {
             (
                 Status::Diverging,
                 Some(format!(
-                    "sustained growth: ‖e‖₂ grew {} trials in a row above {} × the best ({:.6} at iteration {}){}: {}; the best input is handed back",
+                    "sustained growth: ‖e‖₂ grew {} trials in a row ({}), each above {} × the best ({:.6} at iteration {}) or above ‖e₀‖ = {:.6}; the best input is handed back",
                     self.strikes,
+                    grown.join(", "),
                     self.guard.divergence.map_or(f64::NAN, |d| d.growth),
                     best.1,
                     best.0,
-                    if two > first { ", past ‖e₀‖" } else { "" },
-                    grown.join(", ")
+                    first
                 )),
             )
         } else if let Some(best) = self.stalled() {

@@ -6,7 +6,7 @@
 //! | `enabled` | `false` in `ilc run`, `true` in `ilc learn` | a boolean |
 //! | `max_input_change` | none | > 0, a number or one per input channel: \|u_{k+1} − u_k\| per sample |
 //! | `divergence` | `true` | a boolean: the rule for sustained growth (status `diverging`) |
-//! | `growth` | 2 | > 1: a strike is ‖e‖₂ above `growth` × the best so far (and above the previous) |
+//! | `growth` | 2 | > 1: a strike is ‖e‖₂ above the previous trial's and above `growth` × the best so far (or above ‖e₀‖) |
 //! | `patience` | 3 | ≥ 1: strikes in a row that stop the run (two once ‖e‖₂ > ‖e₀‖) |
 //!
 //! The input limit is the machine's own: `input_limit` on `[plant.actual]`, which in `ilc
