@@ -552,6 +552,31 @@ impl Plant for Guarded<'_> {
     }
 }
 
+/// The law's update with `plant` for its own experiments, behind the guard when it guards
+/// inputs (the changes measured from the trial's input `view.u`).
+fn guarded_update(
+    law: &mut dyn LearningLaw,
+    view: &TrialView<'_>,
+    plant: &mut dyn Plant,
+    next: &mut [f64],
+    guard: &Guard,
+    log: &mut Vec<Clipped>,
+) -> Result<UpdateInfo, LawError> {
+    if guard.input_limit.is_none() && guard.max_input_change.is_none() {
+        return law.update(view, plant, next);
+    }
+    let mut guarded = Guarded {
+        inner: plant,
+        guard,
+        trial_u: view.u,
+        iteration: view.iteration,
+        index: 0,
+        log,
+        buf: Vec::new(),
+    };
+    law.update(view, &mut guarded, next)
+}
+
 impl Session {
     /// The next experiment and its input (None once the loop has ended).
     pub fn ask(&self) -> Option<(Experiment, &[f64])> {
@@ -625,20 +650,14 @@ impl Session {
             e: &self.e,
             error_norm: self.history.error_2[self.k],
         };
-        let result = if self.guard.input_limit.is_some() || self.guard.max_input_change.is_some() {
-            let mut guarded = Guarded {
-                inner: &mut served,
-                guard: &self.guard,
-                trial_u: &self.u,
-                iteration: self.k,
-                index: 0,
-                log: &mut self.clipped,
-                buf: Vec::new(),
-            };
-            law.update(&view, &mut guarded, &mut self.next)
-        } else {
-            law.update(&view, &mut served, &mut self.next)
-        };
+        let result = guarded_update(
+            law,
+            &view,
+            &mut served,
+            &mut self.next,
+            &self.guard,
+            &mut self.clipped,
+        );
         if let Some(u) = served.asked {
             self.probe_u = Some(u);
             return Ok(());
@@ -693,21 +712,14 @@ impl Session {
                 e: &self.e,
                 error_norm: self.history.error_2[self.k],
             };
-            let result =
-                if self.guard.input_limit.is_some() || self.guard.max_input_change.is_some() {
-                    let mut guarded = Guarded {
-                        inner: &mut *plant,
-                        guard: &self.guard,
-                        trial_u: &self.u,
-                        iteration: self.k,
-                        index: 0,
-                        log: &mut self.clipped,
-                        buf: Vec::new(),
-                    };
-                    law.update(&view, &mut guarded, &mut self.next)
-                } else {
-                    law.update(&view, &mut *plant, &mut self.next)
-                };
+            let result = guarded_update(
+                law,
+                &view,
+                &mut *plant,
+                &mut self.next,
+                &self.guard,
+                &mut self.clipped,
+            );
             self.measured = base + plant.trials().saturating_sub(start);
             self.finish_update(result, started.elapsed().as_secs_f64());
         }

@@ -149,6 +149,22 @@ pub fn annotate(scenario: &Scenario, result: &mut RunResult) {
     }
 }
 
+/// A stored `diagnosis` in words, e.g. "from trial 2 to 4 the error grew most in 6.40–10.00
+/// Hz (×720.195 there, 99 % of the last error's energy); the error grew at high …".
+pub fn sentence(d: &serde_json::Value) -> String {
+    let num = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
+    format!(
+        "from trial {} to {} the error grew most in {:.2}–{:.2} Hz (×{:.3} there, {:.0} % of the last error's energy); {}",
+        d["from_iteration"],
+        d["to_iteration"],
+        num(&d["band_hz"][0]),
+        num(&d["band_hz"][1]),
+        num(&d["growth"]),
+        100.0 * num(&d["share"]),
+        d["advice"].as_str().unwrap_or("")
+    )
+}
+
 fn finite_or_null(x: f64) -> serde_json::Value {
     if x.is_finite() {
         x.into()

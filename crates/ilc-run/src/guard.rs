@@ -68,7 +68,12 @@ pub fn parse(
     let k: Keys = ctx.plain(&path, table.clone())?;
     let max_input_change = match k.max_input_change {
         None => None,
-        Some(v) => Some(per_channel(ctx, &path.key("max_input_change"), &v, inputs)?),
+        Some(v) => Some(crate::plants::input_limit(
+            ctx,
+            &path.key("max_input_change"),
+            v,
+            inputs,
+        )?),
     };
     let mut divergence = Divergence::default();
     if let Some(g) = k.growth {
@@ -94,31 +99,6 @@ pub fn parse(
         max_input_change,
         divergence: (k.divergence != Some(false)).then_some(divergence),
     })
-}
-
-fn per_channel(
-    ctx: &Ctx<'_>,
-    path: &KeyPath,
-    v: &toml::Value,
-    inputs: usize,
-) -> Result<Vec<f64>, ConfigError> {
-    let number = |v: &toml::Value, at: &KeyPath| match v {
-        toml::Value::Float(x) => ctx.positive(at, *x),
-        toml::Value::Integer(i) => ctx.positive(at, *i as f64),
-        _ => Err(ctx.err_value(at, "must be a number > 0")),
-    };
-    match v {
-        toml::Value::Array(items) => {
-            let out = items
-                .iter()
-                .enumerate()
-                .map(|(i, x)| number(x, &path.index(i)))
-                .collect::<Result<Vec<_>, _>>()?;
-            ctx.len(path, &out, inputs, "one per input channel")?;
-            Ok(out)
-        }
-        _ => Ok(vec![number(v, path)?]),
-    }
 }
 
 impl GuardSpec {

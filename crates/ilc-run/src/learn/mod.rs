@@ -278,16 +278,7 @@ impl State {
             }
         }
         if let Some(d) = self.result.extras.get("diagnosis") {
-            s.push_str(&format!(
-                "diagnosis: from trial {} to {} the error grew most in {:.2}–{:.2} Hz (×{:.3} there, {:.0} % of the last error's energy); {}\n",
-                d["from_iteration"],
-                d["to_iteration"],
-                d["band_hz"][0].as_f64().unwrap_or(f64::NAN),
-                d["band_hz"][1].as_f64().unwrap_or(f64::NAN),
-                d["growth"].as_f64().unwrap_or(f64::NAN),
-                100.0 * d["share"].as_f64().unwrap_or(f64::NAN),
-                d["advice"].as_str().unwrap_or("")
-            ));
+            s.push_str(&format!("diagnosis: {}\n", crate::diagnosis::sentence(d)));
         }
         s
     }

@@ -100,8 +100,12 @@ impl PlantModel for Limited {
 /// The keys every plant kind has besides its own.
 pub const COMMON_KEYS: &[&str] = &["kind", "input_limit"];
 
-/// `input_limit`: a number > 0 or one per input channel (`inputs` of them).
-fn input_limit(
+/// `input_limit` (and any per-channel bound, e.g. `[guard] max_input_change`): a number > 0
+/// or one per input channel (`inputs` of them).
+///
+/// # Errors
+/// A value that is not a number > 0, or a list of the wrong length, at its key.
+pub fn input_limit(
     ctx: &Ctx<'_>,
     path: &KeyPath,
     value: toml::Value,

@@ -282,18 +282,7 @@ fn machine_section(s: &mut String, scenario: &Scenario, runs: &[RunResult]) {
             let _ = writeln!(s, "\n- `{}` stopped for the machine's sake: {why}.", r.name);
         }
         if let Some(d) = r.extras.get("diagnosis") {
-            let _ = writeln!(
-                s,
-                "\n- `{}`: from trial {} to {} the error grew most in {:.2}–{:.2} Hz (×{:.3} there, {:.0} % of the last error's energy); {}.",
-                r.name,
-                d["from_iteration"],
-                d["to_iteration"],
-                d["band_hz"][0].as_f64().unwrap_or(f64::NAN),
-                d["band_hz"][1].as_f64().unwrap_or(f64::NAN),
-                d["growth"].as_f64().unwrap_or(f64::NAN),
-                100.0 * d["share"].as_f64().unwrap_or(f64::NAN),
-                d["advice"].as_str().unwrap_or("")
-            );
+            let _ = writeln!(s, "\n- `{}`: {}.", r.name, crate::diagnosis::sentence(d));
         }
     }
 }
