@@ -208,7 +208,7 @@ impl Guard {
             return Ok(());
         };
         let beyond: Vec<usize> = (0..u0.len())
-            .filter(|&i| !(u0[i].abs() <= per_channel(limit, i)))
+            .filter(|&i| u0[i].is_nan() || u0[i].abs() > per_channel(limit, i))
             .collect();
         if beyond.is_empty() {
             return Ok(());

@@ -199,7 +199,7 @@ fn no_input_beyond_the_limits_reaches_the_plant_probes_included() {
                 "{name}: {:?}",
                 out.clipped
             );
-            if name == "qp" && limit == 2.0 {
+            if name == "qp" && limit < 3.0 {
                 assert!(
                     !out.clipped.is_empty(),
                     "ILC-QP asks beyond 2 on this robot"
