@@ -284,3 +284,30 @@ fn an_initial_input_beyond_the_machines_limit_is_refused() {
     );
     let _ = config;
 }
+
+#[test]
+fn resume_does_not_keep_an_unguarded_run_for_a_guarded_one() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let config = robot_lag_with_limit(tmp.path(), None);
+    let args = |extra: &[&'static str]| {
+        let mut a = vec![
+            "run",
+            "robot-lag.toml",
+            "--out",
+            "out",
+            "--no-plots",
+            "--quiet",
+        ];
+        a.extend_from_slice(extra);
+        a
+    };
+    assert_exit(&ilc(tmp.path(), &args(&[])), 0);
+    let o = ilc(
+        tmp.path(),
+        &args(&["--resume", "--set", "guard.enabled=true"]),
+    );
+    assert_exit(&o, 0);
+    let v = read_json(&tmp.path().join("out/summary.json"));
+    assert_eq!(run_named(&v, "ilc-qp")["status"], "diverging");
+    let _ = config;
+}

@@ -133,7 +133,7 @@ pub fn write_run(work: &Path, scenario: &Scenario, r: &RunResult, fingerprint: &
 pub fn fingerprint(config: &Config, spec: &RunSpec) -> String {
     let c = &config.scenario;
     super::fnv1a64_hex(&format!(
-        "{}|{:?}|{:?}|{:?}|{:?}|{:?}|{:?}|{:?}|{:?}",
+        "{}|{:?}|{:?}|{:?}|{:?}|{:?}|{:?}|{:?}|{:?}|{:?}",
         env!("CARGO_PKG_VERSION"),
         spec,
         c.dt,
@@ -142,7 +142,9 @@ pub fn fingerprint(config: &Config, spec: &RunSpec) -> String {
         c.actual,
         c.initial_state,
         c.reference,
-        c.initial_input
+        c.initial_input,
+        // A guarded run is another run: --resume must not keep an unguarded one.
+        c.guard
     ))
 }
 
