@@ -18,14 +18,19 @@
 //!   ±`max_input_change` of u_k's (an extra experiment's, of the trial it belongs to); applied
 //!   before the limit, so both hold.
 //! - **Divergence fit for hardware** ([`Divergence`]): a *strike* is a trial whose ‖e‖₂ is
-//!   above the previous trial's *and* either above `growth` × the best so far or above ‖e₀‖
-//!   (worse than where the machine started). The loop stops with
+//!   above the previous trial's *and* either above `growth` × the best so far or above
+//!   1.1 ‖e₀‖ (worse than where the machine started). The loop stops with
 //!   [`Status::Diverging`](crate::Status::Diverging) after `patience` strikes in a row, or
-//!   after two in a row once ‖e‖₂ is above ‖e₀‖. A healthy non-monotone law survives it: the
+//!   after two in a row once ‖e‖₂ is above 1.1 ‖e₀‖. A healthy non-monotone law survives it: the
 //!   BB gradient on the seed (`ilc run configs/seed.toml`) spikes to 146× its best, for up to
 //!   seven trials above twice its best, but never grows for three trials in a row above twice
 //!   its best, nor twice in a row past ‖e₀‖. The loop then hands back the best input
-//!   measured so far ([`Outcome::next_input`](crate::Outcome::next_input)).
+//!   measured so far ([`Outcome::next_input`](crate::Outcome::next_input)), as it is: with
+//!   `max_input_change`, its change from the last input run may exceed the limit (the
+//!   machine should approach it in steps).
+//! - **Finite inputs.** Whenever the guard is active, an input with a non-finite component
+//!   is never handed over: u₀ is refused, a trial's ends the loop as failed, a probe's fails
+//!   the update.
 //!
 //! ```
 //! use ilc_laws::guard::{Divergence, Guard};
@@ -68,6 +73,9 @@ impl Divergence {
     pub const DEFAULT_GROWTH: f64 = 2.0;
     /// The default `patience`: three growing trials in a row.
     pub const DEFAULT_PATIENCE: usize = 3;
+    /// "Worse than where the machine started" is ‖e‖₂ > 1.1 ‖e₀‖: a margin, so that a run
+    /// started from an input already learned is not stopped by two noisy trials just above it.
+    pub const START_MARGIN: f64 = 1.1;
 
     /// Whether the trial with error `error` (after `strikes` strikes in a row, previous error
     /// `previous`, best `best`, initial `first`) is a strike, and whether the loop stops.
@@ -79,12 +87,14 @@ impl Divergence {
         first: f64,
         strikes: usize,
     ) -> (usize, bool) {
-        let strikes = if (error > self.growth * best || error > first) && error > previous {
+        let worse_than_start = error > Self::START_MARGIN * first;
+        let strikes = if (error > self.growth * best || worse_than_start) && error > previous {
             strikes + 1
         } else {
             0
         };
-        let stop = strikes >= self.patience || (strikes >= 2.min(self.patience) && error > first);
+        let stop =
+            strikes >= self.patience || (strikes >= 2.min(self.patience) && worse_than_start);
         (strikes, stop)
     }
 }
@@ -108,7 +118,13 @@ pub struct Clipped {
     /// Components whose change from the last trial's input exceeded `max_input_change`.
     pub beyond_change: usize,
     /// The largest |u| the law asked for.
+    #[serde(deserialize_with = "float_or_nan")]
     pub max_requested: f64,
+}
+
+/// A number that JSON may hold as `null` (a non-finite value), read back as NaN.
+fn float_or_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// What [`Guard::apply`] did, before it is tied to an experiment.
@@ -199,11 +215,20 @@ impl Guard {
         Ok(())
     }
 
-    /// Refuses an initial input beyond `input_limit`, naming the first samples.
+    /// Refuses an initial input beyond `input_limit`, naming the first samples, and (when the
+    /// guard is active) one with a non-finite component.
     ///
     /// # Errors
     /// [`LawError::OutsideBounds`].
     pub fn check_initial(&self, u0: &[f64], channels: usize) -> Result<(), LawError> {
+        if self.is_active() {
+            if let Some(i) = u0.iter().position(|x| !x.is_finite()) {
+                return Err(LawError::OutsideBounds {
+                    bound: "a finite input",
+                    samples: format!("component {i} (u = {})", u0[i]),
+                });
+            }
+        }
         let Some(limit) = &self.input_limit else {
             return Ok(());
         };

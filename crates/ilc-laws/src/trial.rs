@@ -288,8 +288,9 @@ impl TrialLoop {
             .find(|&l| l > 1)
             .unwrap_or(1);
         if u0.len() % channels != 0 {
+            // One entry, or one per input channel (a number of them that divides the input).
             return Err(LawError::Length {
-                what: "a guard's per-channel limits",
+                what: "a guard's per-channel limits (one, or one per input channel)",
                 found: channels,
                 expected: 1,
             });
@@ -528,6 +529,12 @@ impl Plant for Guarded<'_> {
         self.inner.n_outputs()
     }
     fn run(&mut self, u: &[f64], y: &mut [f64]) -> Result<(), crate::PlantError> {
+        if let Some(i) = u.iter().position(|x| !x.is_finite()) {
+            return Err(crate::PlantError::trial(format!(
+                "the law's extra experiment {} of update {} is not finite at component {i}: not handed to the machine",
+                self.index, self.iteration
+            )));
+        }
         self.buf.clear();
         self.buf.extend_from_slice(u);
         let clip = self.guard.apply(Some(self.trial_u), &mut self.buf);
@@ -562,7 +569,7 @@ fn guarded_update(
     guard: &Guard,
     log: &mut Vec<Clipped>,
 ) -> Result<UpdateInfo, LawError> {
-    if guard.input_limit.is_none() && guard.max_input_change.is_none() {
+    if !guard.is_active() {
         return law.update(view, plant, next);
     }
     let mut guarded = Guarded {
@@ -846,7 +853,7 @@ impl Session {
         self.seconds = if self.unclocked { 0.0 } else { seconds };
         std::mem::swap(&mut self.u, &mut self.next);
         self.k += 1;
-        if self.guard.input_limit.is_some() || self.guard.max_input_change.is_some() {
+        if self.guard.is_active() {
             if let Some(i) = self.u.iter().position(|x| !x.is_finite()) {
                 // Nothing of it reaches the machine: u_k stays the last input it ran.
                 std::mem::swap(&mut self.u, &mut self.next);
@@ -902,7 +909,35 @@ impl Session {
     ) -> Result<(), LawError> {
         let bad = |what: &str| Err(LawError::Unsupported(format!("the stored loop: {what}")));
         if self.guard != *guard {
-            return bad("its machine guard is not the config's");
+            return bad(if self.guard == Guard::default() {
+                "it was started without the machine guard (by an ilc before it, or with the guard off), which the config now has; start a new folder with `ilc learn init`"
+            } else {
+                "its machine guard is not the config's"
+            });
+        }
+        if self.guard.is_active() {
+            let mut probe = self.u.clone();
+            let clip = self.guard.apply(None, &mut probe);
+            if clip.beyond_limit > 0
+                || self.probe_u.as_ref().is_some_and(|u| {
+                    let mut u = u.clone();
+                    self.guard.apply(None, &mut u).beyond_limit > 0
+                })
+            {
+                return bad("its next input is not finite or beyond the machine's input_limit");
+            }
+        }
+        if let Some(b) = &self.best {
+            let recorded = self.history.error_2.get(b.iteration).copied();
+            if b.u.len() != n_inputs
+                || b.y.len() != reference.len()
+                || recorded.map(f64::to_bits) != Some(b.error.to_bits())
+            {
+                return bad("its best trial does not match its history");
+            }
+        }
+        if self.strikes > self.k {
+            return bad("its divergence count exceeds its iterations");
         }
         let h = &self.history;
         let n = h.error_2.len();

@@ -264,3 +264,58 @@ fn an_initial_input_beyond_the_limit_is_refused() {
         );
     }
 }
+
+/// A law whose second update puts a NaN into its input, and whose updates ask for a probe.
+struct Broken {
+    updates: usize,
+    probe: bool,
+}
+
+impl LearningLaw for Broken {
+    fn update(
+        &mut self,
+        trial: &ilc_laws::TrialView<'_>,
+        plant: &mut dyn Plant,
+        next: &mut [f64],
+    ) -> Result<ilc_laws::UpdateInfo, ilc_laws::LawError> {
+        self.updates += 1;
+        next.copy_from_slice(trial.u);
+        if self.updates == 2 {
+            next[3] = f64::NAN;
+            if self.probe {
+                let mut y = vec![0.0; trial.y.len()];
+                plant.run(next, &mut y)?;
+            }
+        }
+        Ok(ilc_laws::UpdateInfo::default())
+    }
+}
+
+#[test]
+fn a_non_finite_input_never_reaches_the_machine_even_without_a_limit() {
+    let s = seed();
+    for probe in [false, true] {
+        let mut plant = Recording {
+            inner: actual(0.8),
+            inputs: Vec::new(),
+        };
+        let mut law = Broken { updates: 0, probe };
+        let out = TrialLoop::new(rules(10))
+            .guard(Guard::machine(None))
+            .run(&mut law, &mut plant, &s.reference, &s.u0)
+            .unwrap();
+        assert_eq!(out.status, Status::Failed, "{:?}", out.message);
+        assert!(out.message.unwrap().contains("not handed to the machine"));
+        assert!(
+            plant.inputs.iter().flatten().all(|x| x.is_finite()),
+            "probe {probe}: a NaN reached the plant"
+        );
+    }
+    // A non-finite u_0 is refused when the guard is on, with or without a limit.
+    let mut u0 = s.u0.clone();
+    u0[5] = f64::INFINITY;
+    assert!(TrialLoop::new(rules(3))
+        .guard(Guard::machine(None))
+        .start(&s.reference, &u0)
+        .is_err());
+}

@@ -178,7 +178,7 @@ fn diagnose(scenario: &Scenario, result: &RunResult) -> Option<Growth> {
     let best = result.trace.best.as_ref()?;
     let last = result.trace.snapshots.last()?;
     let last_error = *result.error_norms().get(last.iteration)?;
-    if last.iteration == best.iteration || last_error.is_nan() || last_error <= 1.1 * best.error {
+    if last.iteration <= best.iteration || last_error.is_nan() || last_error <= 1.1 * best.error {
         return None;
     }
     let dt = scenario.spec.dt;

@@ -498,7 +498,12 @@ impl Scenario {
             offsets: self.offsets.clone(),
             loops: self.loops.clone(),
             exact_certificates: self.exact_certificates,
-            guard: self.guard.clone(),
+            // The learned signal enters the loop's reference, not the actuator: the actuator's
+            // limit does not bound it (the divergence rule still watches the error).
+            guard: Guard {
+                input_limit: None,
+                ..self.guard.clone()
+            },
             stream: self.stream.clone(),
         }))
     }
@@ -686,9 +691,10 @@ impl Scenario {
         use ilc_model::{LiftedOperator, StateSpaceLifted};
         use std::cell::RefCell;
         let n = self.spec.steps;
-        let zeros = vec![0.0; self.nominal_model.n_states()];
-        let gn = StateSpaceLifted::new(&self.nominal_model, n, &zeros)?;
-        let ga = StateSpaceLifted::new(&self.actual_model, n, &zeros)?;
+        // Each model from rest in its own states (an actual plant may have more).
+        let zeros = |sys: &StateSpace| vec![0.0; sys.n_states()];
+        let gn = StateSpaceLifted::new(&self.nominal_model, n, &zeros(&self.nominal_model))?;
+        let ga = StateSpaceLifted::new(&self.actual_model, n, &zeros(&self.actual_model))?;
         let (rows, cols) = (gn.n_outputs(), gn.n_inputs());
         if rows != cols {
             anyhow::bail!("the contraction needs a square G ({rows}×{cols})");

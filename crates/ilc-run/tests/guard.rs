@@ -311,3 +311,40 @@ fn resume_does_not_keep_an_unguarded_run_for_a_guarded_one() {
     assert_eq!(run_named(&v, "ilc-qp")["status"], "diverging");
     let _ = config;
 }
+
+#[test]
+fn a_running_folder_describes_its_last_measured_trial() {
+    // A healthy law after a few trials: no diagnosis, and the intersample error is the last
+    // measured trial's (not trial 1's).
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let config = common::workspace().join("configs/seed.toml");
+    let o = ilc(
+        tmp.path(),
+        &[
+            "learn",
+            "init",
+            config.to_str().expect("utf-8"),
+            "--run",
+            "ilc-lqr",
+            "--out",
+            "lqr",
+        ],
+    );
+    assert_exit(&o, 0);
+    let dir = tmp.path().join("lqr");
+    let mut machine = Machine::new(&config);
+    for _ in 0..4 {
+        let (input, output, _) = common::machine::next(&dir).expect("running");
+        machine.run(&dir, &input, &output);
+        ilc_run::learn::step(&dir, false).expect("step");
+    }
+    let s = read_json(&dir.join("summary.json"));
+    assert_eq!(s["status"], "awaiting_output");
+    assert!(
+        s["result"].get("diagnosis").is_none(),
+        "{}",
+        s["result"]["diagnosis"]
+    );
+    assert_eq!(s["result"]["intersample"]["iteration"], 3);
+    assert_eq!(s["best_input"], "u_003.csv");
+}

@@ -113,3 +113,24 @@ fn robot_lag_reproduces_the_specs_figures() {
         close(&format!("{name} max|u₅₀|"), max_u, u50, 1e-5);
     }
 }
+
+/// Beyond the dense size the certificate is matrix-free (Lanczos), each model lifted from rest
+/// in its own states (the actual robot has 6, the nominal model 4): no certificate either.
+#[test]
+fn robot_lag_is_not_certified_at_any_size() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let text = std::fs::read_to_string(workspace().join("configs/robot-lag.toml")).expect("read");
+    for steps in ["200", "400"] {
+        let path = tmp.path().join(format!("robot-lag-{steps}.toml"));
+        std::fs::write(
+            &path,
+            text.replace("steps = 200", &format!("steps = {steps}")),
+        )
+        .expect("write");
+        let o = in_workspace(&["check", &path.to_string_lossy()]);
+        assert_eq!(o.status.code(), Some(0), "{o:?}");
+        let text = String::from_utf8_lossy(&o.stdout);
+        assert!(text.contains("(no certificate)"), "N = {steps}: {text}");
+        assert!(!text.contains("certified for qp"), "N = {steps}: {text}");
+    }
+}

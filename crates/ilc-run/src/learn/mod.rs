@@ -129,8 +129,8 @@ struct Shape {
 
 impl State {
     /// `awaiting_output` (a trial is next), `awaiting_probe` (a law's extra experiment is
-    /// next), or how the run ended: `converged`, `max_iterations`, `diverged`, `stalled`,
-    /// `failed`.
+    /// next), or how the run ended: `converged`, `max_iterations`, `diverged`, `diverging`
+    /// (the machine guard stopped it), `stalled`, `failed`.
     pub fn status(&self) -> &'static str {
         match &self.next {
             Some(n) if n.probe => "awaiting_probe",
@@ -937,23 +937,26 @@ fn result_of(
     shape: Shape,
 ) -> Result<RunResult> {
     let running = session.status().is_none();
-    let done = methods::finished(session.clone().into_outcome(), 0.0, extras, law);
-    let mut r = engine::completed(s, spec, done, 0.0);
+    let mut done = methods::finished(session.clone().into_outcome(), 0.0, extras, law);
     if running {
-        // The loop waits for a measurement: not an outcome (the folder's status says so).
-        r.trace.message = None;
-        // The last snapshot is the last measured trial's.
-        if let Some(k) = r.trace.history.error_2.len().checked_sub(1) {
-            if r.trace.snapshots.last().map(|s| s.iteration) != Some(k) {
+        // The last snapshot is the last measured trial's (before the records that read it:
+        // the diagnosis and the intersample error are of that trial).
+        if let Some(k) = done.trace.history.error_2.len().checked_sub(1) {
+            if done.trace.snapshots.last().map(|s| s.iteration) != Some(k) {
                 let label = Label::Trial(k);
                 if let (Some(u), Some(y)) = (
                     files.read(dir, meta, shape, label, false)?,
                     files.read(dir, meta, shape, label, true)?,
                 ) {
-                    r.trace.snapshots.push(Snapshot { iteration: k, u, y });
+                    done.trace.snapshots.push(Snapshot { iteration: k, u, y });
                 }
             }
         }
+    }
+    let mut r = engine::completed(s, spec, done, 0.0);
+    if running {
+        // The loop waits for a measurement: not an outcome (the folder's status says so).
+        r.trace.message = None;
     }
     r.trace.history.seconds.clear();
     r.seconds = crate::record::Seconds::default();
