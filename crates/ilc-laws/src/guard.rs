@@ -21,7 +21,9 @@
 //!   above the previous trial's *and* either above `growth` × the best so far or above
 //!   1.1 ‖e₀‖ (worse than where the machine started). The loop stops with
 //!   [`Status::Diverging`](crate::Status::Diverging) after `patience` strikes in a row, or
-//!   after two in a row once ‖e‖₂ is above 1.1 ‖e₀‖. A healthy non-monotone law survives it: the
+//!   after two in a row once ‖e‖₂ is above 1.1 ‖e₀‖, or when `window` trials in a row stayed
+//!   above `growth` × the best (stuck far from it, growing or not: the D² law on the MuJoCo
+//!   robot swings between 4.6 and 16 after a best of 0.70). A healthy non-monotone law survives it: the
 //!   BB gradient on the seed (`ilc run configs/seed.toml`) spikes to 146× its best, for up to
 //!   seven trials above twice its best, but never grows for three trials in a row above twice
 //!   its best, nor twice in a row past ‖e₀‖. The loop then hands back the best input
@@ -62,10 +64,14 @@ pub struct Guard {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Divergence {
     /// A strike is a trial with ‖e‖₂ above the previous one and above growth × the best so
-    /// far (or above ‖e₀‖). > 1.
+    /// far (or above 1.1 ‖e₀‖). > 1.
     pub growth: f64,
-    /// Strikes in a row that stop the loop (two suffice once ‖e‖₂ > ‖e₀‖). ≥ 1.
+    /// Strikes in a row that stop the loop (two suffice once ‖e‖₂ > 1.1 ‖e₀‖). ≥ 1.
     pub patience: usize,
+    /// Trials in a row above growth × the best that stop the loop even when the error does
+    /// not grow (stuck far from its best). ≥ 1.
+    #[serde(default = "Divergence::default_window")]
+    pub window: usize,
 }
 
 impl Divergence {
@@ -73,29 +79,45 @@ impl Divergence {
     pub const DEFAULT_GROWTH: f64 = 2.0;
     /// The default `patience`: three growing trials in a row.
     pub const DEFAULT_PATIENCE: usize = 3;
+    /// The default `window`: twenty trials in a row above twice the best (the BB gradient on
+    /// the seed stays there for up to 14 in a row, from the closed-form u₀ of the tests, 7
+    /// from the collocation's; the laws that degrade on robot-lag and the MuJoCo robot stay
+    /// there for 35 or more).
+    pub const DEFAULT_WINDOW: usize = 20;
+
+    fn default_window() -> usize {
+        Self::DEFAULT_WINDOW
+    }
     /// "Worse than where the machine started" is ‖e‖₂ > 1.1 ‖e₀‖: a margin, so that a run
     /// started from an input already learned is not stopped by two noisy trials just above it.
     pub const START_MARGIN: f64 = 1.1;
 
-    /// Whether the trial with error `error` (after `strikes` strikes in a row, previous error
-    /// `previous`, best `best`, initial `first`) is a strike, and whether the loop stops.
+    /// The strikes in a row and the trials in a row above growth × best after the trial with
+    /// error `error` (after `strikes` and `above` of them; previous error `previous`, best
+    /// before it `best`, initial `first`), and whether the loop stops.
     pub(crate) fn judge(
         &self,
         error: f64,
         previous: f64,
         best: f64,
         first: f64,
-        strikes: usize,
-    ) -> (usize, bool) {
+        (strikes, above): (usize, usize),
+    ) -> (usize, usize, bool) {
         let worse_than_start = error > Self::START_MARGIN * first;
         let strikes = if (error > self.growth * best || worse_than_start) && error > previous {
             strikes + 1
         } else {
             0
         };
-        let stop =
-            strikes >= self.patience || (strikes >= 2.min(self.patience) && worse_than_start);
-        (strikes, stop)
+        let above = if error > self.growth * best {
+            above + 1
+        } else {
+            0
+        };
+        let stop = strikes >= self.patience
+            || (strikes >= 2.min(self.patience) && worse_than_start)
+            || above >= self.window;
+        (strikes, above, stop)
     }
 }
 
@@ -104,6 +126,7 @@ impl Default for Divergence {
         Self {
             growth: Self::DEFAULT_GROWTH,
             patience: Self::DEFAULT_PATIENCE,
+            window: Self::DEFAULT_WINDOW,
         }
     }
 }
@@ -204,9 +227,13 @@ impl Guard {
                     value: d.growth,
                 });
             }
-            if d.patience == 0 {
+            if d.patience == 0 || d.window == 0 {
                 return Err(LawError::InvalidParameter {
-                    what: "divergence patience",
+                    what: if d.patience == 0 {
+                        "divergence patience"
+                    } else {
+                        "divergence window"
+                    },
                     expected: "≥ 1",
                     value: 0.0,
                 });
@@ -286,5 +313,50 @@ impl Guard {
             }
         }
         clip
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Runs the rule over a recorded ‖e_k‖₂ trace; the iteration where it stops.
+    fn stops_at(d: &Divergence, e: &[f64]) -> Option<usize> {
+        let (mut counts, mut best) = ((0, 0), e[0]);
+        for k in 1..e.len() {
+            let (s, a, stop) = d.judge(e[k], e[k - 1], best, e[0], counts);
+            if stop {
+                return Some(k);
+            }
+            counts = (s, a);
+            best = best.min(e[k]);
+        }
+        None
+    }
+
+    #[test]
+    fn the_rule_stops_growth_and_a_law_stuck_far_from_its_best() {
+        let d = Divergence::default();
+        // ILC-QP on robot-lag (real-machines.md §1): two strikes past 1.1 ‖e₀‖ at k = 4.
+        let qp = [10.982385, 6.032246, 3.890902, 73.27883, 1774.029, 34047.76];
+        assert_eq!(stops_at(&d, &qp), Some(4));
+        // The D² law on the MuJoCo robot (recorded, unguarded): best 0.70 at k = 5, then it
+        // swings between 5 and 16 without growing three times in a row: the window stops it
+        // twenty trials after its best.
+        let mut d2 = vec![
+            15.0534, 9.1312, 5.202, 2.7932, 1.4285, 0.7024, 5.031, 15.7574, 8.5155, 8.1331,
+            16.3145, 11.9701, 5.5027, 13.1333, 14.6707, 6.9695, 9.3181, 16.2544, 9.2667,
+        ];
+        let tail: Vec<f64> = d2[6..].to_vec();
+        d2.extend(tail);
+        assert_eq!(stops_at(&d, &d2), Some(25));
+        // A spike of fourteen trials above twice the best, then a new best: not stopped.
+        let mut spike = vec![4.6, 1.0];
+        spike.extend((0..14).map(|i| 2.5 + 0.1 * f64::from(i % 2)));
+        spike.extend([0.9, 0.8]);
+        assert_eq!(stops_at(&d, &spike), None);
+        // Just above ‖e₀‖ is not "worse than the start" (the 10 % margin).
+        let flat = [1.0, 1.02, 1.04, 1.06, 1.08, 1.09];
+        assert_eq!(stops_at(&d, &flat), None);
     }
 }

@@ -303,6 +303,7 @@ impl TrialLoop {
             clipped: Vec::new(),
             best: None,
             strikes: 0,
+            above: 0,
             every_snapshot: self.every_snapshot,
             unclocked: self.unclocked,
             reference: reference.to_vec(),
@@ -436,6 +437,9 @@ pub struct Session {
     /// Growing trials in a row (the guard's divergence rule).
     #[serde(default)]
     strikes: usize,
+    /// Trials in a row above growth × the best (the guard's divergence rule).
+    #[serde(default)]
+    above: usize,
     every_snapshot: bool,
     #[serde(default)]
     unclocked: bool,
@@ -772,8 +776,15 @@ impl Session {
         let mut diverging = false;
         if let (Some(d), true) = (self.guard.divergence, k > 0) {
             let previous = history.error_2[k - 1];
-            let (strikes, stop) = d.judge(two, previous, best_before, first, self.strikes);
+            let (strikes, above, stop) = d.judge(
+                two,
+                previous,
+                best_before,
+                first,
+                (self.strikes, self.above),
+            );
             self.strikes = strikes;
+            self.above = above;
             diverging = stop;
         }
         let (status, message) = if !two.is_finite() {
@@ -800,18 +811,24 @@ impl Session {
                 .iter()
                 .map(|x| format!("{x:.4e}"))
                 .collect();
-            (
-                Status::Diverging,
-                Some(format!(
-                    "sustained growth: ‖e‖₂ grew {} trials in a row ({}), each above {} × the best ({:.6} at iteration {}) or above ‖e₀‖ = {:.6}; the best input is handed back",
+            let d = self.guard.divergence.unwrap_or_default();
+            let message = if self.strikes >= d.patience.min(2) {
+                format!(
+                    "sustained growth: ‖e‖₂ grew {} trials in a row ({}), each above {} × the best ({:.6} at iteration {}) or above 1.1 ‖e₀‖ = {:.6}; the best input is handed back",
                     self.strikes,
                     grown.join(", "),
-                    self.guard.divergence.map_or(f64::NAN, |d| d.growth),
+                    d.growth,
                     best.1,
                     best.0,
-                    first
-                )),
-            )
+                    crate::guard::Divergence::START_MARGIN * first
+                )
+            } else {
+                format!(
+                    "stuck far from its best: ‖e‖₂ stayed above {} × the best ({:.6} at iteration {}) for {} trials in a row (now {two:.4e}); the best input is handed back",
+                    d.growth, best.1, best.0, self.above
+                )
+            };
+            (Status::Diverging, Some(message))
         } else if let Some(best) = self.stalled() {
             (
                 Status::Stalled,
@@ -936,7 +953,7 @@ impl Session {
                 return bad("its best trial does not match its history");
             }
         }
-        if self.strikes > self.k {
+        if self.strikes > self.k || self.above > self.k {
             return bad("its divergence count exceeds its iterations");
         }
         let h = &self.history;

@@ -117,8 +117,6 @@ fn the_bb_gradient_on_the_seed_survives_the_divergence_rule_unchanged() {
             .unwrap()
     };
     let (plain, guarded) = (run(Guard::default()), run(Guard::machine(None)));
-    assert_eq!(guarded.status, plain.status);
-    assert_eq!(guarded.iterations, 2000);
     // How non-monotone it is: the largest ratio to the best so far, and the longest run of
     // trials above twice the best (a rule "three trials above 2× the best" would stop it).
     let (mut best, mut worst, mut streak, mut longest) = (f64::INFINITY, 0.0_f64, 0, 0);
@@ -133,6 +131,12 @@ fn the_bb_gradient_on_the_seed_survives_the_divergence_rule_unchanged() {
         longest >= 3,
         "it stays above twice its best for {longest} trials"
     );
+    assert_eq!(
+        guarded.status, plain.status,
+        "{:?} (longest run above twice the best: {longest})",
+        guarded.message
+    );
+    assert_eq!(guarded.iterations, 2000);
     assert_eq!(guarded.history.error_2, plain.history.error_2);
     assert!(guarded.clipped.is_empty());
 }
@@ -237,20 +241,27 @@ fn an_initial_input_beyond_the_limit_is_refused() {
             ..Guard::default()
         },
         Guard {
+            divergence: Some(Divergence {
+                window: 0,
+                ..Divergence::default()
+            }),
+            ..Guard::default()
+        },
+        Guard {
             max_input_change: Some(vec![f64::NAN]),
             ..Guard::default()
         },
         Guard {
             divergence: Some(Divergence {
                 growth: 1.0,
-                patience: 3,
+                ..Divergence::default()
             }),
             ..Guard::default()
         },
         Guard {
             divergence: Some(Divergence {
-                growth: 2.0,
                 patience: 0,
+                ..Divergence::default()
             }),
             ..Guard::default()
         },

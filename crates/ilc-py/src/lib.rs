@@ -666,7 +666,7 @@ fn limits(what: &str, v: Option<&Bound<'_, PyAny>>) -> PyResult<Option<Vec<f64>>
 #[pymethods]
 impl PyTrialLoop {
     #[new]
-    #[pyo3(signature = (tolerance=0.01, max_iterations=100, divergence_factor=None, stall_window=None, *, guard=true, input_limit=None, max_input_change=None, growth=None, patience=None))]
+    #[pyo3(signature = (tolerance=0.01, max_iterations=100, divergence_factor=None, stall_window=None, *, guard=true, input_limit=None, max_input_change=None, growth=None, patience=None, window=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         tolerance: f64,
@@ -678,6 +678,7 @@ impl PyTrialLoop {
         max_input_change: Option<&Bound<'_, PyAny>>,
         growth: Option<f64>,
         patience: Option<usize>,
+        window: Option<usize>,
     ) -> PyResult<Self> {
         if !(tolerance.is_finite() && tolerance >= 0.0) {
             return Err(value_error(format!(
@@ -705,6 +706,9 @@ impl PyTrialLoop {
             if let Some(p) = patience {
                 divergence.patience = p;
             }
+            if let Some(w) = window {
+                divergence.window = w;
+            }
             Guard {
                 input_limit,
                 max_input_change,
@@ -717,7 +721,7 @@ impl PyTrialLoop {
                 || patience.is_some()
             {
                 return Err(value_error(
-                    "guard=False: input_limit, max_input_change, growth and patience are the guard's settings",
+                    "guard=False: input_limit, max_input_change, growth, patience and window are the guard's settings",
                 ));
             }
             Guard::default()

@@ -6,8 +6,9 @@
 //! | `enabled` | `false` in `ilc run`, `true` in `ilc learn` | a boolean |
 //! | `max_input_change` | none | > 0, a number or one per input channel: \|u_{k+1} − u_k\| per sample |
 //! | `divergence` | `true` | a boolean: the rule for sustained growth (status `diverging`) |
-//! | `growth` | 2 | > 1: a strike is ‖e‖₂ above the previous trial's and above `growth` × the best so far (or above ‖e₀‖) |
-//! | `patience` | 3 | ≥ 1: strikes in a row that stop the run (two once ‖e‖₂ > ‖e₀‖) |
+//! | `growth` | 2 | > 1: a strike is ‖e‖₂ above the previous trial's and above `growth` × the best so far (or above 1.1 ‖e₀‖) |
+//! | `patience` | 3 | ≥ 1: strikes in a row that stop the run (two once ‖e‖₂ > 1.1 ‖e₀‖) |
+//! | `window` | 20 | ≥ 1: trials in a row above `growth` × the best that stop the run, growing or not |
 //!
 //! The input limit is the machine's own: `input_limit` on `[plant.actual]`, which in `ilc
 //! learn` describes the machine. With the guard on, no input handed to the plant exceeds it
@@ -41,6 +42,7 @@ struct Keys {
     divergence: Option<bool>,
     growth: Option<f64>,
     patience: Option<i64>,
+    window: Option<i64>,
 }
 
 /// Parses `[guard]` (absent: the defaults); `inputs` is the number of input channels.
@@ -88,10 +90,18 @@ pub fn parse(
             .filter(|&p| p >= 1)
             .ok_or_else(|| ctx.err_value(&path.key("patience"), "must be an integer ≥ 1"))?;
     }
-    if k.divergence == Some(false) && (k.growth.is_some() || k.patience.is_some()) {
+    if let Some(w) = k.window {
+        divergence.window = usize::try_from(w)
+            .ok()
+            .filter(|&w| w >= 1)
+            .ok_or_else(|| ctx.err_value(&path.key("window"), "must be an integer ≥ 1"))?;
+    }
+    if k.divergence == Some(false)
+        && (k.growth.is_some() || k.patience.is_some() || k.window.is_some())
+    {
         return Err(ctx.err(
             &path.key("divergence"),
-            "is false: `growth` and `patience` set the divergence rule, which is off",
+            "is false: `growth`, `patience` and `window` set the divergence rule, which is off",
         ));
     }
     Ok(GuardSpec {
@@ -152,7 +162,7 @@ pub fn summary(guard: &Guard, result: &RunResult) -> Value {
         "next_input": handed_back,
         "input_limit": guard.input_limit,
         "max_input_change": guard.max_input_change,
-        "divergence": guard.divergence.map(|d| json!({"growth": d.growth, "patience": d.patience})),
+        "divergence": guard.divergence.map(|d| json!({"growth": d.growth, "patience": d.patience, "window": d.window})),
         "clipped_inputs": clipped.len(),
         "clipped_samples": beyond_limit,
         "change_limited_samples": beyond_change,

@@ -127,6 +127,7 @@ class TrialLoop:
         max_input_change: Union[float, Sequence[float], None] = None,
         growth: Optional[float] = None,
         patience: Optional[int] = None,
+        window: Optional[int] = None,
     ) -> None:
         """The loop guards the machine by default (``guard=True``): no input beyond
         ``input_limit`` (a number or one per channel, e.g. ``Nominal.input_limit``) or
@@ -134,7 +135,8 @@ class TrialLoop:
         component beyond it is clipped, and ``clipped`` in the result says where), a ``u0``
         beyond the limit is refused, and the loop stops with status ``diverging`` at the first
         sustained growth of the error: ``growth`` (2) × the best so far and growing, for
-        ``patience`` (3) trials in a row, or two once past ‖e₀‖. ``guard=False``: none of it."""
+        ``patience`` (3) trials in a row, or two once past 1.1 ‖e₀‖, or ``window`` (20) trials in a
+        row above ``growth`` × the best, growing or not. ``guard=False``: none of it."""
     def run(self, law: Law, plant: Plant, reference: ArrayLike, u0: ArrayLike) -> Dict[str, Any]:
         """Runs ``law`` on ``plant`` (any callable u → y) from ``u0``. Returns ``status``
         (``"converged"``, ``"max_iterations"``, ``"diverged"``, ``"diverging"``, ``"stalled"``,
