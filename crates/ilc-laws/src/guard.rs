@@ -251,7 +251,7 @@ impl Guard {
         if self.is_active() {
             if let Some(i) = u0.iter().position(|x| !x.is_finite()) {
                 return Err(LawError::OutsideBounds {
-                    bound: "a finite input",
+                    bound: "the machine guard's finite-input rule",
                     samples: format!("component {i} (u = {})", u0[i]),
                 });
             }
