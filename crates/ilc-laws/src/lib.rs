@@ -34,6 +34,7 @@ pub mod law;
 pub mod lqr;
 pub mod nonlinear;
 pub mod norm_optimal;
+pub mod operator;
 #[cfg(feature = "qp")]
 mod qp_path;
 // riccati.rs (owned elsewhere) links its public docs to the private `KRONECKER_ULPS`; allowed

@@ -19,9 +19,17 @@ use serde::{Deserialize, Serialize};
 /// ‖I − G_a G_n⁻¹‖₂ and ρ(I − G_a G_n⁻¹), with the singular values of G_n that bound them.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Contraction {
-    /// The spectral norm ‖I − G_a G_n⁻¹‖₂: < 1 guarantees monotone convergence in ‖e‖₂.
+    /// The spectral norm ‖I − G_a G_n⁻¹‖₂ (the computed σ₁; [`crate::bound::dense_norm`]
+    /// gives it as a proved interval): < 1 guarantees monotone convergence in ‖e‖₂.
     pub norm: f64,
-    /// The spectral radius: < 1 is necessary and sufficient for (eventual) convergence.
+    /// The spectral radius: asymptotic only. ρ < 1 means e_k → 0 as k → ∞ on this N, but
+    /// says nothing about the trials before: for this block lower-triangular Toeplitz
+    /// operator ρ is decided by its diagonal block I − h_a h_n⁻¹ (the first Markov
+    /// parameters) alone, so ρ ≪ 1 ≤ ‖M‖₂ is common, with error growth by up to ‖M‖₂ᵏ
+    /// per k trials before any decay. Computed exactly from that diagonal block when the
+    /// operator is block lower-triangular (dense eigenvalues of such a non-normal matrix are
+    /// scattered by round-off onto a circle: pseudo-eigenvalues, themselves a sign of
+    /// transient growth).
     pub spectral_radius: f64,
     /// Smallest singular value of G_nominal.
     pub sigma_min: f64,
@@ -81,16 +89,39 @@ pub fn contraction(
         .first()
         .copied()
         .unwrap_or(0.0);
-    let spectral_radius = m
-        .eigenvalues()
-        .map_err(|_| ModelError::NoConvergence("eigenvalues of I − G_a G_n⁻¹"))?
-        .iter()
-        .map(|z| z.norm())
-        .fold(0.0, f64::max);
+    // A block lower-triangular matrix has its diagonal blocks' eigenvalues.
+    let block = triangular_block(m.as_ref());
+    let mut spectral_radius: f64 = 0.0;
+    for k in (0..n).step_by(block.max(1)) {
+        let ev = m
+            .as_ref()
+            .submatrix(k, k, block, block)
+            .eigenvalues()
+            .map_err(|_| ModelError::NoConvergence("eigenvalues of I − G_a G_n⁻¹"))?;
+        spectral_radius = ev.iter().map(|z| z.norm()).fold(spectral_radius, f64::max);
+    }
     Ok(Contraction {
         norm,
         spectral_radius,
         sigma_min,
         sigma_max,
     })
+}
+
+/// The smallest block size p (dividing n) for which `m` is block lower-triangular to
+/// round-off (every entry above the block diagonal ≤ 1e-10·max|m|); n when there is none.
+/// The eigenvalues of a block lower-triangular Toeplitz matrix are its diagonal block's.
+fn triangular_block(m: MatRef<'_, f64>) -> usize {
+    let n = m.nrows();
+    let mut largest: f64 = 0.0;
+    for j in 0..n {
+        for i in 0..n {
+            largest = largest.max(m[(i, j)].abs());
+        }
+    }
+    let tol = 1e-10 * largest;
+    (1..=n)
+        .filter(|p| n % p == 0)
+        .find(|&p| (0..n).all(|j| (0..(j / p) * p).all(|i| m[(i, j)].abs() <= tol)))
+        .unwrap_or(n)
 }

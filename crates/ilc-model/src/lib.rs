@@ -12,6 +12,7 @@
 //! |---|---|---|
 //! | `noise` | on | `plant::NoisyPlant` (pulls in `rand`, `rand_chacha`, `rand_distr`) |
 
+pub mod bound;
 mod check;
 pub mod contraction;
 pub mod discretize;
@@ -29,6 +30,7 @@ pub mod tf;
 
 pub use faer;
 
+pub use bound::{BoundKind, Certificate};
 pub use contraction::{contraction, Contraction};
 pub use discretize::{expm, Discretization};
 pub use error::{check_len, DimensionError, ModelError};

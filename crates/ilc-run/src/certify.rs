@@ -1,19 +1,97 @@
-//! `ilc check`: validates a config, builds its scenario and prints the convergence
-//! certificates of every run (each method says what it can certify), without running.
+//! `ilc check`: validates a config, builds its scenario and prints, per run, the interval
+//! for the 2-norm of the run's own iteration operator (its upper end proved, with the method),
+//! the robust verdict over `[uncertainty]`'s set, and with `--suggest` the fastest robust
+//! parameter ([`crate::robust`]), without running. `--json` prints the same as one document.
 use crate::batch::build_scenario;
+use crate::robust::{Checker, Retune, RunCheck};
 use crate::schema::load_with_overrides;
 use anyhow::Result;
+use ilc_model::BoundKind;
 use std::path::Path;
+
+/// The flags of `ilc check`.
+#[derive(Debug, Clone, Default)]
+pub struct CheckOptions {
+    /// `--set KEY=VALUE` overrides.
+    pub set: Vec<String>,
+    /// `--exact-certificates`.
+    pub exact_certificates: bool,
+    /// `--json`.
+    pub json: bool,
+    /// `--suggest`.
+    pub suggest: bool,
+}
+
+/// The per-run checks of a config (what `--json` prints under `runs`).
+///
+/// # Errors
+/// As [`cmd_check`].
+pub fn check_runs(
+    path: &Path,
+    options: &CheckOptions,
+) -> Result<(crate::scenario::Scenario, Vec<RunCheck>)> {
+    let loaded = load_with_overrides(path, &options.set)?;
+    let mut scenario = build_scenario(&loaded)?;
+    scenario.exact_certificates = options.exact_certificates;
+    let checks = run_checks(&loaded, &scenario, options)?;
+    Ok((scenario, checks))
+}
+
+fn run_checks(
+    loaded: &crate::schema::Loaded,
+    scenario: &crate::scenario::Scenario,
+    options: &CheckOptions,
+) -> Result<Vec<RunCheck>> {
+    let c = &loaded.config;
+    let raw_runs = loaded.tree.get("run").and_then(|v| v.as_array());
+    let sys = &scenario.nominal_model;
+    let dims = crate::methods::Dims {
+        states: sys.n_states(),
+        inputs: sys.n_inputs(),
+        outputs: sys.n_outputs(),
+    };
+    let mut out = Vec::new();
+    for (i, r) in c.runs.iter().enumerate() {
+        // A run whose signal enters at a loop's reference is checked on that channel.
+        let own = scenario.for_signal(r.signal)?;
+        let s = own.as_ref().unwrap_or(scenario);
+        let checker = Checker::new(s)?;
+        let table = raw_runs.and_then(|a| a.get(i)).and_then(|v| v.as_table());
+        let retune = table.map(|table| Retune {
+            table,
+            source: &loaded.source,
+            dims,
+        });
+        out.push(checker.check(r, options.suggest, retune.as_ref()));
+    }
+    Ok(out)
+}
 
 /// `ilc check CONFIG`; returns the exit code.
 ///
 /// # Errors
 /// [`crate::schema::InputError`] for an invalid config or scenario.
-pub fn cmd_check(path: &Path, exact_certificates: bool) -> Result<i32> {
-    let loaded = load_with_overrides(path, &[])?;
+pub fn cmd_check(path: &Path, options: &CheckOptions) -> Result<i32> {
+    let loaded = load_with_overrides(path, &options.set)?;
     let mut scenario = build_scenario(&loaded)?;
-    scenario.exact_certificates = exact_certificates;
+    scenario.exact_certificates = options.exact_certificates;
     let c = &loaded.config;
+    if options.json {
+        let checks = run_checks(&loaded, &scenario, options)?;
+        let doc = serde_json::json!({
+            "config": path.display().to_string(),
+            "valid": true,
+            "steps": c.scenario.steps,
+            "dt": c.scenario.dt,
+            "uncertainty": c.scenario.uncertainty.as_ref().map(|u| serde_json::json!({
+                "set": u.describe(),
+                "plants": u.plants.len().max(1),
+            })),
+            "runs": checks,
+        });
+        println!("{}", serde_json::to_string_pretty(&doc)?);
+        return Ok(0);
+    }
     println!(
         "{}: valid ({} runs, N = {}, dt = {})",
         path.display(),
@@ -50,24 +128,31 @@ pub fn cmd_check(path: &Path, exact_certificates: bool) -> Result<i32> {
     let certificate = scenario.certificate();
     match &certificate {
         Ok((k, a)) => println!(
-            "‖I − G_actual G_nominal⁻¹‖₂ = {:.6}, spectral radius {:.6} ({}); σ(G_nominal) ∈ [{:.3e}, {:.3e}] — {}",
+            "ILC-QP's operator I − G_actual G_nominal⁻¹: ‖·‖₂ {} {:.6}, spectral radius {:.6} (asymptotic only: e_k → 0 eventually, not a bound on any trial); σ(G_nominal) ∈ [{:.3e}, {:.3e}] — {}",
+            if a.method == "lanczos" { "≥" } else { "=" },
             k.norm,
             k.spectral_radius,
-            if k.norm < 1.0 { "monotone convergence certified for qp" } else { "no certificate" },
             k.sigma_min,
             k.sigma_max,
             match a.method {
                 "lanczos" => format!(
-                    "by Lanczos to a relative {:.0e} ({} steps{}; the spectral radius exact from the first Markov parameters; --exact-certificates for dense SVDs)",
+                    "by Lanczos to a relative {:.0e} ({} steps{}: a lower end, not a certificate; the qp run's line has the proved upper bound; --exact-certificates for dense SVDs)",
                     a.relative_tolerance,
                     a.iterations,
-                    if a.converged { "" } else { ", NOT converged: the values are lower bounds" }
+                    if a.converged { "" } else { ", NOT converged" }
                 ),
                 "proportional" => "exact: G_actual = g·G_nominal, σ by a dense SVD".to_string(),
                 _ => "by dense SVDs (exact to round-off)".to_string(),
             }
         ),
         Err(e) => println!("contraction: cannot be computed: {e:#}"),
+    }
+    if let Some(u) = &c.scenario.uncertainty {
+        println!(
+            "uncertainty: {} — {} plant(s)",
+            u.describe(),
+            u.plants.len().max(1)
+        );
     }
     let contraction = certificate.map(|(c, _)| c);
     if let Some(limit) = scenario.input_limit() {
@@ -91,8 +176,11 @@ pub fn cmd_check(path: &Path, exact_certificates: bool) -> Result<i32> {
             println!("  {} ({}): input_limit — {how}", r.name, r.method.kind());
         }
     }
-    for r in &c.runs {
-        // A run whose signal enters at a loop's reference is certified on that channel.
+    let checks = run_checks(&loaded, &scenario, options)?;
+    for (r, check) in c.runs.iter().zip(&checks) {
+        for line in describe(check, r.stop.tolerance) {
+            println!("{line}");
+        }
         let own = scenario.for_signal(r.signal)?;
         let own_contraction = own.as_ref().map(|s| s.contraction());
         let k = match &own_contraction {
@@ -107,4 +195,102 @@ pub fn cmd_check(path: &Path, exact_certificates: bool) -> Result<i32> {
         }
     }
     Ok(0)
+}
+
+/// The text lines of one run's check.
+pub fn describe(c: &RunCheck, tolerance: f64) -> Vec<String> {
+    let mut lines = Vec::new();
+    let name = format!("  {} ({})", c.name, c.kind);
+    let cert = &c.certificate;
+    let domain = match c.domain {
+        Some(ilc_laws::operator::Domain::Error) => "error domain, e_{k+1} = M e_k",
+        Some(ilc_laws::operator::Domain::Input) => "input domain, u_{k+1} − u_∞ = M (u_k − u_∞)",
+        None => "",
+    };
+    match cert.kind {
+        BoundKind::None => lines.push(format!("{name}: no certificate — {}", cert.method)),
+        kind => {
+            let what = if cert.kind == BoundKind::UpperBound && cert.upper < 1.0 {
+                match c.domain {
+                    Some(ilc_laws::operator::Domain::Input) => format!(
+                        "certified: the input converges monotonically (by ≤ {:.6} per trial) to a fixed point whose error this does not bound",
+                        cert.upper
+                    ),
+                    _ if cert.upper > 1.0 - 1e-6 => format!(
+                        "certified: the error never grows (‖M‖₂ < 1 by only {:.1e}: the directions it barely updates barely decay)",
+                        1.0 - cert.upper
+                    ),
+                    _ => format!(
+                        "certified: the error contracts monotonically, by ≤ {:.6} per trial",
+                        cert.upper
+                    ),
+                }
+            } else if cert.lower > 1.0 {
+                "not < 1: no certificate; the error grows by up to this factor in one trial"
+                    .to_string()
+            } else if kind == BoundKind::UpperBound {
+                "not < 1: no certificate".to_string()
+            } else {
+                "an estimate: no certificate".to_string()
+            };
+            lines.push(format!(
+                "{name}: ‖M‖₂ ∈ [{:.6}, {}] ({domain}; {}) — {what}",
+                cert.lower,
+                if cert.upper.is_finite() {
+                    format!("{:.6}", cert.upper)
+                } else {
+                    "?".into()
+                },
+                cert.method
+            ));
+        }
+    }
+    if let Some(rho) = c.spectral_radius {
+        lines.push(format!(
+            "    spectral radius ρ(M) = {rho:.6}: asymptotic only (e_k → 0 as k → ∞ when < 1); with ‖M‖₂ > 1 the error can grow before it decays"
+        ));
+    }
+    if let Some(r) = &c.robust {
+        lines.push(format!(
+            "    robust: {} — {} [{}]",
+            match r.robust {
+                Some(true) => "yes",
+                Some(false) => "no",
+                None => "unknown",
+            },
+            r.reason,
+            r.basis
+        ));
+    }
+    if let Some(s) = &c.suggestion {
+        let reached = s.errors.iter().position(|e| *e <= tolerance);
+        match (s.value, &s.robust) {
+            (Some(value), Some(robust)) => lines.push(format!(
+                "    suggested: {} = {value} — robust: {} ({}){}; {}",
+                s.key,
+                match robust.robust {
+                    Some(true) => "yes",
+                    Some(false) => "no",
+                    None => "unknown",
+                },
+                robust.reason,
+                if s.errors.is_empty() {
+                    String::new()
+                } else {
+                    format!(
+                        "; on the actual plant from u_0 (simulated): ‖e₁₀‖₂ = {:.4}, ‖e_{}‖₂ = {:.4}{}",
+                        s.errors.get(10).copied().unwrap_or(f64::NAN),
+                        s.errors.len() - 1,
+                        s.errors.last().copied().unwrap_or(f64::NAN),
+                        reached
+                            .map(|k| format!(", ≤ {tolerance} from k = {k}"))
+                            .unwrap_or_default()
+                    )
+                },
+                s.search
+            )),
+            _ => lines.push(format!("    suggested: none — {}", s.search)),
+        }
+    }
+    lines
 }

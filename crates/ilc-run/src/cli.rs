@@ -58,9 +58,20 @@ pub enum Command {
     Check {
         /// Config file.
         config: PathBuf,
-        /// The contraction certificate by dense SVDs at any N.
+        /// Override a key before validation, e.g. `--set time.steps=1000` (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// The certificates by dense operators at any N (default: up to N·m = 400; ILC-QP's
+        /// by its block-Toeplitz bound beyond).
         #[arg(long)]
         exact_certificates: bool,
+        /// Print one JSON document (per run: certificate, robust, suggestion) instead of text.
+        #[arg(long)]
+        json: bool,
+        /// Search each tunable run (norm_optimal and lqr r, qp gain, filter gamma) for the
+        /// fastest value that is robust for `[uncertainty]`'s set.
+        #[arg(long)]
+        suggest: bool,
     },
     /// Run a grid of overrides (from `--set` or the `[sweep]` table) in parallel.
     Sweep {
@@ -193,8 +204,19 @@ fn dispatch(cli: Cli) -> Result<i32> {
         }),
         Command::Check {
             config,
+            set,
             exact_certificates,
-        } => certify::cmd_check(&config, exact_certificates),
+            json,
+            suggest,
+        } => certify::cmd_check(
+            &config,
+            &certify::CheckOptions {
+                set,
+                exact_certificates,
+                json,
+                suggest,
+            },
+        ),
         Command::Sweep {
             config,
             set,

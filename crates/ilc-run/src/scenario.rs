@@ -97,6 +97,8 @@ pub struct ScenarioSpec {
     pub noise: Option<Arc<NoiseSpec>>,
     /// `[guard]`: the machine's guards.
     pub guard: crate::guard::GuardSpec,
+    /// `[uncertainty]`: the set of plants the robust verdicts of `ilc check` cover.
+    pub uncertainty: Option<Arc<crate::uncertainty::UncertaintySpec>>,
 }
 
 /// Why a scenario could not be built: the config key at fault and what happened.
@@ -249,6 +251,10 @@ pub struct Accuracy {
 /// Certificates of at most this many lifted rows are computed densely by default (the seed's
 /// N·p = 400 among them); larger ones by Lanczos.
 pub const EXACT_MAX: usize = 400;
+
+/// `ilc check` probes each run's law and builds its iteration operator densely up to this
+/// many lifted rows (N·m + N·p updates, one N³ product and SVD per plant of the set).
+pub const PROBE_MAX: usize = 1000;
 
 /// Splits a discrete model with `k` leading reference inputs into (G_u, G_r).
 pub(crate) fn split(
@@ -616,6 +622,13 @@ impl Scenario {
     /// A message naming the size and the matrix-free alternatives.
     pub fn dense_allowed(&self) -> Result<()> {
         dense_allowed(&self.nominal)
+    }
+
+    /// Whether `ilc check` builds the runs' dense lifted operators: up to [`PROBE_MAX`]
+    /// lifted rows and columns, or at any size with `--exact-certificates`.
+    pub fn certify_densely(&self) -> bool {
+        self.exact_certificates
+            || self.nominal.n_outputs().max(self.nominal.n_inputs()) <= PROBE_MAX
     }
 
     /// The lifted actual plant (dense; for certificates and figures).

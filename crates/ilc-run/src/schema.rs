@@ -53,6 +53,9 @@ pub struct RawConfig {
     /// The machine's guards (`crate::guard`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub guard: Option<toml::Table>,
+    /// What the model may lack: a set of plants for robust verdicts (`crate::uncertainty`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub uncertainty: Option<toml::Table>,
 }
 
 /// `[time]`.
@@ -667,6 +670,17 @@ pub fn validate(raw: &RawConfig, source: &Source) -> Result<Config, ConfigError>
     }
     let noise = crate::noise::parse(&ctx, raw.noise.as_ref(), raw.disturbance.as_ref(), steps, p)?;
     let guard = crate::guard::parse(&ctx, raw.guard.as_ref(), m)?;
+    let uncertainty = crate::uncertainty::parse(
+        &ctx,
+        raw.uncertainty.as_ref(),
+        &raw.plant.actual,
+        linear_pair,
+        crate::uncertainty::Shape {
+            inputs: m,
+            outputs: p,
+            dt,
+        },
+    )?;
     if noise.as_ref().is_some_and(|n| n.is_random()) && raw.stop.tolerance.is_none() {
         // A tolerance on a noisy measurement is a coin flip: stop on max_iterations unless
         // the user set one (in [stop] or in the run).
@@ -695,6 +709,7 @@ pub fn validate(raw: &RawConfig, source: &Source) -> Result<Config, ConfigError>
             initial_input,
             noise: noise.map(std::sync::Arc::new),
             guard,
+            uncertainty: uncertainty.map(std::sync::Arc::new),
         },
         stop,
         runs,

@@ -120,6 +120,12 @@ fn robot_lag_reproduces_the_specs_figures() {
 fn robot_lag_is_not_certified_at_any_size() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let text = std::fs::read_to_string(workspace().join("configs/robot-lag.toml")).expect("read");
+    // Without the set: its verdicts are tested in tests/certificates.rs.
+    let text = text
+        .split("[uncertainty]")
+        .next()
+        .unwrap_or_default()
+        .to_string();
     for steps in ["200", "400"] {
         let path = tmp.path().join(format!("robot-lag-{steps}.toml"));
         std::fs::write(
@@ -130,7 +136,11 @@ fn robot_lag_is_not_certified_at_any_size() {
         let o = in_workspace(&["check", &path.to_string_lossy()]);
         assert_eq!(o.status.code(), Some(0), "{o:?}");
         let text = String::from_utf8_lossy(&o.stdout);
-        assert!(text.contains("(no certificate)"), "N = {steps}: {text}");
+        let qp = text
+            .lines()
+            .find(|l| l.starts_with("  ilc-qp (qp): ‖M‖₂ ∈ ["))
+            .unwrap_or_else(|| panic!("N = {steps}: no qp line in {text}"));
+        assert!(qp.contains("not < 1: no certificate"), "N = {steps}: {qp}");
         assert!(!text.contains("certified for qp"), "N = {steps}: {text}");
     }
 }

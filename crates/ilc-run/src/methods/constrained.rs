@@ -233,6 +233,12 @@ impl Method for Constrained {
     fn input_bound(&self) -> Option<Vec<f64>> {
         Some(self.params.u_max.clone())
     }
+    fn linear_part(
+        &self,
+        s: &Scenario,
+    ) -> Option<anyhow::Result<ilc_laws::operator::LinearUpdate>> {
+        Some(linear_part(&self.params, s))
+    }
     fn plant_support(&self, nonlinear: bool) -> Result<(), String> {
         if nonlinear && (self.params.du_max.is_some() || self.params.y_max.is_some()) {
             return Err("on a nonlinear plant the constrained law bounds the input only (`u_max`): `du_max` and `y_max` are not built for the re-linearized QP".into());
@@ -293,4 +299,34 @@ impl Learn for Constrained {
         };
         Ok(Designed::law(law))
     }
+}
+
+/// With the bounds inactive the QP's minimizer is v = u − (α/2) W⁻¹ F, W = q GᵀG + r I,
+/// F = −q Gᵀ e + r u: u_{k+1} = (I − (α/2) r W⁻¹) u_k + (α/2) q W⁻¹ Gᵀ e_k.
+fn linear_part(
+    p: &ilc_laws::ConstrainedParams,
+    s: &Scenario,
+) -> anyhow::Result<ilc_laws::operator::LinearUpdate> {
+    use faer::prelude::*;
+    s.dense_allowed()?;
+    let g = s.nominal.dense()?.matrix();
+    let n = g.ncols();
+    let mut w = Scale(p.q) * (g.transpose() * g);
+    for i in 0..n {
+        w[(i, i)] += p.r;
+    }
+    let llt = w
+        .llt(faer::Side::Lower)
+        .map_err(|_| anyhow::anyhow!("q GᵀG + r I is not positive definite"))?;
+    let half = p.alpha / 2.0;
+    let winv = llt.solve(faer::Mat::<f64>::identity(n, n));
+    let mut a = Scale(-half * p.r) * &winv;
+    for i in 0..n {
+        a[(i, i)] += 1.0;
+    }
+    let b = Scale(half * p.q) * (&winv * g.transpose());
+    Ok(ilc_laws::operator::LinearUpdate {
+        input: Some(a),
+        error: b,
+    })
 }

@@ -283,7 +283,7 @@ impl Method for Filter {
             ),
             Err(e) => format!("  {name} (filter): frequency criterion: {e}"),
         }];
-        if let Ok(ga) = s.actual_dense() {
+        if let Some(Ok(ga)) = s.certify_densely().then(|| s.actual_dense()) {
             lines.push(match p.lifted_criterion(&s.nominal, &ga) {
                 Ok((a, b)) => format!(
                     "  {name} (filter): lifted criterion ‖Q(I − L G)‖₂ = {a:.6}, ‖I − G L‖₂ = {b:.6}"

@@ -157,7 +157,7 @@ impl Method for Gradient {
                 "  {name} (gradient): nominal Jacobian J(u_k)ᵀ e; no certificate on a nonlinear plant (J changes with every trial)"
             )];
         }
-        if let StepRule::Fixed { alpha } = self.params.step {
+        if let (StepRule::Fixed { alpha }, true) = (self.params.step, s.certify_densely()) {
             if let Some(line) = fixed_step_certificate(name, s, alpha, self.nominal) {
                 return vec![line];
             }

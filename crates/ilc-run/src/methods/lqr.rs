@@ -122,6 +122,9 @@ impl Method for Lqr {
         stop.max_iterations + 200
     }
     fn certificate(&self, name: &str, s: &Scenario, _: Option<&Contraction>) -> Vec<String> {
+        if !s.certify_densely() {
+            return Vec::new();
+        }
         self.modes(s)
             .map(|m| {
                 format!(

@@ -374,6 +374,21 @@ pub trait Method: Described + fmt::Debug + Send + Sync {
     }
     /// The report's sentence for a completed run (None: the report's generic one).
     fn verdict(&self, run: &RunResult, all: &[RunResult]) -> Option<String>;
+    /// The update's linear map when the method knows it better than a probe of its law
+    /// does ([`crate::robust`] probes the law otherwise), e.g. the constrained law's part with
+    /// the bounds inactive (its QP solver's tolerance would fail a probe).
+    fn linear_part(
+        &self,
+        scenario: &Scenario,
+    ) -> Option<anyhow::Result<ilc_laws::operator::LinearUpdate>> {
+        let _ = scenario;
+        None
+    }
+    /// γ when the update is γ G_nominal⁻¹ e (ILC-QP): its operator I − γ G_a G_n⁻¹ is block
+    /// Toeplitz, so [`crate::robust`] bounds it at any N from its first block column.
+    fn model_inverse_gain(&self) -> Option<f64> {
+        None
+    }
     /// How it runs: a learning law that the trial loop drives, or a method that runs its
     /// trials itself.
     fn runs(&self) -> Runs<'_>;

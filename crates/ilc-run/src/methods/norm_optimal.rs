@@ -70,15 +70,11 @@ impl Method for NormOptimal {
     fn plant_support(&self, _nonlinear: bool) -> Result<(), String> {
         Ok(())
     }
-    fn certificate(&self, name: &str, _: &Scenario, c: Option<&Contraction>) -> Vec<String> {
-        c.map(|k| {
-            format!(
-                "  {name} (norm_optimal): contraction norm {:.6}, spectral radius {:.6} (of ILC-QP, its r → 0 limit)",
-                k.norm, k.spectral_radius
-            )
-        })
-        .into_iter()
-        .collect()
+    fn certificate(&self, name: &str, _: &Scenario, _: Option<&Contraction>) -> Vec<String> {
+        vec![format!(
+            "  {name} (norm_optimal): r = {} slows learning; it does not make the law robust by itself: e_{{k+1}} = (I − G_a (q G_nᵀG_n + r I)⁻¹ q G_nᵀ) e_k never grows only where the model error keeps G_a G_nᵀ + G_n G_aᵀ positive enough, and a phase error beyond 90° at a frequency the law updates makes it grow for every r",
+            self.params.r
+        )]
     }
     fn verdict(&self, _: &RunResult, _: &[RunResult]) -> Option<String> {
         None

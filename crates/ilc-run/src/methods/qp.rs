@@ -75,22 +75,17 @@ impl Method for Qp {
     fn cost_hint(&self, stop: &StopRules) -> usize {
         stop.max_iterations.min(50)
     }
-    fn certificate(&self, name: &str, _: &Scenario, c: Option<&Contraction>) -> Vec<String> {
-        let gain = self.params.gain;
-        c.map(|k| {
-            let mut line = format!(
-                "  {name} (qp): contraction norm {:.6}, spectral radius {:.6}",
-                k.norm, k.spectral_radius
-            );
-            if !self.unit_gain() {
-                line.push_str(&format!(
-                    " (for gain 1; with γ = {gain} the iteration matrix is I − γ G_a G_n⁻¹)"
-                ));
-            }
-            line
-        })
-        .into_iter()
-        .collect()
+    fn model_inverse_gain(&self) -> Option<f64> {
+        Some(self.params.gain)
+    }
+    fn certificate(&self, name: &str, _: &Scenario, _: Option<&Contraction>) -> Vec<String> {
+        if self.unit_gain() {
+            return Vec::new();
+        }
+        vec![format!(
+            "  {name} (qp): γ = {}: the operator is I − γ G_a G_n⁻¹ (the line above is of this run's own γ)",
+            self.params.gain
+        )]
     }
     fn verdict(&self, r: &RunResult, _: &[RunResult]) -> Option<String> {
         let it = r.iterations();

@@ -15,6 +15,7 @@
 //! | key | default | range |
 //! |---|---|---|
 //! | `velocity_gain` | 1 | finite (the seed's actual robot: 0.8; 1/mass) |
+//! | `mass` | — | > 0, kg: velocity_gain = 1/mass (give one of the two) |
 //! | `damping` | 0 | ≥ 0, N·s/m: viscous damping c (robot-lag: 0.2) |
 //! | `actuator_lag` | 0 | ≥ 0, s: the force actuator's time constant τ (robot-lag: 0.02) |
 //! | `discretization` | `zoh` | `zoh`, `forward_euler` |
@@ -39,6 +40,7 @@ pub struct DoubleIntegrator {
 #[serde(deny_unknown_fields)]
 pub struct Keys {
     velocity_gain: Option<f64>,
+    mass: Option<f64>,
     damping: Option<f64>,
     actuator_lag: Option<f64>,
     discretization: Option<DiscretizationName>,
@@ -48,8 +50,16 @@ impl PlantKind for DoubleIntegrator {
     const KIND: &'static str = "double_integrator";
     type Keys = Keys;
     fn validate(k: Keys, ctx: &Ctx<'_>, path: &KeyPath) -> Result<Self, ConfigError> {
-        let velocity_gain =
-            ctx.finite_scalar(&path.key("velocity_gain"), k.velocity_gain.unwrap_or(1.0))?;
+        let velocity_gain = match (k.velocity_gain, k.mass) {
+            (Some(_), Some(_)) => {
+                return Err(ctx.err(
+                    &path.key("mass"),
+                    "give `mass` or `velocity_gain` (= 1/mass), not both",
+                ))
+            }
+            (None, Some(m)) => 1.0 / ctx.positive(&path.key("mass"), m)?,
+            (g, None) => ctx.finite_scalar(&path.key("velocity_gain"), g.unwrap_or(1.0))?,
+        };
         let nonnegative = |key: &str, v: Option<f64>| {
             let v = v.unwrap_or(0.0);
             if v.is_finite() && v >= 0.0 {
