@@ -20,10 +20,13 @@
 //! solution ends the trial loop with `Status::QpFailed` and the history so far. Needs the
 //! cargo feature `qp` (on by default).
 //!
-//! When the bounds are inactive the law is norm-optimal ILC with step α/2 towards the
-//! one-step optimum; with G_actual = m·G_nominal its fixed point satisfies the optimality
-//! condition of min ‖r − G_actual v‖ over the box, so it reaches the best error any input
-//! within the limits can give.
+//! When the bounds are inactive an update is u + (α/2)W⁻¹(q Gᵀe − r u): a relaxed step towards
+//! norm-optimal ILC's one-step optimum (not norm-optimal ILC itself), whose *input* iteration
+//! is I − (α/2)W⁻¹(r I + q GᵀG_actual). With G_actual = m·G_nominal its eigenvalues are
+//! 1 − (α/2)(r + q m s²)/(r + q s²), so it converges when α·max(m, 1) < 4, and its fixed point
+//! satisfies the optimality condition of min (q/m)‖r − G_actual v‖² + r‖v‖² over the box: the
+//! best feasible input up to the r term, not min ‖r − G_actual v‖ itself. With the bounds
+//! active there is no fixed linear operator; `ilc check` certifies the inactive part only.
 //!
 //! ```
 //! use ilc_laws::{ConstrainedParams, Nominal, Plant, Saturating, SimulatedPlant, Status, StopRules, TrialLoop};

@@ -131,7 +131,9 @@ impl Default for FilterParams {
 /// The frequency-domain monotone-convergence check sup_θ σ_max(Q(e^{iθ})(I − e^{iθr} L(e^{iθ}) P(e^{iθ}))).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct FrequencyCheck {
-    /// The supremum over the grid: < 1 certifies monotone convergence for long trials.
+    /// The largest value on the grid: an *estimate* of the symbol's H∞ norm from below (a
+    /// lightly damped peak between two grid points is missed), not a certificate; the proved
+    /// bound on the lifted operator at the trial's N is `ilc check`'s interval.
     pub sup: f64,
     /// Where it is reached, θ in [0, π].
     pub theta_at_sup: f64,

@@ -281,6 +281,10 @@ impl LearningLaw for GradientLaw {
 
     /// The Barzilai–Borwein step's memory: the previous gradient and input.
     fn memory(&self) -> serde_json::Value {
+        // A fixed step never reads them: its update is a map of the last trial alone.
+        if matches!(self.step, StepRule::Fixed { .. }) {
+            return serde_json::Value::Null;
+        }
         serde_json::json!({ "g_prev": self.g_prev, "u_prev": self.u_prev })
     }
 

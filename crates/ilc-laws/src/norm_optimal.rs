@@ -35,7 +35,11 @@ use serde::{Deserialize, Serialize};
 
 /// Parameters of norm-optimal ILC: Δu = argmin ‖e_k − G Δu‖²_Q + ‖Δu‖²_R with Q = q·I,
 /// R = r·I, i.e. Δu = (q GᵀG + r I)⁻¹ q Gᵀ e_k. Monotone for every q, r > 0 when the model
-/// is exact; r → 0 recovers ILC-QP, and r > 0 keeps it robust where G is ill-conditioned.
+/// is exact; r → 0 recovers ILC-QP, and r > 0 damps the directions with σ² ≪ r (slower
+/// learning there). It does not make the law robust by itself: the error never grows only
+/// while the model error keeps the iteration positive (a phase error beyond 90° at a frequency
+/// the law updates makes it grow for every r); `effort` > 0 makes the *input* iteration
+/// contract there instead.
 ///
 /// | key | default | range |
 /// |---|---|---|

@@ -266,8 +266,13 @@ pub fn describe(c: &RunCheck, tolerance: f64) -> Vec<String> {
         let reached = s.errors.iter().position(|e| *e <= tolerance);
         match (s.value, &s.robust) {
             (Some(value), Some(robust)) => lines.push(format!(
-                "    suggested: {} = {value} — robust: {} ({}){}; {}",
+                "    suggested: {} = {} — robust: {} ({}){}; {}",
                 s.key,
+                if value != 0.0 && !(1e-3..1e5).contains(&value.abs()) {
+                    format!("{value:e}")
+                } else {
+                    value.to_string()
+                },
                 match robust.robust {
                     Some(true) => "yes",
                     Some(false) => "no",

@@ -702,7 +702,7 @@ impl<'a> Checker<'a> {
             robust: Some(robust),
             errors,
             search: format!(
-                "the {} robust {} found in {evaluations} verdicts from {start} ({}; the value rounded to 2 digits towards safety)",
+                "the {} robust {} found in {evaluations} verdicts from {start:e} ({}; the value rounded to 2 digits towards safety)",
                 if tunable.smaller_is_faster { "smallest" } else { "largest" },
                 tunable.key,
                 tunable.better

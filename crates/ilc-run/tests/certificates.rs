@@ -412,41 +412,6 @@ fn robot_lag_verdicts_have_no_contradiction_on_1000_sampled_plants() {
     assert!(all.is_empty(), "{all:#?}");
 }
 
-/// The suggested design (`ilc check --suggest`: norm-optimal's effort) on the same 1000 sampled
-/// plants: robust, and no sampled plant grows.
-#[test]
-fn the_suggested_effort_has_no_contradiction_on_1000_sampled_plants() {
-    let path = root().join("configs/robot-lag.toml");
-    let (_, checks) = check_runs(
-        &path,
-        &CheckOptions {
-            suggest: true,
-            ..CheckOptions::default()
-        },
-    )
-    .expect("check");
-    let i = checks
-        .iter()
-        .position(|c| c.name == "norm-opt-1e-4")
-        .expect("run");
-    let value = checks[i]
-        .suggestion
-        .as_ref()
-        .and_then(|s| s.value)
-        .expect("a suggestion");
-    let options = CheckOptions {
-        set: vec![format!("run[{i}].effort={value}")],
-        ..CheckOptions::default()
-    };
-    let loaded = ilc_run::schema::load_with_overrides(&path, &options.set).expect("config");
-    let (scenario, checks) = check_runs(&path, &options).expect("check");
-    assert_eq!(checks[i].robust.as_ref().and_then(|r| r.robust), Some(true));
-    let update = operator_of(&loaded.config.runs[i], &scenario);
-    let (bad, worst) = contradictions("suggested", &checks[i], &update, &scenario, 1000);
-    eprintln!("effort = {value}: the largest growth found on 1000 sampled plants: {worst:.6}");
-    assert!(bad.is_empty(), "{bad:#?}");
-}
-
 /// The probed operator is the law's own: on three plants of the set, the real trial loop
 /// (the law's code on a simulated plant) and the operator's recursion give the same errors.
 #[test]
@@ -578,4 +543,16 @@ fn the_suggested_design_is_robust_and_reaches_0_05_on_robot_lag() {
         assert!((a - b).abs() <= 1e-6 * b.max(1.0), "{a} vs {b}");
     }
     let _ = std::fs::remove_dir_all(&out);
+    // On the 1000 sampled plants of the set: no contradiction either.
+    let options = CheckOptions {
+        set: vec![format!("run[{i}].effort={value}")],
+        ..CheckOptions::default()
+    };
+    let loaded = ilc_run::schema::load_with_overrides(&path, &options.set).expect("config");
+    let (scenario, checks) = check_runs(&path, &options).expect("check");
+    assert_eq!(checks[i].robust.as_ref().and_then(|r| r.robust), Some(true));
+    let update = operator_of(&loaded.config.runs[i], &scenario);
+    let (bad, worst) = contradictions("suggested", &checks[i], &update, &scenario, 1000);
+    eprintln!("effort = {value}: the largest growth found on 1000 sampled plants: {worst:.6}");
+    assert!(bad.is_empty(), "{bad:#?}");
 }

@@ -274,12 +274,12 @@ impl Method for Filter {
         let p = &self.params;
         let mut lines = vec![match p.frequency_criterion_on(&s.nominal_model, &s.actual_model, 2001) {
             Ok(f) => format!(
-                "  {name} (filter): frequency criterion sup_θ |Q(z)Q(z⁻¹)|·|1 − {}| = {:.6} at θ = {:.4} (at θ = 0: {:.6}){}",
+                "  {name} (filter): frequency criterion max over 2001 θ of |Q(z)Q(z⁻¹)|·|1 − {}| = {:.6} at θ = {:.4} (at θ = 0: {:.6}; a grid maximum: an estimate of the H∞ norm from below){}",
                 if matches!(p.learning, LearningFunction::Inverse { .. }) { "γ P_actual/P_nominal" } else { "L P_actual" },
                 f.sup,
                 f.theta_at_sup,
                 f.at_zero,
-                if f.sup < 1.0 { "" } else { " — not < 1: no frequency-domain certificate" }
+                if f.sup < 1.0 { "" } else { " — not < 1" }
             ),
             Err(e) => format!("  {name} (filter): frequency criterion: {e}"),
         }];
