@@ -140,23 +140,6 @@ fn frobenius(m: MatRef<'_, f64>) -> f64 {
     m.norm_l2()
 }
 
-fn finite(what: &'static str, m: MatRef<'_, f64>) -> Result<(), ModelError> {
-    for j in 0..m.ncols() {
-        for i in 0..m.nrows() {
-            let v = m[(i, j)];
-            if !v.is_finite() {
-                return Err(ModelError::NonFinite {
-                    what,
-                    row: i,
-                    col: j,
-                    value: v,
-                });
-            }
-        }
-    }
-    Ok(())
-}
-
 /// ‖M‖₂ by a dense SVD: `[σ̂₁ − δ, σ̂₁ + δ]` with δ = [`SVD_MARGIN`]·n·ε·‖M‖_F, a proved
 /// interval up to the SVD's backward stability.
 ///
@@ -164,7 +147,7 @@ fn finite(what: &'static str, m: MatRef<'_, f64>) -> Result<(), ModelError> {
 /// [`ModelError::NonFinite`] for a non-finite entry, [`ModelError::NoConvergence`] if the
 /// SVD fails.
 pub fn dense_norm(m: MatRef<'_, f64>) -> Result<Certificate, ModelError> {
-    finite("iteration operator", m)?;
+    crate::check::finite_mat("iteration operator", m)?;
     let sigma = m
         .singular_values()
         .map_err(|_| ModelError::NoConvergence("SVD of the iteration operator"))?
@@ -223,7 +206,7 @@ pub fn toeplitz_bound(blocks: &[Mat<f64>]) -> Result<Certificate, ModelError> {
 /// the factorization). `false` means "not proved", not "greater".
 pub fn norm_at_most(m: MatRef<'_, f64>, c: f64) -> bool {
     let n = m.ncols();
-    if finite("iteration operator", m).is_err() || c.is_nan() || c <= 0.0 {
+    if crate::check::finite_mat("iteration operator", m).is_err() || c.is_nan() || c <= 0.0 {
         return false;
     }
     let mut g = Mat::<f64>::zeros(n, n);
