@@ -329,7 +329,16 @@ pub fn identify(trials: &Trials, settings: &Settings) -> Result<Identified, Iden
             ));
             None
         }
-        Prior::None | Prior::Auto => Some(exact_solve(&contrasts, n, m, p, l)?),
+        Prior::None | Prior::Auto => match exact_solve(&contrasts, n, m, p, l, zero_d) {
+            Ok(fit) => Some(fit),
+            Err(e @ IdentError::RankDeficient { .. })
+                if settings.prior == Prior::Auto && unknowns <= KERNEL_MAX =>
+            {
+                notes.push(format!("{e}: regularized (kernel prior) instead"));
+                None
+            }
+            Err(e) => return Err(e),
+        },
     };
     let (theta, method, sigma, covariance, residual) = match exact {
         Some(ex) => {
@@ -362,11 +371,14 @@ pub fn identify(trials: &Trials, settings: &Settings) -> Result<Identified, Iden
                 let sigma = if redundant && !noise_free {
                     let dof = (equations - unknowns) as f64;
                     Some(ex.residual_rms * (equations as f64 / dof).sqrt())
-                } else if redundant {
-                    Some(
-                        ex.residual_rms * (equations as f64 / (equations - unknowns) as f64).sqrt(),
-                    )
                 } else {
+                    if redundant {
+                        notes.push(format!(
+                            "noise-free data: the least-squares residual ({:.3e}, relative {:.3e}) is round-off, so the blocks are exact and there is no noise to estimate or band to draw",
+                            ex.residual_rms,
+                            ex.residual_rms / scale.max(f64::MIN_POSITIVE)
+                        ));
+                    }
                     None
                 };
                 let cov = if sigma.is_some() { ex.covariance } else { None };
@@ -491,9 +503,69 @@ fn exact_solve(
     m: usize,
     p: usize,
     l: usize,
+    zero_d: bool,
+) -> Result<ExactFit, IdentError> {
+    // Without noise every contrast's equation z = Φ(v)θ holds at any scale: equilibrate them,
+    // so that a diverged trial (|u| ~ 1e11) does not bury the others in round-off.
+    let scaled: Vec<crate::Trial> = contrasts
+        .iter()
+        .filter_map(|t| {
+            let norm = t.u.iter().map(|x| x * x).sum::<f64>().sqrt();
+            (norm > 0.0).then(|| crate::Trial {
+                u: t.u.iter().map(|x| x / norm).collect(),
+                y: t.y.iter().map(|x| x / norm).collect(),
+            })
+        })
+        .collect();
+    let residual_of = |fit: &ExactFit| {
+        let flat = flatten(&fit.theta, l, p, m);
+        let (mut sq, mut count) = (0.0, 0usize);
+        for s in contrasts {
+            let y = convolve(&flat, l, p, m, &s.u, n);
+            for (a, b) in y.iter().zip(&s.y) {
+                sq += (a - b).powi(2);
+                count += 1;
+            }
+        }
+        (sq / count.max(1) as f64).sqrt()
+    };
+    let mut fit = exact_scaled(&scaled, n, m, p, l, zero_d)?;
+    fit.residual_rms = residual_of(&fit);
+    let scale = rms(contrasts.iter().flat_map(|t| t.y.iter()));
+    if fit.residual_rms > EXACT_RESIDUAL * scale {
+        // Noise: the equations' weights are the noise model's, so solve them unscaled (the
+        // covariance and σ̂ are then the least-squares ones).
+        let mut plain = exact_scaled(contrasts, n, m, p, l, zero_d)?;
+        plain.residual_rms = residual_of(&plain);
+        return Ok(plain);
+    }
+    Ok(fit)
+}
+
+fn flatten(theta: &Mat<f64>, l: usize, p: usize, m: usize) -> Vec<f64> {
+    let mut flat = vec![0.0; l * p * m];
+    for k in 0..l {
+        for c in 0..p {
+            for j in 0..m {
+                flat[(k * p + c) * m + j] = theta[(k * m + j, c)];
+            }
+        }
+    }
+    flat
+}
+
+fn exact_scaled(
+    contrasts: &[crate::Trial],
+    n: usize,
+    m: usize,
+    p: usize,
+    l: usize,
+    zero_d: bool,
 ) -> Result<ExactFit, IdentError> {
     let rows = contrasts.len() * n;
-    if rows * l * m <= DENSE_MAX {
+    // A square system (as many contrasts as inputs) has one solution, which forward
+    // substitution finds backward-stably in O(N²); the SVD is for least squares.
+    if contrasts.len() > m && rows * l * m <= DENSE_MAX {
         let (phi, z) = regressor(contrasts, n, m, p, l);
         let svd = phi
             .thin_svd()
@@ -510,7 +582,7 @@ fn exact_solve(
                     smax,
                     s.last().copied().unwrap_or(0.0)
                 ),
-                fix: rank_fix(m, false),
+                fix: rank_fix(m, zero_d),
             });
         }
         let v = svd.V();
@@ -533,7 +605,7 @@ fn exact_solve(
             covariance: Some(w),
         });
     }
-    triangular(contrasts, n, m, p, l)
+    triangular(contrasts, n, m, p, l, zero_d)
 }
 
 /// T_k = (Z_k − Σ_{i=1..k} T_{k−i} V_i) V_0⁻¹ on the first m contrasts (Z(q) = T(q) V(q) mod
@@ -544,6 +616,7 @@ fn triangular(
     m: usize,
     p: usize,
     l: usize,
+    zero_d: bool,
 ) -> Result<ExactFit, IdentError> {
     if contrasts.len() < m {
         return Err(IdentError::RankDeficient {
@@ -551,7 +624,7 @@ fn triangular(
                 "{} contrast(s) for m = {m} inputs: the blocks' columns are not all excited",
                 contrasts.len()
             ),
-            fix: rank_fix(m, false),
+            fix: rank_fix(m, zero_d),
         });
     }
     let used = &contrasts[..m];
@@ -568,32 +641,59 @@ fn triangular(
                 "the first input step of the trials' differences does not excite every input channel (condition of V_0: {:.3e})",
                 if smin > 0.0 { smax / smin } else { f64::INFINITY }
             ),
-            fix: rank_fix(m, false),
+            fix: rank_fix(m, zero_d),
         });
     }
-    let lu = v0.partial_piv_lu();
-    let vs: Vec<Mat<f64>> = (0..l).map(v_at).collect();
-    let mut t: Vec<Mat<f64>> = Vec::with_capacity(l);
-    for k in 0..l {
-        let mut rhs = Mat::from_fn(p, m, |c, s| used[s].y[k * p + c]);
-        for i in 1..=k {
-            rhs -= &t[k - i] * &vs[i];
-        }
-        // T_k V_0 = rhs  ⇔  V_0ᵀ T_kᵀ = rhsᵀ.
-        use faer::linalg::solvers::Solve;
-        let tk = lu
-            .solve_transpose(rhs.transpose().to_owned())
-            .transpose()
-            .to_owned();
-        t.push(tk);
-    }
-    let mut theta = Mat::zeros(l * m, p);
+    let inv = {
+        use faer::linalg::solvers::DenseSolveCore;
+        v0.partial_piv_lu().inverse()
+    };
+    // Flat blocks: V_i (m×m, [j·m + s]) and T_k (p×m, [c·m + j]); the products are p·m² flops
+    // each, too small for a matrix library's call overhead, and V_i = 0 (an impulse's
+    // differences) is skipped, which makes impulse trials O(N).
+    let vs: Vec<Vec<f64>> = (0..l)
+        .map(|i| {
+            let v = v_at(i);
+            (0..m * m).map(|q| v[(q / m, q % m)]).collect()
+        })
+        .collect();
+    let nonzero: Vec<usize> = (1..l)
+        .filter(|&i| vs[i].iter().any(|x| *x != 0.0))
+        .collect();
+    let inv: Vec<f64> = (0..m * m).map(|q| inv[(q / m, q % m)]).collect();
     let mut flat = vec![0.0; l * p * m];
-    for (k, tk) in t.iter().enumerate() {
+    let mut rhs = vec![0.0; p * m];
+    for k in 0..l {
+        for c in 0..p {
+            for sidx in 0..m {
+                rhs[c * m + sidx] = used[sidx].y[k * p + c];
+            }
+        }
+        for &i in nonzero.iter().take_while(|&&i| i <= k) {
+            let (t, v) = (&flat[(k - i) * p * m..(k - i + 1) * p * m], &vs[i]);
+            for c in 0..p {
+                for sidx in 0..m {
+                    let mut acc = 0.0;
+                    for j in 0..m {
+                        acc += t[c * m + j] * v[j * m + sidx];
+                    }
+                    rhs[c * m + sidx] -= acc;
+                }
+            }
+        }
+        // T_k = rhs · V_0⁻¹.
+        let tk = &mut flat[k * p * m..(k + 1) * p * m];
         for c in 0..p {
             for j in 0..m {
-                theta[(k * m + j, c)] = tk[(c, j)];
-                flat[(k * p + c) * m + j] = tk[(c, j)];
+                tk[c * m + j] = (0..m).map(|q| rhs[c * m + q] * inv[q * m + j]).sum();
+            }
+        }
+    }
+    let mut theta = Mat::zeros(l * m, p);
+    for k in 0..l {
+        for c in 0..p {
+            for j in 0..m {
+                theta[(k * m + j, c)] = flat[(k * p + c) * m + j];
             }
         }
     }

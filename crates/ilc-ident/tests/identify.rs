@@ -154,7 +154,15 @@ fn noise_free_robot_lag_from_three_trials_to_1e_8() {
         model.method
     );
     assert!(err < 1e-8, "{err:e}");
-    assert!(model.noise_sigma.unwrap() < 1e-12);
+    assert!(
+        model.noise_sigma.is_none(),
+        "noise-free: nothing to estimate"
+    );
+    assert!(
+        model.notes.iter().any(|n| n.contains("noise-free")),
+        "{:?}",
+        model.notes
+    );
 
     // ERA on the estimate: order 3 per axis, with a clear gap.
     let r = realize(&model.markov_from_zero(), DT, Order::Gap).unwrap();

@@ -1,4 +1,4 @@
-//! The `ilc` command line: `run`, `check`, `sweep`, `merge`, `learn`.
+//! The `ilc` command line: `run`, `check`, `sweep`, `merge`, `learn`, `identify`.
 //!
 //! Exit codes: 0 when every run completed (not converging is a result), 2 for invalid input
 //! (reported before anything is written), 1 for an internal failure.
@@ -72,6 +72,53 @@ pub enum Command {
         /// fastest value that is robust for `[uncertainty]`'s set.
         #[arg(long)]
         suggest: bool,
+    },
+    /// Identify the machine's lifted model (Markov blocks, a frequency response with its band,
+    /// optionally an ERA realization) from its own trials, and write it to DIR.
+    Identify {
+        /// An `ilc learn` folder, an `ilc run` result (the experiment or one run's folder), or
+        /// input/output files in pairs: `u1.csv y1.csv u2.csv y2.csv …` (CSV with a header and
+        /// an optional `t` column, or `.npy` of shape (N, channels)).
+        #[arg(required = true)]
+        sources: Vec<PathBuf>,
+        /// Output folder (built beside it and renamed whole).
+        #[arg(long)]
+        out: PathBuf,
+        /// The config of the files' machine (window, nominal model), or instead of the one an
+        /// `ilc run` result names.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Markov blocks to estimate, L (default N: the lifted model exactly).
+        #[arg(long)]
+        length: Option<usize>,
+        /// `auto` (exact when the data determine the blocks without noise, else the kernel
+        /// estimate), `none` (least squares only), `kernel`.
+        #[arg(long, default_value = "auto", value_parser = ["auto", "none", "kernel"])]
+        prior: String,
+        /// `zero` (x₀ = 0), `estimate` (d unknown, removed by differences of trials). Default:
+        /// zero for a simulated machine whose config has x₀ = 0 and no loop or disturbance.
+        #[arg(long, value_parser = ["zero", "estimate"])]
+        free_response: Option<String>,
+        /// The kernel's integrators: 0 (stable plants), 1, 2 (plants with integrators);
+        /// default: chosen by the marginal likelihood.
+        #[arg(long)]
+        integrators: Option<usize>,
+        /// Also realize the estimate by ERA: an order, or `gap` (the largest gap of the
+        /// Hankel singular values).
+        #[arg(long)]
+        order: Option<String>,
+        /// Sample time of a list of files without a config or a `t` column.
+        #[arg(long)]
+        dt: Option<f64>,
+        /// First output step of a list of files without a config (default 1).
+        #[arg(long)]
+        first_output_step: Option<usize>,
+        /// Skip the Bode figure.
+        #[arg(long)]
+        no_plots: bool,
+        /// Replace an existing output folder.
+        #[arg(long)]
+        force: bool,
     },
     /// Run a grid of overrides (from `--set` or the `[sweep]` table) in parallel.
     Sweep {
@@ -234,6 +281,52 @@ fn dispatch(cli: Cli) -> Result<i32> {
         ),
         Command::Merge { dir, no_plots } => sweep::cmd_merge(&dir, no_plots),
         Command::Learn { action } => learn_command(action),
+        Command::Identify {
+            sources,
+            out,
+            config,
+            length,
+            prior,
+            free_response,
+            integrators,
+            order,
+            dt,
+            first_output_step,
+            no_plots,
+            force,
+        } => {
+            let order = match order.as_deref() {
+                None => None,
+                Some("gap") => Some(None),
+                Some(n) => Some(Some(n.parse::<usize>().map_err(|_| {
+                    InputError(format!("--order {n}: expected a number ≥ 1 or `gap`"))
+                })?)),
+            };
+            crate::identify::cmd_identify(&crate::identify::Options {
+                sources,
+                out,
+                config,
+                length,
+                prior: match prior.as_str() {
+                    "none" => ilc_ident::Prior::None,
+                    "kernel" => ilc_ident::Prior::Kernel,
+                    _ => ilc_ident::Prior::Auto,
+                },
+                free_response: free_response.map(|f| {
+                    if f == "zero" {
+                        ilc_ident::FreeResponse::Zero
+                    } else {
+                        ilc_ident::FreeResponse::Estimate
+                    }
+                }),
+                integrators,
+                order,
+                dt,
+                first_output_step,
+                plots: !no_plots,
+                force,
+            })
+        }
     }
 }
 

@@ -54,6 +54,40 @@ pub fn run_one(
         }
     };
     let scenario: &Scenario = own.as_ref().unwrap_or(scenario);
+    let identified = match spec.design {
+        crate::methods::Design::Nominal => None,
+        crate::methods::Design::Identified => match scenario.on_identified() {
+            // The config's check of the model (e.g. ILC-QP's refusal of a non-minimum-phase
+            // G) could not see this one: it exists only after the identification trials.
+            Ok(s) => match method.check_model(&s.nominal_model) {
+                Ok(_) => Some(s),
+                Err(refusal) => {
+                    return RunResult::failed(
+                        &spec.name,
+                        kind,
+                        Stage::Design,
+                        format!(
+                            "on the identified model: {}: {}",
+                            refusal.key, refusal.message
+                        ),
+                        0.0,
+                        limits(spec),
+                    )
+                }
+            },
+            Err(e) => {
+                return RunResult::failed(
+                    &spec.name,
+                    kind,
+                    Stage::Scenario,
+                    e.to_string(),
+                    0.0,
+                    limits(spec),
+                )
+            }
+        },
+    };
+    let scenario: &Scenario = identified.as_ref().unwrap_or(scenario);
     if method.needs_dense() {
         if let Err(e) = scenario.dense_allowed() {
             return RunResult::failed(
@@ -66,10 +100,18 @@ pub fn run_one(
             );
         }
     }
-    match &scenario.spec.noise {
+    let mut result = match &scenario.spec.noise {
         Some(noise) if scenario.stream.is_none() => monte_carlo(scenario, spec, noise, observe),
         _ => single(scenario, spec, observe, started),
+    };
+    if identified.is_some() {
+        if let Ok(design) = scenario.identified() {
+            result
+                .extras
+                .insert("identification".into(), design.summary());
+        }
     }
+    result
 }
 
 /// One run on one plant (the noise-free one, or one Monte Carlo stream's).

@@ -11,6 +11,7 @@ pub mod encoding;
 pub mod engine;
 pub mod figures;
 pub mod guard;
+pub mod identify;
 pub mod learn;
 pub mod methods;
 pub mod noise;

@@ -99,6 +99,9 @@ pub struct ScenarioSpec {
     pub guard: crate::guard::GuardSpec,
     /// `[uncertainty]`: the set of plants the robust verdicts of `ilc check` cover.
     pub uncertainty: Option<Arc<crate::uncertainty::UncertaintySpec>>,
+    /// `[identification]`: trials before learning and the model identified from them, for
+    /// the runs with `design = "identified"`.
+    pub identification: Option<Arc<crate::identify::spec::IdentificationSpec>>,
 }
 
 /// Why a scenario could not be built: the config key at fault and what happened.
@@ -229,7 +232,13 @@ pub struct Scenario {
     /// The noise stream this view's trials draw from (set per Monte Carlo seed by
     /// [`Scenario::with_stream`]; None: the noise-free plant).
     pub stream: Option<Stream>,
+    /// The model identified by `[identification]`'s trials, once a run asks for it (shared
+    /// by the scenario's views).
+    identified: Arc<std::sync::OnceLock<Result<Arc<IdentifiedDesign>, String>>>,
 }
+
+/// What `[identification]` found.
+pub type IdentifiedDesign = crate::identify::spec::IdentifiedDesign;
 
 /// How a contraction certificate was computed (`summary.json`: `contraction.accuracy`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -463,6 +472,7 @@ impl Scenario {
             loops,
             exact_certificates: false,
             stream: None,
+            identified: Arc::default(),
         };
         built.guard_with(false)?;
         Ok(built)
@@ -511,6 +521,7 @@ impl Scenario {
                 ..self.guard.clone()
             },
             stream: self.stream.clone(),
+            identified: self.identified.clone(),
         }))
     }
 
@@ -605,6 +616,76 @@ impl Scenario {
             exact_certificates: self.exact_certificates,
             guard: self.guard.clone(),
             stream: Some(stream),
+            identified: self.identified.clone(),
+        })
+    }
+
+    /// The model `[identification]`'s trials identify (run once, on first use).
+    ///
+    /// # Errors
+    /// No `[identification]`, or why its trials determined no model.
+    pub fn identified(&self) -> Result<Arc<IdentifiedDesign>, String> {
+        let spec = self
+            .spec
+            .identification
+            .as_ref()
+            .ok_or("`design = \"identified\"` needs an [identification] table")?;
+        self.identified
+            .get_or_init(|| crate::identify::spec::identify_on(self, spec).map(Arc::new))
+            .clone()
+    }
+
+    /// This scenario with the identified model as the nominal one: what a run with `design
+    /// = "identified"` designs on (from rest: an identified model's states are not the
+    /// config's; an estimated free response is not part of its lifted model).
+    ///
+    /// # Errors
+    /// As [`Scenario::identified`], or an identified model whose output window differs.
+    pub fn on_identified(&self) -> Result<Scenario, ScenarioError> {
+        let key = || KeyPath::parse("identification").unwrap_or_default();
+        let design = self.identified().map_err(|message| ScenarioError {
+            key: key(),
+            message,
+        })?;
+        self.with_identified(&design)
+    }
+
+    /// This scenario designing on `design`'s model (see [`Scenario::on_identified`]).
+    ///
+    /// # Errors
+    /// An identified model whose output window differs from the scenario's.
+    pub fn with_identified(&self, design: &IdentifiedDesign) -> Result<Scenario, ScenarioError> {
+        let key = || KeyPath::parse("identification").unwrap_or_default();
+        let model = design.model.clone();
+        let x0 = vec![0.0; model.n_states()];
+        let nominal = Nominal::new(model.clone(), self.spec.steps, x0.clone())
+            .map_err(at("identification", "lifting the identified model"))?;
+        if nominal.window() != self.nominal.window() {
+            return Err(ScenarioError {
+                key: key(),
+                message: format!(
+                    "the identified model's first output step is {}, the window's {}: its first Markov block is (numerically) zero",
+                    nominal.window().first_step(),
+                    self.nominal.window().first_step()
+                ),
+            });
+        }
+        Ok(Scenario {
+            spec: self.spec.clone(),
+            nominal_model: model,
+            actual_model: self.actual_model.clone(),
+            nonlinear: None,
+            x0,
+            actual_x0: self.actual_x0.clone(),
+            nominal,
+            reference: self.reference.clone(),
+            initial: self.initial.clone(),
+            offsets: self.offsets.clone(),
+            loops: self.loops.clone(),
+            exact_certificates: self.exact_certificates,
+            guard: self.guard.clone(),
+            stream: self.stream.clone(),
+            identified: self.identified.clone(),
         })
     }
 

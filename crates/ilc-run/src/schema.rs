@@ -56,6 +56,9 @@ pub struct RawConfig {
     /// What the model may lack: a set of plants for robust verdicts (`crate::uncertainty`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub uncertainty: Option<toml::Table>,
+    /// Identification trials before learning (`crate::identify::spec`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub identification: Option<toml::Table>,
 }
 
 /// `[time]`.
@@ -155,6 +158,7 @@ struct RunCommon {
     divergence_factor: Option<f64>,
     stall_window: Option<usize>,
     signal: Option<Signal>,
+    design: Option<methods::Design>,
 }
 
 /// `[sweep]`: axes of a grid.
@@ -464,12 +468,25 @@ fn run(
     if signal == Signal::Reference && !method.learns() {
         return Err(ctx.err(&path.key("signal"), "only for learning laws"));
     }
+    let design = c.design.unwrap_or_default();
+    if design == methods::Design::Identified {
+        if !method.learns() {
+            return Err(ctx.err(&path.key("design"), "only for learning laws"));
+        }
+        if signal == Signal::Reference {
+            return Err(ctx.err(
+                &path.key("design"),
+                "the identification trials identify the plant from the learned input, not from a loop's reference: use `signal = \"input\"` with `design = \"identified\"`",
+            ));
+        }
+    }
     Ok(RunSpec {
         name: c.name,
         stop,
         trial_cap: None,
         method,
         signal,
+        design,
     })
 }
 
@@ -681,6 +698,19 @@ pub fn validate(raw: &RawConfig, source: &Source) -> Result<Config, ConfigError>
             dt,
         },
     )?;
+    let identification =
+        crate::identify::spec::parse(&ctx, raw.identification.as_ref(), m, steps, !nonlinear)?;
+    if identification.is_none() {
+        if let Some(i) = runs
+            .iter()
+            .position(|r| r.design == methods::Design::Identified)
+        {
+            return Err(ctx.err(
+                &root.key("run").index(i).key("design"),
+                "`design = \"identified\"` needs an [identification] table (the trials the model is identified from)",
+            ));
+        }
+    }
     if noise.as_ref().is_some_and(|n| n.is_random()) && raw.stop.tolerance.is_none() {
         // A tolerance on a noisy measurement is a coin flip: stop on max_iterations unless
         // the user set one (in [stop] or in the run).
@@ -710,6 +740,7 @@ pub fn validate(raw: &RawConfig, source: &Source) -> Result<Config, ConfigError>
             noise: noise.map(std::sync::Arc::new),
             guard,
             uncertainty: uncertainty.map(std::sync::Arc::new),
+            identification: identification.map(std::sync::Arc::new),
         },
         stop,
         runs,

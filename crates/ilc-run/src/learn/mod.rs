@@ -87,6 +87,9 @@ pub struct Next {
     /// Whether the input file is written already (false: `status` saw new outputs that
     /// `step` has not yet used).
     pub written: bool,
+    /// Whether it is an identification trial (`[identification]`, before the law is
+    /// designed on the model identified from them).
+    pub identification: bool,
 }
 
 /// The state of a folder after replaying everything measured.
@@ -565,7 +568,7 @@ fn index(dir: &Path) -> Result<Index> {
             _ => continue,
         };
         if let Some(rest) = stem.strip_prefix("y_") {
-            let as_input = if rest.starts_with("probe_") {
+            let as_input = if rest.starts_with("probe_") || rest.starts_with("ident_") {
                 rest.to_string()
             } else {
                 format!("u_{rest}")
@@ -582,7 +585,7 @@ fn index(dir: &Path) -> Result<Index> {
                 }
                 None => {
                     return Err(input_err(format!(
-                        "{shown}/{name}: not an output name `ilc learn` asks for (y_000.csv, y_001.csv, …, y_probe_000.csv, …, or .npy); rename or remove it"
+                        "{shown}/{name}: not an output name `ilc learn` asks for (y_000.csv, y_001.csv, …, y_probe_000.csv, …, y_ident_001.csv, …, or .npy); rename or remove it"
                     )))
                 }
             };
@@ -668,7 +671,18 @@ const INPUT_TOLERANCE: f64 = 1e-9;
 /// Reads the folder, restores its loop and reads the outputs it asks for: the state, nothing
 /// written. `verify`: start from u_0 and read every recorded output instead of `loop.json`,
 /// then check that the stored loop is the one the replay gives.
-fn evaluate(dir: &Path, verify: bool) -> Result<State> {
+/// A folder opened: its meta, config, run, scenario (the run's own, for its signal), and
+/// the signals' shape.
+struct Opened {
+    meta: Meta,
+    loaded: Loaded,
+    spec: RunSpec,
+    scenario: Scenario,
+    config_path: PathBuf,
+    shape: Shape,
+}
+
+fn open(dir: &Path) -> Result<Opened> {
     let shown = dir.display();
     let meta_path = dir.join(META);
     let meta_text = std::fs::read(&meta_path).map_err(|e| {
@@ -715,7 +729,8 @@ fn evaluate(dir: &Path, verify: bool) -> Result<State> {
     let own = scenario
         .for_signal(spec.signal)
         .map_err(|e| input_err(format!("{}: {e}", config_path.display())))?;
-    let s: &Scenario = own.as_ref().unwrap_or(&scenario);
+    let scenario = own.unwrap_or(scenario);
+    let s = &scenario;
     let m = s.nominal_model.n_inputs();
     let p = s.nominal_model.n_outputs();
     let reference = s.reference.lifted();
@@ -727,12 +742,66 @@ fn evaluate(dir: &Path, verify: bool) -> Result<State> {
         rows_out: reference.len() / p.max(1),
         first_step: s.reference.window().step(0),
     };
+    Ok(Opened {
+        meta,
+        loaded,
+        spec,
+        scenario,
+        config_path,
+        shape,
+    })
+}
+
+/// A measured experiment: its input file's stem, u, y.
+pub type Recorded = (String, Vec<f64>, Vec<f64>);
+
+/// Every experiment of folder `dir` whose input and output are both there, in order (trials,
+/// then probes per update), each checked as `step` checks it, with the folder's scenario
+/// (for the run's signal): the measured pairs `ilc identify` identifies a model from.
+///
+/// # Errors
+/// As `ilc learn step`: not a folder, an edited config, a malformed file.
+pub fn recorded(dir: &Path) -> Result<(Scenario, Vec<Recorded>)> {
+    let o = open(dir)?;
+    let files = index(dir)?;
+    let mut pairs = Vec::new();
+    for label in files.outputs.keys() {
+        let (Some(u), Some(y)) = (
+            files.read(dir, &o.meta, o.shape, *label, false)?,
+            files.read(dir, &o.meta, o.shape, *label, true)?,
+        ) else {
+            continue;
+        };
+        pairs.push((label.input_stem(), u, y));
+    }
+    Ok((o.scenario, pairs))
+}
+
+fn evaluate(dir: &Path, verify: bool) -> Result<State> {
+    let shown = dir.display();
+    let Opened {
+        meta,
+        loaded,
+        spec,
+        scenario,
+        config_path,
+        shape,
+    } = open(dir)?;
+    let s = &scenario;
+    let reference = s.reference.lifted();
+    let n_inputs = s.nominal.n_inputs();
     let files = index(dir)?;
     let count = |probe: bool| {
         files
             .outputs
             .keys()
-            .filter(|l| matches!(l, Label::Probe(..)) == probe)
+            .filter(|l| {
+                if probe {
+                    matches!(l, Label::Probe(..))
+                } else {
+                    matches!(l, Label::Trial(..))
+                }
+            })
             .count()
     };
     let measured = (count(false), count(true));
@@ -757,7 +826,40 @@ fn evaluate(dir: &Path, verify: bool) -> Result<State> {
             spec.name
         )));
     };
-    let Designed { mut law, extras } = match learn.law(&DesignModel::of(s)) {
+    // `design = "identified"`: identification trials after u_000, then the law is designed
+    // on the model identified from them (every step identifies again from the files).
+    let identified_scenario;
+    let mut identification = None;
+    let s: &Scenario = if spec.design == methods::Design::Identified {
+        match identification_phase(dir, &state.meta, shape, &files, s)? {
+            Err((next, u)) => {
+                state.next = Some(next);
+                state.next_u = Some(u);
+                return Ok(state);
+            }
+            Ok(design) => {
+                identified_scenario = s
+                    .with_identified(&design)
+                    .map_err(|e| input_err(format!("{shown}: {e}")))?;
+                if let Err(r) = spec.method.check_model(&identified_scenario.nominal_model) {
+                    state.result = engine::failed(
+                        &spec,
+                        crate::record::Stage::Design,
+                        format!("on the identified model: {}: {}", r.key, r.message),
+                    );
+                    return Ok(state);
+                }
+                identification = Some(design.summary());
+                &identified_scenario
+            }
+        }
+    } else {
+        s
+    };
+    let Designed {
+        mut law,
+        mut extras,
+    } = match learn.law(&DesignModel::of(s)) {
         Ok(d) => d,
         Err(e) => {
             state.result =
@@ -765,6 +867,9 @@ fn evaluate(dir: &Path, verify: bool) -> Result<State> {
             return Ok(state);
         }
     };
+    if let Some(summary) = identification {
+        extras.insert("identification".into(), summary);
+    }
     let on_file = read_stored(dir, &state.meta)?;
     if let Some(st) = &on_file {
         st.session
@@ -845,6 +950,7 @@ fn evaluate(dir: &Path, verify: bool) -> Result<State> {
                     output: format!("{}.csv", label.output_stem()),
                     probe: matches!(label, Label::Probe(..)),
                     written: recorded.is_some(),
+                    identification: false,
                 },
                 u.to_vec(),
             ));
@@ -884,6 +990,63 @@ fn evaluate(dir: &Path, verify: bool) -> Result<State> {
     )?;
     state.stored = Some(now);
     Ok(state)
+}
+
+/// The identification phase of a `design = "identified"` run: the model, once u_000's output
+/// and every `ident_j`'s are measured, else the experiment to run next.
+#[allow(clippy::type_complexity)]
+fn identification_phase(
+    dir: &Path,
+    meta: &Meta,
+    shape: Shape,
+    files: &Index,
+    s: &Scenario,
+) -> Result<std::result::Result<crate::scenario::IdentifiedDesign, (Next, Vec<f64>)>> {
+    let shown = dir.display();
+    let spec = s.spec.identification.as_ref().ok_or_else(|| {
+        input_err(format!(
+            "{shown}: `design = \"identified\"` needs [identification]"
+        ))
+    })?;
+    let excited =
+        crate::identify::spec::inputs(s, spec).map_err(|e| input_err(format!("{shown}: {e}")))?;
+    let next = |label: Label, u: &[f64], written: bool| {
+        Err((
+            Next {
+                label,
+                input: format!("{}.csv", label.input_stem()),
+                output: format!("{}.csv", label.output_stem()),
+                probe: false,
+                written,
+                identification: true,
+            },
+            u.to_vec(),
+        ))
+    };
+    let Some(y0) = files.read(dir, meta, shape, Label::Trial(0), true)? else {
+        let written = files.inputs.contains_key(&Label::Trial(0));
+        return Ok(next(Label::Trial(0), &s.initial.u0, written));
+    };
+    let mut pairs = vec![(s.initial.u0.clone(), y0)];
+    for (j, u) in excited.iter().enumerate() {
+        let label = Label::Ident(j + 1);
+        if let Some(rec) = files.read(dir, meta, shape, label, false)? {
+            let gap = relative_gap(u, &rec);
+            if gap > INPUT_TOLERANCE || u.len() != rec.len() {
+                return Err(input_err(format!(
+                    "{shown}/{}.csv is not the identification input [identification] gives now (relative difference {gap:.1e}): the folder was edited; start a new folder with `ilc learn init`",
+                    label.input_stem()
+                )));
+            }
+        }
+        match files.read(dir, meta, shape, label, true)? {
+            Some(y) => pairs.push((u.clone(), y)),
+            None => return Ok(next(label, u, files.inputs.contains_key(&label))),
+        }
+    }
+    crate::identify::spec::design_from(s, spec, &pairs)
+        .map(Ok)
+        .map_err(|e| input_err(format!("{shown}: the identification trials: {e}")))
 }
 
 /// Whether every output the stored loop has read is still in the folder (its trials by

@@ -1,5 +1,6 @@
 //! The names of a folder's experiments: trial k is `u_k.csv` → `y_k.csv`, extra experiment j
-//! of update k (a law's probe) is `probe_k[_j].csv` → `y_probe_k[_j].csv`.
+//! of update k (a law's probe) is `probe_k[_j].csv` → `y_probe_k[_j].csv`, identification
+//! trial j (`[identification]`, before the law is designed) is `ident_j.csv` → `y_ident_j.csv`.
 use ilc_laws::Experiment;
 
 /// What an experiment is.
@@ -9,6 +10,8 @@ pub enum Label {
     Trial(usize),
     /// Extra experiment j of update k (input `probe_k[_j]`, output `y_probe_k[_j]`).
     Probe(usize, usize),
+    /// Identification trial j ≥ 1 (input `ident_j`, output `y_ident_j`; trial 0 is `u_000`).
+    Ident(usize),
 }
 
 impl Label {
@@ -18,6 +21,7 @@ impl Label {
             Label::Trial(k) => format!("u_{k:03}"),
             Label::Probe(k, 0) => format!("probe_{k:03}"),
             Label::Probe(k, j) => format!("probe_{k:03}_{j}"),
+            Label::Ident(j) => format!("ident_{j:03}"),
         }
     }
     /// The output file's stem, e.g. `y_003` or `y_probe_003`.
@@ -35,6 +39,9 @@ impl Label {
     pub fn from_input_stem(stem: &str) -> Option<Self> {
         if let Some(k) = stem.strip_prefix("u_") {
             return digits(k).map(Label::Trial);
+        }
+        if let Some(j) = stem.strip_prefix("ident_") {
+            return digits(j).filter(|&j| j > 0).map(Label::Ident);
         }
         let rest = stem.strip_prefix("probe_")?;
         match rest.split_once('_') {
@@ -64,6 +71,7 @@ mod tests {
             Label::Trial(1234),
             Label::Probe(7, 0),
             Label::Probe(7, 2),
+            Label::Ident(1),
         ] {
             assert_eq!(Label::from_input_stem(&l.input_stem()), Some(l));
         }
@@ -72,5 +80,7 @@ mod tests {
         assert_eq!(Label::from_input_stem("u_3"), None);
         assert_eq!(Label::from_input_stem("probe_003_0"), None);
         assert_eq!(Label::from_input_stem("v_003"), None);
+        assert_eq!(Label::Ident(2).output_stem(), "y_ident_002");
+        assert_eq!(Label::from_input_stem("ident_000"), None);
     }
 }

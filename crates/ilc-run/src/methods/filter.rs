@@ -222,6 +222,27 @@ impl MethodKind for Filter {
 /// a PID loop's input path comes out of the ZOH at |z| = 1 to round-off.
 const ON_CIRCLE: f64 = 1e-6;
 
+fn show(z: &faer::c64) -> String {
+    if z.im.abs() < 1e-12 {
+        format!("z = {:.6}", z.re)
+    } else {
+        format!(
+            "z = {:.6} {} {:.6}i",
+            z.re,
+            if z.im < 0.0 { "−" } else { "+" },
+            z.im.abs()
+        )
+    }
+}
+
+/// The first zero of G (a pole of its inverse) outside the unit circle, shown with |z|.
+pub(super) fn outside(poles: &[faer::c64]) -> Option<String> {
+    poles
+        .iter()
+        .find(|z| z.norm() > 1.0 + ON_CIRCLE)
+        .map(|z| format!("{} (|z| = {:.6})", show(z), z.norm()))
+}
+
 impl Method for Filter {
     fn needs_dense(&self) -> bool {
         false
@@ -236,23 +257,9 @@ impl Method for Filter {
         };
         let poles = ilc_laws::inverse::inversion_poles(model)
             .map_err(|e| refuse(format!("`inverse` needs an invertible G_nominal: {e}")))?;
-        let show = |z: &faer::c64| {
-            if z.im.abs() < 1e-12 {
-                format!("z = {:.6}", z.re)
-            } else {
-                format!(
-                    "z = {:.6} {} {:.6}i",
-                    z.re,
-                    if z.im < 0.0 { "−" } else { "+" },
-                    z.im.abs()
-                )
-            }
-        };
-        if let Some(z) = poles.iter().find(|z| z.norm() > 1.0 + ON_CIRCLE) {
+        if let Some(zero) = outside(&poles) {
             return Err(refuse(format!(
-                "`inverse`: G_nominal has a zero outside the unit circle at {} (|z| = {:.6}): it is non-minimum-phase, so its exact inverse grows like |z|^N over the trial; use a tap learning function (`p`, `pd`, `taps`) or `kind = \"norm_optimal\"`",
-                show(z),
-                z.norm()
+                "`inverse`: G_nominal has a zero outside the unit circle at {zero}: it is non-minimum-phase, so its exact inverse grows like |z|^N over the trial; use a tap learning function (`p`, `pd`, `taps`) or `kind = \"norm_optimal\"`"
             )));
         }
         Ok(poles

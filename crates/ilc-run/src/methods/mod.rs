@@ -47,7 +47,19 @@ pub const COMMON_KEYS: &[&str] = &[
     "divergence_factor",
     "stall_window",
     "signal",
+    "design",
 ];
+
+/// `design`: the model a run's law is designed on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Design {
+    /// `[plant.nominal]`.
+    #[default]
+    Nominal,
+    /// The model `[identification]`'s trials identify on the machine.
+    Identified,
+}
 
 /// One validated `[[run]]`.
 #[derive(Debug, Clone)]
@@ -62,6 +74,8 @@ pub struct RunSpec {
     pub method: Arc<dyn Method>,
     /// Where the learned signal enters a feedback plant.
     pub signal: Signal,
+    /// The model its law is designed on.
+    pub design: Design,
 }
 
 /// Plant dimensions and sampling, for validating a method's keys.

@@ -9,7 +9,10 @@
 //! (square, strictly proper, an invertible first Markov parameter) — it is exact for the same
 //! plants, O(N·n²) instead of an O(N³) factorization and O(N²) solves — and the dense LU
 //! otherwise. `summary.json` names the path that ran (`runs[].solver`).
-use super::{checked, Claim, DesignModel, Designed, Dims, Info, Learn, Method, MethodKind, Runs};
+use super::{
+    checked, Claim, DesignModel, Designed, Dims, Info, Learn, Method, MethodKind, ModelRefusal,
+    Runs,
+};
 use crate::check::{ConfigError, Ctx};
 use crate::record::{RunResult, RunStatus};
 use crate::scenario::Scenario;
@@ -69,6 +72,24 @@ impl MethodKind for Qp {
 }
 
 impl Method for Qp {
+    /// ILC-QP inverts G_nominal: a zero outside the unit circle makes that inverse grow like
+    /// |z|^N, so the update is round-off times 10^(N·log|z|) and the machine would be handed
+    /// it. Refused, as the filter law's `inverse` is.
+    fn check_model(&self, model: &ilc_model::StateSpace) -> Result<Vec<String>, ModelRefusal> {
+        let Ok(poles) = ilc_laws::inverse::inversion_poles(model) else {
+            // Not square or no invertible leading block: the LU path reports it at design.
+            return Ok(Vec::new());
+        };
+        match super::filter::outside(&poles) {
+            None => Ok(Vec::new()),
+            Some(zero) => Err(ModelRefusal {
+                key: "kind",
+                message: format!(
+                    "ILC-QP inverts G_nominal, which has a zero outside the unit circle at {zero}: it is non-minimum-phase, so its exact inverse grows like |z|^N over the trial (a sampled plant of relative degree ≥ 3 has such a sampling zero, e.g. a force actuator with a lag); use `kind = \"norm_optimal\"` with a small `r`, which inverts only what a bounded input can reach"
+                ),
+            }),
+        }
+    }
     fn needs_dense(&self) -> bool {
         !matches!(self.solver, None | Some(InverseSolver::Recursion))
     }

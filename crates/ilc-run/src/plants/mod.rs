@@ -18,6 +18,7 @@ use std::sync::Arc;
 
 pub mod double_integrator;
 pub mod feedback;
+pub mod identified;
 pub mod state_space;
 pub mod transfer_function;
 pub mod unicycle;
@@ -29,6 +30,7 @@ pub const REGISTRY: &[Entry] = &[
     entry::<transfer_function::TransferFunctionKind>(),
     entry::<feedback::Feedback>(),
     entry::<unicycle::UnicycleKind>(),
+    entry::<identified::IdentifiedKind>(),
 ];
 
 /// A validated plant description.
