@@ -4,7 +4,8 @@
 //! zero-order hold at dt = [`DT`] (unless a bench varies dt), nominal velocity gain m = 1,
 //! actual m = 0.8, starting at rest ([`X0`]), tracking the seed's circle. The functions here
 //! build those pieces once, outside the timed loops; they panic on failure, since a bench
-//! with a broken fixture has nothing to measure.
+//! with a broken fixture has nothing to measure. The identification bench measures robot-lag
+//! instead; its fixtures are in [`ident`].
 use faer::{Mat, Par};
 use ilc_laws::{Nominal, SimulatedPlant};
 use ilc_model::{
@@ -12,6 +13,8 @@ use ilc_model::{
 };
 use ilc_opt::{Collocation, QpSettings};
 use std::path::PathBuf;
+
+pub mod ident;
 
 /// The seed's sample time, in seconds.
 pub const DT: f64 = 0.05;
