@@ -3,6 +3,9 @@
 //! stored after every experiment and resumed with a freshly designed law (what `ilc learn`
 //! does between two trials on a machine).
 mod common;
+// The machine guard's tests, folded into this binary (one link instead of two).
+#[path = "session/guard.rs"]
+mod guard;
 use common::{actual, seed, N};
 use ilc_laws::{
     ConstrainedParams, Design, Experiment, GradientParams, InverseParams, LearningLaw, LqrParams,

@@ -3,8 +3,7 @@
 //! stops the seed's ILC-QP on the robot with an actuator lag (real-machines.md §1) at k = 4 and
 //! hands back u_2 (‖e₂‖ = 3.890902), and a healthy non-monotone law (the BB gradient on the
 //! seed, 2000 iterations) runs as it does unguarded, bit for bit.
-mod common;
-use common::{actual, seed, DT, N};
+use crate::common::{actual, seed, DT, N};
 use faer::Mat;
 use ilc_laws::guard::{Divergence, Guard};
 use ilc_laws::{
