@@ -1,6 +1,17 @@
 //! End-to-end tests of the `ilc` binary: the seed reproduced from `configs/seed.toml`, every
 //! config run, sweeps, and invalid input rejected with exit code 2 before anything is written.
+//!
+//! The `ilc learn` loop, the machine guard and robot-lag's spec figures are folded into this
+//! binary as modules (one link instead of four, and their tests run beside
+//! `every_config_checks_and_runs`, whose `ilc check configs/smooth-zero.toml` keeps one core
+//! busy for most of the binary's time).
 mod common;
+#[path = "cli/guard.rs"]
+mod guard;
+#[path = "cli/learn.rs"]
+mod learn;
+#[path = "cli/robot_lag.rs"]
+mod robot_lag;
 
 use common::{
     arg, assert_contains, assert_exit, config_files, folder_with, in_workspace, read_json,

@@ -4,19 +4,29 @@
 //! `ilc run` with the guard on; with `input_limit = 2` and `= 40` no input file that any
 //! learning kind writes for the machine exceeds it; `ilc run` without the guard gives what it
 //! gave before.
-mod common;
-use common::machine::{drive, Machine};
-use common::{assert_contains, assert_exit, ilc, in_workspace, read_json, run_named, stdout};
+use crate::common::machine::{drive, Machine};
+use crate::common::{
+    assert_contains, assert_exit, ilc, in_workspace, read_json, run_named, stdout,
+};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 
-fn errors(run: &Value) -> Vec<f64> {
+/// A run's `error_norms` (NaN where one is not a number); also robot_lag's.
+pub fn errors(run: &Value) -> Vec<f64> {
     run["error_norms"]
         .as_array()
         .expect("error_norms")
         .iter()
         .map(|x| x.as_f64().unwrap_or(f64::NAN))
         .collect()
+}
+
+/// summary.json of the plain `ilc run configs/robot-lag.toml --no-plots --quiet`, run once for
+/// this binary: the guard's unguarded baseline here and robot_lag's spec figures (the run is
+/// deterministic, and neither test reads its timings).
+pub fn plain_robot_lag() -> &'static Value {
+    static PLAIN: std::sync::OnceLock<Value> = std::sync::OnceLock::new();
+    PLAIN.get_or_init(|| run(&[]))
 }
 
 /// `ilc run configs/robot-lag.toml` with `--set` arguments; summary.json.
@@ -41,8 +51,8 @@ fn run(set: &[&str]) -> Value {
 
 /// robot-lag with the actual robot's `input_limit` set, in `dir`.
 fn robot_lag_with_limit(dir: &Path, limit: Option<f64>) -> PathBuf {
-    let text =
-        std::fs::read_to_string(common::workspace().join("configs/robot-lag.toml")).expect("read");
+    let text = std::fs::read_to_string(crate::common::workspace().join("configs/robot-lag.toml"))
+        .expect("read");
     let text = match limit {
         Some(l) => text.replacen(
             "actuator_lag = 0.02      # τ, s",
@@ -58,7 +68,7 @@ fn robot_lag_with_limit(dir: &Path, limit: Option<f64>) -> PathBuf {
 
 #[test]
 fn ilc_run_with_the_guard_stops_ilc_qp_and_leaves_the_healthy_laws_alone() {
-    let plain = run(&[]);
+    let plain = plain_robot_lag();
     let guarded = run(&["guard.enabled=true"]);
     let qp = run_named(&guarded, "ilc-qp");
     assert_eq!(qp["status"], "diverging", "{qp}");
@@ -76,11 +86,11 @@ fn ilc_run_with_the_guard_stops_ilc_qp_and_leaves_the_healthy_laws_alone() {
         "Q-filter",
     );
     // Unguarded: the same first trials, then on to 10⁹.
-    let raw = errors(run_named(&plain, "ilc-qp"));
+    let raw = errors(run_named(plain, "ilc-qp"));
     let cut = errors(qp);
     assert_eq!(raw[..cut.len()], cut[..]);
-    assert_eq!(run_named(&plain, "ilc-qp")["status"], "diverged");
-    assert!(run_named(&plain, "ilc-qp").get("guard").is_none());
+    assert_eq!(run_named(plain, "ilc-qp")["status"], "diverged");
+    assert!(run_named(plain, "ilc-qp").get("guard").is_none());
     // The laws that converge run as they do without the guard.
     for name in [
         "norm-opt-1e-4",
@@ -91,7 +101,7 @@ fn ilc_run_with_the_guard_stops_ilc_qp_and_leaves_the_healthy_laws_alone() {
     ] {
         assert_eq!(
             errors(run_named(&guarded, name)),
-            errors(run_named(&plain, name)),
+            errors(run_named(plain, name)),
             "{name}"
         );
         assert_eq!(run_named(&guarded, name)["guard"]["clipped_inputs"], 0);
@@ -252,7 +262,7 @@ fn an_initial_input_beyond_the_machines_limit_is_refused() {
         ],
     );
     assert_exit(&o, 2);
-    let err = common::stderr(&o);
+    let err = crate::common::stderr(&o);
     assert_contains(&err, "robot-lag.toml:");
     assert_contains(
         &err,
@@ -317,7 +327,7 @@ fn a_running_folder_describes_its_last_measured_trial() {
     // A healthy law after a few trials: no diagnosis, and the intersample error is the last
     // measured trial's (not trial 1's).
     let tmp = tempfile::tempdir().expect("tempdir");
-    let config = common::workspace().join("configs/seed.toml");
+    let config = crate::common::workspace().join("configs/seed.toml");
     let o = ilc(
         tmp.path(),
         &[
@@ -334,7 +344,7 @@ fn a_running_folder_describes_its_last_measured_trial() {
     let dir = tmp.path().join("lqr");
     let mut machine = Machine::new(&config);
     for _ in 0..4 {
-        let (input, output, _) = common::machine::next(&dir).expect("running");
+        let (input, output, _) = crate::common::machine::next(&dir).expect("running");
         machine.run(&dir, &input, &output);
         ilc_run::learn::step(&dir, false).expect("step");
     }

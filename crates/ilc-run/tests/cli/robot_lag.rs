@@ -1,18 +1,9 @@
 //! configs/robot-lag.toml against the independent figures of ../shared/spec/real-machines.md §1
 //! (numpy/scipy): the actual robot's Markov parameters, ‖e₀‖, the seed's ILC-QP diverging after
 //! a good start, and norm-optimal ILC's errors and input.
-mod common;
-use common::{in_workspace, read_json, run_named, workspace};
+use super::guard::{errors, plain_robot_lag};
+use crate::common::{in_workspace, run_named, workspace};
 use ilc_run::batch::build_scenario;
-
-fn errors(run: &serde_json::Value) -> Vec<f64> {
-    run["error_norms"]
-        .as_array()
-        .expect("error_norms")
-        .iter()
-        .map(|x| x.as_f64().unwrap_or(f64::NAN))
-        .collect()
-}
 
 fn close(what: &str, found: f64, expected: f64, tol: f64) {
     assert!(
@@ -54,18 +45,8 @@ fn the_actual_robots_markov_parameters_are_the_specs() {
 
 #[test]
 fn robot_lag_reproduces_the_specs_figures() {
-    let tmp = tempfile::tempdir().expect("tempdir");
-    let out = tmp.path().join("out");
-    let o = in_workspace(&[
-        "run",
-        "configs/robot-lag.toml",
-        "--out",
-        &out.to_string_lossy(),
-        "--no-plots",
-        "--quiet",
-    ]);
-    assert_eq!(o.status.code(), Some(0), "{o:?}");
-    let v = read_json(&out.join("summary.json"));
+    // `ilc run configs/robot-lag.toml --no-plots --quiet` (exit 0), shared with the guard's tests.
+    let v = plain_robot_lag();
     close(
         "‖e₀‖",
         v["initial_input"]["error_actual"]
@@ -75,14 +56,14 @@ fn robot_lag_reproduces_the_specs_figures() {
         1e-6,
     );
 
-    let qp = errors(run_named(&v, "ilc-qp"));
+    let qp = errors(run_named(v, "ilc-qp"));
     for (k, s) in [10.982385, 6.032246, 3.890902, 73.27883, 1774.029, 34047.76]
         .into_iter()
         .enumerate()
     {
         close(&format!("ILC-QP ‖e_{k}‖"), qp[k], s, 1e-6 * s.max(1.0));
     }
-    assert_eq!(run_named(&v, "ilc-qp")["status"], "diverged");
+    assert_eq!(run_named(v, "ilc-qp")["status"], "diverged");
 
     // u_50 is the input of the 50th update's trial; the spec's "max|u₅₀|" (25.64, 15.98) is
     // the input that update 51 computes from e_50: max|u₅₁| = 25.638812, 15.978242 in numpy.
@@ -96,7 +77,7 @@ fn robot_lag_reproduces_the_specs_figures() {
         ),
         ("norm-opt-1e-3", None, 0.063489, 0.038415, 15.907247),
     ] {
-        let run = run_named(&v, name);
+        let run = run_named(v, name);
         let e = errors(run);
         assert_eq!(e.len(), 51, "{name}: 50 updates");
         if let Some(e1) = e1 {

@@ -4,10 +4,9 @@
 //! learning law of the seed (the model-free gradient with its probe trials) and a
 //! constrained run; bad measurements are refused with nothing changed; a `step` killed at
 //! random moments leaves a folder that reads and gives the same result.
-mod common;
 
-use common::machine::{drive, next, Machine};
-use common::{arg, assert_contains, assert_exit, ilc, read_json, run_named, show, stderr};
+use crate::common::machine::{drive, next, Machine};
+use crate::common::{arg, assert_contains, assert_exit, ilc, read_json, run_named, show, stderr};
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -15,7 +14,8 @@ use std::path::{Path, PathBuf};
 /// The seed with a constrained run added (the model-free gradient runs its full 2000
 /// iterations: a `step` reads one measurement and does one update, whatever the trial).
 fn seed_config(dir: &Path) -> PathBuf {
-    let text = std::fs::read_to_string(common::workspace().join("configs/seed.toml")).unwrap();
+    let text =
+        std::fs::read_to_string(crate::common::workspace().join("configs/seed.toml")).unwrap();
     assert!(text.contains("max_iterations = 2000"));
     let text = format!(
         "{text}\n[[run]]\nname = \"ilc-con\"\nkind = \"constrained\"\nq = 1.0\nr = 1e-6\nalpha = 2.0\nu_max = 2.0\nmax_iterations = 30\n"
@@ -94,7 +94,7 @@ fn the_learn_loop_reproduces_ilc_run() {
         let o = ilc(&dir, &["learn", "status", "."]);
         assert_exit(&o, 0);
         assert_contains(
-            &common::stdout(&o),
+            &crate::common::stdout(&o),
             &format!("status: {}", want["status"].as_str().unwrap()),
         );
         let before = files(&dir);
@@ -198,7 +198,7 @@ const DOC_END: &str = "<!-- END GENERATED -->";
 
 /// Every class of bad input of `ilc learn step`: exit 2, one `error:` line with the message,
 /// nothing in the folder changed. The table in `docs/learn.md` is generated here
-/// (`ILC_BLESS=1 cargo test -p ilc-run --test learn` rewrites it).
+/// (`ILC_BLESS=1 cargo test -p ilc-run --test cli` rewrites it).
 #[test]
 fn bad_measurements_are_refused_and_nothing_changes() {
     let tmp = tempfile::tempdir().unwrap();
@@ -343,7 +343,7 @@ fn bad_measurements_are_refused_and_nothing_changes() {
             c.class,
             show(&o)
         );
-        assert!(common::stdout(&o).is_empty(), "{}", c.class);
+        assert!(crate::common::stdout(&o).is_empty(), "{}", c.class);
         same_files(&before, &files(&dir), c.class);
         table.push_str(&format!(
             "| {} | {} | {} |\n",
@@ -363,7 +363,7 @@ fn bad_measurements_are_refused_and_nothing_changes() {
     }
     assert_exit(&ilc(&dir, &["learn", "step", "."]), 0);
     assert!(dir.join("u_002.csv").is_file());
-    let path = common::workspace().join("docs/learn.md");
+    let path = crate::common::workspace().join("docs/learn.md");
     let doc = std::fs::read_to_string(&path).unwrap_or_default();
     let (Some(a), Some(b)) = (doc.find(DOC_BEGIN), doc.find(DOC_END)) else {
         panic!("{} lacks the generated-table markers", path.display());
@@ -374,7 +374,7 @@ fn bad_measurements_are_refused_and_nothing_changes() {
     } else {
         assert!(
             fresh == doc,
-            "docs/learn.md is stale: run `ILC_BLESS=1 cargo test -p ilc-run --test learn`"
+            "docs/learn.md is stale: run `ILC_BLESS=1 cargo test -p ilc-run --test cli`"
         );
     }
 }
@@ -540,7 +540,7 @@ fn a_killed_step_leaves_the_folder_readable() {
     let full = started.elapsed().as_micros() as u64;
     let mut killed = 0;
     for d in delays(25, (full * 3 / 2).max(1000)) {
-        let mut child = common::spawn(&b, &["learn", "step", "."]);
+        let mut child = crate::common::spawn(&b, &["learn", "step", "."]);
         std::thread::sleep(std::time::Duration::from_micros(d));
         if child.try_wait().unwrap().is_none() {
             child.kill().unwrap();
