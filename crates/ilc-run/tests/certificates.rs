@@ -362,6 +362,22 @@ fn contradictions(
     }
 }
 
+/// `ilc check --suggest` on robot-lag, computed once for the two tests that read it: each
+/// run's verdict is the plain check's (the checker computes it before, and independently of,
+/// the suggestion), so the verdict test reads it here instead of checking the 27 plants again.
+fn robot_lag_suggested() -> &'static [ilc_run::robust::RunCheck] {
+    static CHECKS: std::sync::OnceLock<Vec<ilc_run::robust::RunCheck>> = std::sync::OnceLock::new();
+    CHECKS.get_or_init(|| {
+        let options = CheckOptions {
+            suggest: true,
+            ..CheckOptions::default()
+        };
+        check_runs(&root().join("configs/robot-lag.toml"), &options)
+            .expect("check")
+            .1
+    })
+}
+
 /// robot-lag's set (lag ∈ [0, 30] ms, mass ∈ [1.0, 1.6] kg, damping ∈ [0, 0.5] N·s/m): the
 /// verdict of every run, and 0 contradictions against simulation on 1000 plants sampled from
 /// the set (a Halton sequence: none of them is a grid plant).
@@ -369,7 +385,9 @@ fn contradictions(
 fn robot_lag_verdicts_have_no_contradiction_on_1000_sampled_plants() {
     let path = root().join("configs/robot-lag.toml");
     let loaded = ilc_run::schema::load(&path).expect("config");
-    let (scenario, checks) = check_runs(&path, &CheckOptions::default()).expect("check");
+    // check_runs' scenario without the checks (built from the same config, no --set).
+    let scenario = build_scenario(&loaded).expect("scenario");
+    let checks = robot_lag_suggested();
     assert_eq!(
         scenario.spec.uncertainty.as_ref().map(|u| u.plants.len()),
         Some(27)
@@ -396,7 +414,7 @@ fn robot_lag_verdicts_have_no_contradiction_on_1000_sampled_plants() {
         assert_eq!(verdict(name), expected, "{name}");
     }
     let mut all = Vec::new();
-    for (run, check) in loaded.config.runs.iter().zip(&checks) {
+    for (run, check) in loaded.config.runs.iter().zip(checks) {
         if check.robust.as_ref().and_then(|r| r.robust).is_none() {
             continue;
         }
@@ -480,11 +498,7 @@ fn the_probed_operator_reproduces_the_laws_own_trials() {
 #[test]
 fn the_suggested_design_is_robust_and_reaches_0_05_on_robot_lag() {
     let path = root().join("configs/robot-lag.toml");
-    let options = CheckOptions {
-        suggest: true,
-        ..CheckOptions::default()
-    };
-    let (_, checks) = check_runs(&path, &options).expect("check");
+    let checks = robot_lag_suggested();
     let i = checks
         .iter()
         .position(|c| c.name == "norm-opt-1e-4")
@@ -549,10 +563,17 @@ fn the_suggested_design_is_robust_and_reaches_0_05_on_robot_lag() {
         ..CheckOptions::default()
     };
     let loaded = ilc_run::schema::load_with_overrides(&path, &options.set).expect("config");
-    let (scenario, checks) = check_runs(&path, &options).expect("check");
-    assert_eq!(checks[i].robust.as_ref().and_then(|r| r.robust), Some(true));
-    let update = operator_of(&loaded.config.runs[i], &scenario);
-    let (bad, worst) = contradictions("suggested", &checks[i], &update, &scenario, 1000);
+    // check_runs' check of run i alone (its run_checks loop, the other seven runs skipped):
+    // robot-lag's runs act on the reference channel, so for_signal gives no other scenario.
+    let scenario = build_scenario(&loaded).expect("scenario");
+    let run = &loaded.config.runs[i];
+    assert!(scenario.for_signal(run.signal).expect("signal").is_none());
+    let check = ilc_run::robust::Checker::new(&scenario)
+        .expect("checker")
+        .check(run, false, None);
+    assert_eq!(check.robust.as_ref().and_then(|r| r.robust), Some(true));
+    let update = operator_of(run, &scenario);
+    let (bad, worst) = contradictions("suggested", &check, &update, &scenario, 1000);
     eprintln!("effort = {value}: the largest growth found on 1000 sampled plants: {worst:.6}");
     assert!(bad.is_empty(), "{bad:#?}");
 }
