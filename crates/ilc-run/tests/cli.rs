@@ -8,6 +8,8 @@
 mod common;
 #[path = "cli/guard.rs"]
 mod guard;
+#[path = "cli/identify.rs"]
+mod identify;
 #[path = "cli/learn.rs"]
 mod learn;
 #[path = "cli/robot_lag.rs"]

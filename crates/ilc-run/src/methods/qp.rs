@@ -93,6 +93,30 @@ impl Method for Qp {
     fn needs_dense(&self) -> bool {
         !matches!(self.solver, None | Some(InverseSolver::Recursion))
     }
+    /// `solver = "qp"` solves min ‖Δu‖ s.t. G Δu = γ e with clarabel, to its tolerance: the
+    /// map it approximates is the LU path's γ G⁻¹, probed from that law (a probe of the QP
+    /// path would cost N·m interior-point solves and fail the probe's linearity check on the
+    /// solver's tolerance).
+    fn linear_part(
+        &self,
+        s: &Scenario,
+    ) -> Option<anyhow::Result<ilc_laws::operator::LinearUpdate>> {
+        if self.solver != Some(InverseSolver::Qp) {
+            return None;
+        }
+        let lu = InverseParams {
+            solver: InverseSolver::Lu,
+            ..self.params
+        };
+        Some((|| {
+            let mut law = lu.design(&s.nominal)?;
+            Ok(ilc_laws::operator::LinearUpdate::probe(
+                law.as_mut(),
+                s.nominal.n_inputs(),
+                s.nominal.n_outputs(),
+            )?)
+        })())
+    }
     fn cost_hint(&self, stop: &StopRules) -> usize {
         stop.max_iterations.min(50)
     }
@@ -100,13 +124,19 @@ impl Method for Qp {
         Some(self.params.gain)
     }
     fn certificate(&self, name: &str, _: &Scenario, _: Option<&Contraction>) -> Vec<String> {
-        if self.unit_gain() {
-            return Vec::new();
+        let mut lines = Vec::new();
+        if !self.unit_gain() {
+            lines.push(format!(
+                "  {name} (qp): γ = {}: the operator is I − γ G_a G_n⁻¹ (the line above is of this run's own γ)",
+                self.params.gain
+            ));
         }
-        vec![format!(
-            "  {name} (qp): γ = {}: the operator is I − γ G_a G_n⁻¹ (the line above is of this run's own γ)",
-            self.params.gain
-        )]
+        if self.solver == Some(InverseSolver::Qp) {
+            lines.push(format!(
+                "  {name} (qp): solver = \"qp\": the bound above is of the exact update γ G_n⁻¹ e that clarabel solves for; its interior-point tolerance (≈ 4e-4 relative on the seed) perturbs every update by that much, which the bound does not cover"
+            ));
+        }
+        lines
     }
     fn verdict(&self, r: &RunResult, _: &[RunResult]) -> Option<String> {
         let it = r.iterations();

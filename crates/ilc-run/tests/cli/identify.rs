@@ -3,9 +3,7 @@
 //! (`../shared/spec/real-machines.md` §1), each config's actual plant lifted by `ilc_model`,
 //! the noise σ that generated the data, and the smallest error a bounded input can reach on
 //! robot-lag, from a dense SVD of its lifted G.
-mod common;
-
-use common::{
+use crate::common::{
     arg, assert_contains, assert_exit, ilc, in_workspace, read_json, run_named, stderr, workspace,
 };
 use ilc_ident::frequency::{grid, response};
