@@ -231,13 +231,17 @@ pub(crate) fn convolve(
     n_steps: usize,
 ) -> Vec<f64> {
     let mut y = vec![0.0; n_steps * p];
-    for i in 0..n_steps {
-        for k in 0..=i.min(length.saturating_sub(1)) {
-            let ui = &u[(i - k) * m..(i - k + 1) * m];
+    // Input-major, so that the zero samples of an impulse's difference cost nothing.
+    for j in 0..n_steps {
+        let uj = &u[j * m..(j + 1) * m];
+        if uj.iter().all(|x| *x == 0.0) {
+            continue;
+        }
+        for k in 0..length.min(n_steps - j) {
             let t = &markov[k * p * m..(k + 1) * p * m];
-            for c in 0..p {
-                let row = &t[c * m..(c + 1) * m];
-                y[i * p + c] += row.iter().zip(ui).map(|(a, b)| a * b).sum::<f64>();
+            let yi = &mut y[(j + k) * p..(j + k + 1) * p];
+            for (c, out) in yi.iter_mut().enumerate() {
+                *out += t[c * m..(c + 1) * m].iter().zip(uj).map(|(a, b)| a * b).sum::<f64>();
             }
         }
     }
