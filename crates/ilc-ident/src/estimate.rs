@@ -241,7 +241,11 @@ pub(crate) fn convolve(
             let t = &markov[k * p * m..(k + 1) * p * m];
             let yi = &mut y[(j + k) * p..(j + k + 1) * p];
             for (c, out) in yi.iter_mut().enumerate() {
-                *out += t[c * m..(c + 1) * m].iter().zip(uj).map(|(a, b)| a * b).sum::<f64>();
+                *out += t[c * m..(c + 1) * m]
+                    .iter()
+                    .zip(uj)
+                    .map(|(a, b)| a * b)
+                    .sum::<f64>();
             }
         }
     }

@@ -409,3 +409,70 @@ fn bad_sources_are_named_with_exit_2_and_nothing_written() {
     assert_contains(&stderr(&o), "cannot read");
     let _ = Path::new("");
 }
+
+#[test]
+fn ilc_learn_asks_for_the_identification_trials_then_learns_as_ilc_run_does() {
+    use crate::common::machine::{drive, Machine};
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("c.toml");
+    std::fs::copy(
+        workspace().join("configs/robot-lag-identified.toml"),
+        &config,
+    )
+    .unwrap();
+    let lab = dir.path().join("lab");
+    let o = ilc(
+        dir.path(),
+        &[
+            "learn",
+            "init",
+            "c.toml",
+            "--run",
+            "norm-opt-identified",
+            "--out",
+            "lab",
+        ],
+    );
+    assert_exit(&o, 0);
+    let mut machine = Machine::new(&config);
+    drive(&lab, &mut machine, true);
+    assert_eq!(
+        &machine.inputs[..5],
+        &[
+            "u_000.csv",
+            "ident_001.csv",
+            "ident_002.csv",
+            "u_001.csv",
+            "u_002.csv"
+        ],
+        "u₀'s trial, the identification trials, then the loop"
+    );
+    let learned = read_json(&lab.join("summary.json"));
+    let ran = dir.path().join("ran");
+    let o = ilc(
+        dir.path(),
+        &["run", "c.toml", "--out", arg(&ran), "--quiet", "--no-plots"],
+    );
+    assert_exit(&o, 0);
+    let summary = read_json(&ran.join("summary.json"));
+    let want = run_named(&summary, "norm-opt-identified")["error_norms"]
+        .as_array()
+        .unwrap()
+        .clone();
+    let got = learned["result"]["error_norms"].as_array().unwrap().clone();
+    assert_eq!(got.len(), want.len());
+    for (g, w) in got.iter().zip(&want) {
+        let (g, w) = (g.as_f64().unwrap(), w.as_f64().unwrap());
+        assert!(
+            (g - w).abs() <= 1e-9 * w.max(1e-3),
+            "ilc learn {g} vs ilc run {w}"
+        );
+    }
+    assert_eq!(
+        learned["result"]["identification"]["trials"], 3,
+        "{}",
+        learned["result"]
+    );
+    // The identification inputs stay within u₀ ± the amplitude (1 N at one sample).
+    assert!(machine.max_input < 40.0);
+}
