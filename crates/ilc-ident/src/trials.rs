@@ -3,7 +3,7 @@ use crate::IdentError;
 use serde::{Deserialize, Serialize};
 
 /// One trial: the lifted input u (N·m values, time-major) and the measured output y (N·p
-/// values) on the output window (y[i] is the output at step i + first output step).
+/// values) on the output window (`y[i]` is the output at step i + first output step).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Trial {
     /// u_0 … u_{N−1}, m values per step.
@@ -60,7 +60,7 @@ impl Trials {
         })
     }
 
-    /// The step of the window's first output (y[0] is the output at this step): the Markov
+    /// The step of the window's first output (`y[0]` is the output at this step): the Markov
     /// block H_r with r = this step is the first one identified.
     pub fn with_first_output_step(mut self, step: usize) -> Self {
         self.first_output_step = step;
