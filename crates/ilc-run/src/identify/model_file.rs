@@ -279,11 +279,11 @@ pub fn describe(m: &ilc_ident::Method) -> String {
             scale,
             ..
         } => format!(
-            "kernel (TC on the {} impulse response, α = {alpha:.6}, λ = {scale:.3e}, by marginal likelihood)",
+            "kernel (TC on the {}impulse response, α = {alpha:.6}, λ = {scale:.3e}, by marginal likelihood)",
             match integrators {
-                0 => "plain",
-                1 => "first difference of the",
-                _ => "second difference of the",
+                0 => "",
+                1 => "first difference of the ",
+                _ => "second difference of the ",
             }
         ),
     }

@@ -210,19 +210,6 @@ impl IdentifiedDesign {
             "notes": id.notes,
         })
     }
-    /// One line for the report.
-    pub fn sentence(&self) -> String {
-        format!(
-            "designed on the model identified from {} trials on the machine (u₀ and {} with {}; {}{})",
-            self.errors.len(),
-            self.errors.len() - 1,
-            self.excitation,
-            super::model_file::describe(&self.identified.method),
-            self.identified
-                .noise_sigma
-                .map_or(String::new(), |s| format!(", σ̂ = {s:.3e}"))
-        )
-    }
 }
 
 /// The excitation trials' inputs (u₀ plus an excitation each; u₀'s own trial comes first and

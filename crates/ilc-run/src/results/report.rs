@@ -56,19 +56,48 @@ fn over_bound(scenario: &Scenario, runs: &[RunResult]) -> Option<String> {
     })
 }
 
+/// The "model required" column: the kind's, or for a data-driven run the model its
+/// identification trials gave ("identified from 3 trials", with the kind's own words after).
+fn model_used(spec: &RunSpec, r: &RunResult) -> String {
+    let kind = spec.method.shown().model_required;
+    match r.extras.get("identification") {
+        Some(id) => format!(
+            "{} (identified from {} trials)",
+            kind.replace("nominal ", ""),
+            id["trials"]
+        ),
+        None => kind.to_string(),
+    }
+}
+
 /// One sentence per row on whether it matches the presentation, and why not.
 fn verdict(spec: &RunSpec, r: &RunResult, all: &[RunResult]) -> String {
     if let RunStatus::Failed { reason, .. } = &r.status {
         return format!("Failed: {reason}.");
     }
-    spec.method.verdict(r, all).unwrap_or_else(|| {
+    let said = spec.method.verdict(r, all).unwrap_or_else(|| {
         format!(
             "{}: {} after {} iterations.",
             r.status.as_str().replace('_', " "),
             r.final_error(),
             r.iterations()
         )
-    })
+    });
+    // Which model every update used: a data-driven run's, from its identification trials.
+    match r.extras.get("identification") {
+        Some(id) => format!(
+            "{said} Every update designed on the model identified from {} trials on the machine (u₀ and {} with {}): {}, {}{}.",
+            id["trials"],
+            id["trials"].as_u64().unwrap_or(1).saturating_sub(1),
+            id["excitation"].as_str().unwrap_or("an excitation"),
+            id["method_text"].as_str().unwrap_or(""),
+            id["model"].as_str().unwrap_or(""),
+            id["noise_sigma"]
+                .as_f64()
+                .map_or(String::new(), |s| format!(", σ̂ = {s:.3e}"))
+        ),
+        None => said,
+    }
 }
 
 /// `report.md`.
@@ -138,7 +167,7 @@ pub fn report_md(
             "| {} | {} | {} | {} | {:.4e} | {} | {} | {:.4} | {} | {} |{}",
             m.shown().label,
             r.name,
-            m.shown().model_required,
+            model_used(spec, r),
             iterations_text(r),
             r.final_error(),
             max_input_text(r),
@@ -308,7 +337,7 @@ pub fn table(specs: &[RunSpec], runs: &[RunResult]) -> String {
     for (spec, r) in specs.iter().zip(runs) {
         rows.push([
             format!("{} ({})", r.name, r.kind),
-            spec.method.shown().model_required.into(),
+            model_used(spec, r),
             r.status.as_str().into(),
             r.iterations().to_string(),
             r.trials().to_string(),
