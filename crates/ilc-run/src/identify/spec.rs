@@ -16,7 +16,10 @@
 //! | `order` | — | an ERA realization of this order (or `"gap"`) designed on instead of the blocks' FIR realization |
 //!
 //! The trials run on the scenario's actual plant, with its measurement noise when `[noise]`
-//! gives one (one stream, `identification`, shared by every run and Monte Carlo stream).
+//! gives one (one stream, `identification`, shared by every run and Monte Carlo stream). On a
+//! machine (`ilc learn`) they come first, `ident_001.csv` … then `u_000.csv`, and with the
+//! guard's `max_input_change` the amplitude is capped at half of it: two excitation trials
+//! then differ by at most `max_input_change` at any sample, and the last returns to u₀ by half.
 use crate::check::{ConfigError, Ctx};
 use crate::noise::Stream;
 use crate::scenario::{error_norm, Scenario};
@@ -220,12 +223,27 @@ impl IdentifiedDesign {
 pub fn inputs(scenario: &Scenario, spec: &IdentificationSpec) -> Result<Vec<Vec<f64>>, String> {
     let m = scenario.nominal_model.n_inputs();
     let limit = scenario.input_limit();
+    let per = |v: &[f64], j: usize| v[j % v.len()];
+    let guard = scenario.guard();
+    let amplitude: Vec<f64> = (0..m)
+        .map(|j| {
+            let a = per(&spec.amplitude, j);
+            match guard
+                .max_input_change
+                .as_deref()
+                .filter(|_| guard.is_active())
+            {
+                Some(c) => a.min(0.5 * per(c, j)),
+                None => a,
+            }
+        })
+        .collect();
     excite(
         &scenario.initial.u0,
         m,
         spec.excitation,
         spec.trials,
-        &spec.amplitude,
+        &amplitude,
         limit.as_deref(),
     )
     .map_err(|e| format!("[identification]: {e}"))

@@ -826,7 +826,7 @@ fn evaluate(dir: &Path, verify: bool) -> Result<State> {
             spec.name
         )));
     };
-    // `design = "identified"`: identification trials after u_000, then the law is designed
+    // `design = "identified"`: identification trials, then u_000, then the law is designed
     // on the model identified from them (every step identifies again from the files).
     let identified_scenario;
     let mut identification = None;
@@ -992,8 +992,8 @@ fn evaluate(dir: &Path, verify: bool) -> Result<State> {
     Ok(state)
 }
 
-/// The identification phase of a `design = "identified"` run: the model, once u_000's output
-/// and every `ident_j`'s are measured, else the experiment to run next.
+/// The identification phase of a `design = "identified"` run: the model, once every
+/// `ident_j`'s output and then u_000's are measured, else the experiment to run next.
 #[allow(clippy::type_complexity)]
 fn identification_phase(
     dir: &Path,
@@ -1023,11 +1023,10 @@ fn identification_phase(
             u.to_vec(),
         ))
     };
-    let Some(y0) = files.read(dir, meta, shape, Label::Trial(0), true)? else {
-        let written = files.inputs.contains_key(&Label::Trial(0));
-        return Ok(next(Label::Trial(0), &s.initial.u0, written));
-    };
-    let mut pairs = vec![(s.initial.u0.clone(), y0)];
+    // The identification trials first, u_000 (u₀) last: then every step between two inputs the
+    // machine runs is one the guard bounds (two excitations differ by ≤ 2a ≤ max_input_change,
+    // the last one returns to u₀ by ≤ a, and u_001 is guarded against u_000).
+    let mut pairs = Vec::with_capacity(excited.len() + 1);
     for (j, u) in excited.iter().enumerate() {
         let label = Label::Ident(j + 1);
         if let Some(rec) = files.read(dir, meta, shape, label, false)? {
@@ -1044,6 +1043,11 @@ fn identification_phase(
             None => return Ok(next(label, u, files.inputs.contains_key(&label))),
         }
     }
+    let Some(y0) = files.read(dir, meta, shape, Label::Trial(0), true)? else {
+        let written = files.inputs.contains_key(&Label::Trial(0));
+        return Ok(next(Label::Trial(0), &s.initial.u0, written));
+    };
+    pairs.insert(0, (s.initial.u0.clone(), y0));
     crate::identify::spec::design_from(s, spec, &pairs)
         .map(Ok)
         .map_err(|e| input_err(format!("{shown}: the identification trials: {e}")))

@@ -439,13 +439,13 @@ fn ilc_learn_asks_for_the_identification_trials_then_learns_as_ilc_run_does() {
     assert_eq!(
         &machine.inputs[..5],
         &[
-            "u_000.csv",
             "ident_001.csv",
             "ident_002.csv",
+            "u_000.csv",
             "u_001.csv",
             "u_002.csv"
         ],
-        "u₀'s trial, the identification trials, then the loop"
+        "the identification trials, u₀'s trial, then the loop"
     );
     let learned = read_json(&lab.join("summary.json"));
     let ran = dir.path().join("ran");
@@ -475,4 +475,66 @@ fn ilc_learn_asks_for_the_identification_trials_then_learns_as_ilc_run_does() {
     );
     // The identification inputs stay within u₀ ± the amplitude (1 N at one sample).
     assert!(machine.max_input < 40.0);
+
+    // With the guard's max_input_change, the amplitude is capped at half of it: every step
+    // between two inputs the machine runs stays within it.
+    let text = std::fs::read_to_string(&config).unwrap().replace(
+        "[identification]",
+        "[guard]\nmax_input_change = 0.5\n\n[identification]",
+    );
+    std::fs::write(&config, text).unwrap();
+    let lab = dir.path().join("lab-guarded");
+    let o = ilc(
+        dir.path(),
+        &[
+            "learn",
+            "init",
+            "c.toml",
+            "--run",
+            "norm-opt-identified",
+            "--out",
+            "lab-guarded",
+        ],
+    );
+    assert_exit(&o, 0);
+    let mut machine = Machine::new(&config);
+    let read = |name: &str| -> Vec<f64> {
+        std::fs::read_to_string(lab.join(name))
+            .unwrap()
+            .lines()
+            .filter(|l| !l.starts_with('#'))
+            .skip(1)
+            .flat_map(|l| {
+                l.split(',')
+                    .skip(1)
+                    .map(|c| c.parse::<f64>().unwrap())
+                    .collect::<Vec<_>>()
+            })
+            .collect()
+    };
+    let mut previous: Option<Vec<f64>> = None;
+    for _ in 0..5 {
+        let Some((input, output, _)) = crate::common::machine::next(&lab) else {
+            break;
+        };
+        machine.run(&lab, &input, &output);
+        let u = read(&input);
+        if let Some(p) = &previous {
+            let step = u
+                .iter()
+                .zip(p)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            assert!(
+                step <= 0.5 + 1e-12,
+                "{input}: a step of {step} after the previous input"
+            );
+        }
+        previous = Some(u);
+        assert_exit(&ilc(&lab, &["learn", "step", "."]), 0);
+    }
+    assert_eq!(
+        &machine.inputs[..4],
+        &["ident_001.csv", "ident_002.csv", "u_000.csv", "u_001.csv"]
+    );
 }
