@@ -6,7 +6,7 @@
 //! contrast v is Φ[i, k·m + j] = v[i − k, j] (zero for i < k), the same for every c.
 use crate::kernel;
 use crate::{IdentError, Trials};
-use faer::{Mat, Side};
+use faer::Mat;
 use serde::{Deserialize, Serialize};
 
 /// What is known of the free response d (the response to the initial state).
@@ -780,7 +780,8 @@ fn kernel_fit(
         }
     }
     let (_, e) = best.ok_or_else(|| IdentError::Numerical("no kernel evaluated".into()))?;
-    let fit = &phi * &e.theta;
+    let (theta, w) = e.posterior();
+    let fit = &phi * &theta;
     let resid = {
         let diff = &z - &fit;
         let mut s = 0.0;
@@ -789,9 +790,8 @@ fn kernel_fit(
         }
         (s / (rows * p) as f64).sqrt()
     };
-    let _ = Side::Lower;
     Ok((
-        e.theta,
+        theta,
         Method::Kernel {
             integrators: e.integrators,
             alpha: e.alpha,
@@ -799,7 +799,7 @@ fn kernel_fit(
             neg2_log_likelihood: e.objective,
         },
         Some(e.sigma2.sqrt()),
-        Some(e.w),
+        Some(w),
         resid,
     ))
 }

@@ -80,10 +80,23 @@ pub(crate) struct Evaluated {
     pub alpha: f64,
     pub gamma: f64,
     pub sigma2: f64,
-    /// Posterior mean θ (L·m × p).
-    pub theta: Mat<f64>,
-    /// Cov(θ_c) = σ² W Wᵀ.
-    pub w: Mat<f64>,
+    rf: Mat<f64>,
+    v: Mat<f64>,
+    lambda: Vec<f64>,
+    c: Mat<f64>,
+}
+
+impl Evaluated {
+    /// The posterior mean θ (L·m × p) and W with Cov(θ_c) = σ² W Wᵀ: two O((L·m)³) products,
+    /// computed for the chosen hyperparameters only, not for every one the search tries.
+    pub(crate) fn posterior(&self) -> (Mat<f64>, Mat<f64>) {
+        let (lm, p) = (self.c.nrows(), self.c.ncols());
+        let scale = |i: usize| (self.lambda[i] + self.gamma).sqrt();
+        let scaled = Mat::from_fn(lm, lm, |i, j| self.v[(i, j)] / scale(j));
+        let w = &self.rf * &scaled;
+        let coef = Mat::from_fn(lm, p, |i, col| self.c[(i, col)] / scale(i));
+        (&w * &coef, w)
+    }
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -159,17 +172,15 @@ pub(crate) fn evaluate(
                 .sum::<f64>();
     }
     let sigma2 = (q / n_tot).max(0.0);
-    let scaled = Mat::from_fn(lm, lm, |i, j| v[(i, j)] / (lambda[j] + gamma).sqrt());
-    let w = &rf * &scaled;
-    let coef = Mat::from_fn(lm, p, |i, col| c[(i, col)] / (lambda[i] + gamma).sqrt());
-    let theta = &w * &coef;
     Ok(Evaluated {
         objective: objective(log_gamma),
         integrators,
         alpha,
         gamma,
         sigma2,
-        theta,
-        w,
+        rf,
+        v: v.to_owned(),
+        lambda,
+        c,
     })
 }

@@ -31,6 +31,30 @@ fn limits(spec: &RunSpec) -> (f64, usize) {
     (spec.stop.tolerance, cap)
 }
 
+/// The scenario a `design = "identified"` run designs on, with the method's model check on
+/// the identified model (e.g. ILC-QP's refusal of a non-minimum-phase G): the config's check
+/// could not see it, as it exists only after the identification trials. `ilc run` and `ilc
+/// learn` both come here.
+///
+/// # Errors
+/// The stage and the reason, for a failed run.
+pub fn on_identified(
+    scenario: &Scenario,
+    spec: &RunSpec,
+    design: &crate::scenario::IdentifiedDesign,
+) -> Result<Scenario, (Stage, String)> {
+    let s = scenario
+        .with_identified(design)
+        .map_err(|e| (Stage::Scenario, e.to_string()))?;
+    spec.method.check_model(&s.nominal_model).map_err(|r| {
+        (
+            Stage::Design,
+            format!("on the identified model: {}: {}", r.key, r.message),
+        )
+    })?;
+    Ok(s)
+}
+
 /// Runs one entry. A method that cannot produce a result gives a failed [`RunResult`].
 pub fn run_one(
     scenario: &Scenario,
@@ -40,64 +64,31 @@ pub fn run_one(
     let started = Instant::now();
     let method = &spec.method;
     let kind = method.kind();
+    let fail = |stage: Stage, reason: String| {
+        RunResult::failed(&spec.name, kind, stage, reason, 0.0, limits(spec))
+    };
     let own = match scenario.for_signal(spec.signal) {
         Ok(s) => s,
-        Err(e) => {
-            return RunResult::failed(
-                &spec.name,
-                kind,
-                Stage::Scenario,
-                e.to_string(),
-                0.0,
-                limits(spec),
-            )
-        }
+        Err(e) => return fail(Stage::Scenario, e.to_string()),
     };
     let scenario: &Scenario = own.as_ref().unwrap_or(scenario);
     let identified = match spec.design {
         crate::methods::Design::Nominal => None,
-        crate::methods::Design::Identified => match scenario.on_identified() {
-            // The config's check of the model (e.g. ILC-QP's refusal of a non-minimum-phase
-            // G) could not see this one: it exists only after the identification trials.
-            Ok(s) => match method.check_model(&s.nominal_model) {
-                Ok(_) => Some(s),
-                Err(refusal) => {
-                    return RunResult::failed(
-                        &spec.name,
-                        kind,
-                        Stage::Design,
-                        format!(
-                            "on the identified model: {}: {}",
-                            refusal.key, refusal.message
-                        ),
-                        0.0,
-                        limits(spec),
-                    )
-                }
-            },
-            Err(e) => {
-                return RunResult::failed(
-                    &spec.name,
-                    kind,
-                    Stage::Scenario,
-                    e.to_string(),
-                    0.0,
-                    limits(spec),
-                )
+        crate::methods::Design::Identified => {
+            match scenario
+                .identified()
+                .map_err(|e| (Stage::Scenario, format!("identification: {e}")))
+                .and_then(|design| on_identified(scenario, spec, &design))
+            {
+                Ok(s) => Some(s),
+                Err((stage, reason)) => return fail(stage, reason),
             }
-        },
+        }
     };
     let scenario: &Scenario = identified.as_ref().unwrap_or(scenario);
     if method.needs_dense() {
         if let Err(e) = scenario.dense_allowed() {
-            return RunResult::failed(
-                &spec.name,
-                kind,
-                Stage::Design,
-                format!("design: {e}"),
-                0.0,
-                limits(spec),
-            );
+            return fail(Stage::Design, format!("design: {e}"));
         }
     }
     let mut result = match &scenario.spec.noise {

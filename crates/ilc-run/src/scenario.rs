@@ -635,22 +635,9 @@ impl Scenario {
             .clone()
     }
 
-    /// This scenario with the identified model as the nominal one: what a run with `design
-    /// = "identified"` designs on (from rest: an identified model's states are not the
-    /// config's; an estimated free response is not part of its lifted model).
-    ///
-    /// # Errors
-    /// As [`Scenario::identified`], or an identified model whose output window differs.
-    pub fn on_identified(&self) -> Result<Scenario, ScenarioError> {
-        let key = || KeyPath::parse("identification").unwrap_or_default();
-        let design = self.identified().map_err(|message| ScenarioError {
-            key: key(),
-            message,
-        })?;
-        self.with_identified(&design)
-    }
-
-    /// This scenario designing on `design`'s model (see [`Scenario::on_identified`]).
+    /// This scenario with `design`'s model as the nominal one: what a run with `design =
+    /// "identified"` designs on (from rest: an identified model's states are not the config's;
+    /// an estimated free response is not part of its lifted model).
     ///
     /// # Errors
     /// An identified model whose output window differs from the scenario's.

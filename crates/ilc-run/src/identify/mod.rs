@@ -632,7 +632,7 @@ fn write(
         );
         write_atomic(&stage.join("report.md"), report.as_bytes())?;
         if o.plots {
-            bode(&stage, g, &f, f_nom.as_ref(), f_act.as_ref())?;
+            bode(&stage, &f, f_nom.as_ref(), f_act.as_ref())?;
         }
         Ok(report)
     })();
@@ -779,7 +779,6 @@ fn report_md(
 
 fn bode(
     dir: &Path,
-    g: &Gathered,
     f: &FrequencyResponse,
     nom: Option<&FrequencyResponse>,
     act: Option<&FrequencyResponse>,
@@ -857,7 +856,6 @@ fn bode(
             });
         }
     }
-    let _ = g;
     figures::save(dir, "bode", panels.len().clamp(1, 2), &panels)?;
     Ok(())
 }

@@ -216,15 +216,13 @@ impl Loaded {
             Use::Markov => {
                 let (p, m) = (f.outputs, f.inputs);
                 let block = |k: usize| Mat::from_fn(p, m, |c, j| self.markov[(k * p + c) * m + j]);
-                let seq: Vec<Mat<f64>> = (0..f.first_output_step)
+                let mut seq: Vec<Mat<f64>> = (0..f.first_output_step)
                     .map(|_| Mat::zeros(p, m))
                     .chain((0..f.length).map(block))
                     .collect();
                 if seq.len() < 2 {
                     // One block that is D alone: a static gain, realized with one dummy state.
-                    let mut seq = seq;
                     seq.push(Mat::zeros(p, m));
-                    return ilc_ident::era::fir(&seq, f.dt).map_err(|e| anyhow!("{e}"));
                 }
                 ilc_ident::era::fir(&seq, f.dt).map_err(|e| anyhow!("{e}"))
             }

@@ -838,17 +838,13 @@ fn evaluate(dir: &Path, verify: bool) -> Result<State> {
                 return Ok(state);
             }
             Ok(design) => {
-                identified_scenario = s
-                    .with_identified(&design)
-                    .map_err(|e| input_err(format!("{shown}: {e}")))?;
-                if let Err(r) = spec.method.check_model(&identified_scenario.nominal_model) {
-                    state.result = engine::failed(
-                        &spec,
-                        crate::record::Stage::Design,
-                        format!("on the identified model: {}: {}", r.key, r.message),
-                    );
-                    return Ok(state);
-                }
+                identified_scenario = match engine::on_identified(s, &spec, &design) {
+                    Ok(view) => view,
+                    Err((stage, reason)) => {
+                        state.result = engine::failed(&spec, stage, reason);
+                        return Ok(state);
+                    }
+                };
                 identification = Some(design.summary());
                 &identified_scenario
             }

@@ -7,11 +7,9 @@ use crate::common::{
     arg, assert_contains, assert_exit, ilc, in_workspace, read_json, run_named, stderr, workspace,
 };
 use ilc_ident::frequency::{grid, response};
-use ilc_model::faer::Mat;
 use ilc_model::{DenseLifted, LiftedOperator};
 use ilc_run::identify::spec::identify_on;
 use ilc_run::scenario::Scenario;
-use std::path::Path;
 
 /// A config of the workspace with `extra` appended (e.g. an [identification] table).
 fn scenario_with(config: &str, extra: &str) -> Scenario {
@@ -161,7 +159,6 @@ fn robot_lag_floor(s: &Scenario) -> f64 {
             floor += c * c;
         }
     }
-    let _ = Mat::<f64>::zeros(0, 0);
     floor.sqrt()
 }
 
@@ -407,7 +404,6 @@ fn bad_sources_are_named_with_exit_2_and_nothing_written() {
     assert_exit(&o, 2);
     assert_contains(&stderr(&o), "plant.nominal.path");
     assert_contains(&stderr(&o), "cannot read");
-    let _ = Path::new("");
 }
 
 #[test]
