@@ -23,6 +23,7 @@
 //! Without `qp`, `ilc-opt` and clarabel are not built, and designing an
 //! [`InverseSolver::Qp`] law is a [`LawError::Unsupported`] error.
 
+pub mod basis;
 #[cfg(feature = "qp")]
 pub mod constrained;
 pub mod error;
@@ -36,6 +37,8 @@ pub mod nonlinear;
 pub mod norm_optimal;
 pub mod operator;
 #[cfg(feature = "qp")]
+pub mod points;
+#[cfg(feature = "qp")]
 mod qp_path;
 // riccati.rs (owned elsewhere) links its public docs to the private `KRONECKER_ULPS`; allowed
 // here, for that module only, until the link is fixed there.
@@ -43,6 +46,7 @@ mod qp_path;
 pub mod riccati;
 pub mod trial;
 
+pub use basis::{Basis, BasisLaw, BasisSpec, Derivative, Feedforward};
 #[cfg(feature = "qp")]
 pub use constrained::{ConstrainedLaw, ConstrainedParams, PreviousInput, QpRecord};
 pub use error::LawError;
@@ -58,6 +62,8 @@ pub use inverse::{InverseLaw, InverseParams, InverseSolver};
 pub use law::{Checked, Design, LearningLaw, Nominal, TrialView, UpdateInfo};
 pub use lqr::{LqrLaw, LqrMethod, LqrParams};
 pub use norm_optimal::{NormOptimalLaw, NormOptimalParams};
+#[cfg(feature = "qp")]
+pub use points::{PointToPoint, PointUpdate};
 pub use trial::{
     Best, Experiment, History, Outcome, Session, Snapshot, Status, StopRules, TrialLoop,
 };

@@ -215,6 +215,7 @@ pub struct TrialLoop {
     every_snapshot: bool,
     unclocked: bool,
     guard: Guard,
+    selected: Option<Vec<usize>>,
 }
 
 fn norms(e: &[f64]) -> (f64, f64) {
@@ -236,7 +237,19 @@ impl TrialLoop {
             every_snapshot: false,
             unclocked: false,
             guard: Guard::default(),
+            selected: None,
         }
+    }
+    /// A point-to-point task: the error e_k = r − y_k counts at these lifted rows only (0
+    /// elsewhere, so ‖e_k‖ and the stopping rules are the point errors'), e.g.
+    /// [`ilc_model::Selection::rows`]. `None` (the default): every row.
+    pub fn points(mut self, rows: Option<Vec<usize>>) -> Self {
+        self.selected = rows.map(|mut r| {
+            r.sort_unstable();
+            r.dedup();
+            r
+        });
+        self
     }
     /// Guards the machine ([`crate::guard`]): no input beyond `input_limit` or
     /// `max_input_change` is handed to it, and the loop stops at the first sustained growth
@@ -297,8 +310,22 @@ impl TrialLoop {
         }
         self.guard.validate(channels)?;
         self.guard.check_initial(u0, channels)?;
+        if let Some(&row) = self
+            .selected
+            .iter()
+            .flatten()
+            .find(|&&r| r >= reference.len())
+        {
+            return Err(LawError::Length {
+                what: "a point-to-point row (beyond the reference)",
+                found: row,
+                expected: reference.len(),
+            });
+        }
         Ok(Session {
             rules: self.rules,
+            selected: self.selected.clone(),
+            tasks: Vec::new(),
             guard: self.guard.clone(),
             clipped: Vec::new(),
             best: None,
@@ -369,6 +396,64 @@ impl TrialLoop {
         session.drive(law, plant, observe);
         Ok(session.into_outcome())
     }
+
+    /// A stepped loop over a list of tasks: trial k tracks `references[k % len]` (a robot
+    /// that drives another path every trial, e.g. basis-function feedforward), its error
+    /// measured against that reference.
+    ///
+    /// # Errors
+    /// No reference, references of different lengths, and those of [`TrialLoop::start`].
+    pub fn start_tasks(&self, references: &[Vec<f64>], u0: &[f64]) -> Result<Session, LawError> {
+        let first = references.first().ok_or(LawError::Length {
+            what: "task references",
+            found: 0,
+            expected: 1,
+        })?;
+        if let Some(other) = references.iter().find(|r| r.len() != first.len()) {
+            return Err(LawError::Length {
+                what: "a task reference",
+                found: other.len(),
+                expected: first.len(),
+            });
+        }
+        let mut session = self.start(first, u0)?;
+        if references.len() > 1 {
+            session.tasks = references.to_vec();
+        }
+        Ok(session)
+    }
+
+    /// [`TrialLoop::run_observed`] over a list of tasks ([`TrialLoop::start_tasks`]).
+    ///
+    /// # Errors
+    /// [`LawError::Length`] when a reference or `u0` does not fit the plant.
+    pub fn run_tasks(
+        &self,
+        law: &mut dyn LearningLaw,
+        plant: &mut dyn Plant,
+        references: &[Vec<f64>],
+        u0: &[f64],
+        observe: &mut dyn FnMut(usize, f64),
+    ) -> Result<Outcome, LawError> {
+        let (ni, no) = (plant.n_inputs(), plant.n_outputs());
+        if u0.len() != ni {
+            return Err(LawError::Length {
+                what: "initial input",
+                found: u0.len(),
+                expected: ni,
+            });
+        }
+        if let Some(r) = references.iter().find(|r| r.len() != no) {
+            return Err(LawError::Length {
+                what: "reference",
+                found: r.len(),
+                expected: no,
+            });
+        }
+        let mut session = self.start_tasks(references, u0)?;
+        session.drive(law, plant, observe);
+        Ok(session.into_outcome())
+    }
 }
 
 /// An experiment the loop asks for: the next trial, or an extra experiment that a law's
@@ -425,6 +510,12 @@ pub enum Experiment {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Session {
     rules: StopRules,
+    /// The rows where the error counts, for a point-to-point task (None: all).
+    #[serde(default)]
+    selected: Option<Vec<usize>>,
+    /// A task schedule: trial k tracks `tasks[k % len]` (empty: `reference` always).
+    #[serde(default)]
+    tasks: Vec<Vec<f64>>,
     /// The machine's guards (none: a simulation).
     #[serde(default)]
     guard: Guard,
@@ -740,8 +831,24 @@ impl Session {
     /// the loop.
     fn record_trial(&mut self, trials: usize, observe: &mut dyn FnMut(usize, f64)) -> bool {
         let (rules, k) = (self.rules, self.k);
-        for ((ei, ri), yi) in self.e.iter_mut().zip(&self.reference).zip(&self.y) {
+        let reference = if self.tasks.is_empty() {
+            &self.reference
+        } else {
+            &self.tasks[k % self.tasks.len()]
+        };
+        for ((ei, ri), yi) in self.e.iter_mut().zip(reference).zip(&self.y) {
             *ei = ri - yi;
+        }
+        if let Some(rows) = &self.selected {
+            // Only the prescribed rows are errors; rows is ascending.
+            let mut next = rows.iter().peekable();
+            for (i, ei) in self.e.iter_mut().enumerate() {
+                if next.peek() == Some(&&i) {
+                    next.next();
+                } else {
+                    *ei = 0.0;
+                }
+            }
         }
         let (two, inf) = norms(&self.e);
         let history = &mut self.history;
@@ -1028,9 +1135,19 @@ impl Session {
     pub fn rules(&self) -> &StopRules {
         &self.rules
     }
-    /// The reference the errors are measured against.
+    /// The reference the errors are measured against (of the first task, for a schedule:
+    /// [`Session::task`]).
     pub fn reference(&self) -> &[f64] {
         &self.reference
+    }
+    /// The index of the task trial `k` tracks in a schedule of [`TrialLoop::start_tasks`]
+    /// (0 without one).
+    pub fn task(&self, k: usize) -> usize {
+        if self.tasks.is_empty() {
+            0
+        } else {
+            k % self.tasks.len()
+        }
     }
     /// The machine's guards.
     pub fn guard(&self) -> &Guard {

@@ -42,7 +42,7 @@ pub use lift::{markov_toeplitz, DenseLifted, LiftedOperator, OutputWindow, State
 #[cfg(feature = "noise")]
 pub use plant::NoisyPlant;
 pub use plant::{Plant, PlantError, Saturating, SimulatedPlant};
-pub use reference::{AngleProfile, Circle, Reference, Waypoint};
+pub use reference::{AngleProfile, Circle, Reference, Selection, Waypoint};
 pub use system::{mat_from_rows, Simulation, StateSpace, TimeDomain};
 pub use tf::{pid, TransferFunction};
 

@@ -86,6 +86,35 @@ pub struct Reference {
     n_outputs: usize,
     window: OutputWindow,
     samples: Vec<f64>,
+    /// A point-to-point task: the lifted rows that are prescribed, with their weights (None:
+    /// every row, a whole trajectory).
+    points: Option<Selection>,
+}
+
+/// The prescribed rows of a point-to-point reference: lifted output indices (step-major,
+/// ascending) and one weight per row.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Selection {
+    rows: Vec<usize>,
+    weights: Vec<f64>,
+}
+
+impl Selection {
+    /// The prescribed lifted rows, ascending.
+    pub fn rows(&self) -> &[usize] {
+        &self.rows
+    }
+    /// One weight per row (1 unless the task gave another).
+    pub fn weights(&self) -> &[f64] {
+        &self.weights
+    }
+    /// The selected entries of a lifted output vector.
+    pub fn pick(&self, lifted: &[f64]) -> Vec<f64> {
+        self.rows
+            .iter()
+            .map(|&i| lifted.get(i).copied().unwrap_or(f64::NAN))
+            .collect()
+    }
 }
 
 impl Reference {
@@ -116,6 +145,7 @@ impl Reference {
             n_outputs: 2,
             window,
             samples,
+            points: None,
         })
     }
 
@@ -135,7 +165,125 @@ impl Reference {
             n_outputs,
             window,
             samples,
+            points: None,
         })
+    }
+
+    /// A point-to-point task: the outputs `points[i].position` at output steps
+    /// `points[i].step` only, each with weight `weights[i]` (all 1 when `None`). The lifted
+    /// vector holds the positions at their rows and 0 elsewhere; [`Reference::selection`]
+    /// says which rows count.
+    ///
+    /// ```
+    /// use ilc_model::{OutputWindow, Reference, Waypoint};
+    /// let window = OutputWindow { n_steps: 200, relative_degree: 1 };
+    /// let at = |step, x: f64, y: f64| Waypoint { step, position: vec![x, y] };
+    /// let task = Reference::points(window, 2, &[at(50, -1.0, 1.0), at(200, 0.0, 0.0)], None)?;
+    /// // Output step 50 is the 50th sample of the window (steps 1..=200): rows 98 and 99.
+    /// assert_eq!(task.selection().unwrap().rows(), &[98, 99, 398, 399]);
+    /// let y = vec![0.5; 400];
+    /// assert!((task.error_norm(&y) - (1.5f64.powi(2) + 0.25 + 2.0 * 0.25).sqrt()).abs() < 1e-12);
+    /// # Ok::<(), ilc_model::ModelError>(())
+    /// ```
+    ///
+    /// # Errors
+    /// [`ModelError::InvalidParameter`] for a step outside the window, two points at one
+    /// step, a weight that is not finite and > 0; [`ModelError::Dimension`] for a position
+    /// with another number of outputs or a weight list of another length;
+    /// [`ModelError::NonFinite`] for a non-finite position.
+    pub fn points(
+        window: OutputWindow,
+        n_outputs: usize,
+        points: &[Waypoint],
+        weights: Option<&[f64]>,
+    ) -> Result<Self, ModelError> {
+        if points.is_empty() {
+            return Err(ModelError::Dimension {
+                what: "points",
+                rows: 0,
+                cols: 1,
+                expected: "at least one point".into(),
+            });
+        }
+        if let Some(w) = weights {
+            check::len("point weights", w, points.len())?;
+            if let Some(&bad) = w.iter().find(|w| !(w.is_finite() && **w > 0.0)) {
+                return Err(ModelError::InvalidParameter {
+                    what: "point weight",
+                    expected: "finite and > 0",
+                    value: bad,
+                });
+            }
+        }
+        let mut order: Vec<usize> = (0..points.len()).collect();
+        order.sort_by_key(|&i| points[i].step);
+        let mut samples = vec![0.0; window.n_steps * n_outputs];
+        let (mut rows, mut row_weights) = (Vec::new(), Vec::new());
+        for (k, &i) in order.iter().enumerate() {
+            let point = &points[i];
+            let index = point
+                .step
+                .checked_sub(window.first_step())
+                .filter(|&j| j < window.n_steps)
+                .ok_or(ModelError::InvalidParameter {
+                    what: "point step",
+                    expected: "an output step of the trial (first_step ..= first_step + N − 1)",
+                    value: point.step as f64,
+                })?;
+            if k > 0 && points[order[k - 1]].step == point.step {
+                return Err(ModelError::InvalidParameter {
+                    what: "point step (two points at one step)",
+                    expected: "one point per output step",
+                    value: point.step as f64,
+                });
+            }
+            check::len("point position", &point.position, n_outputs)?;
+            check::finite_slice("point position", &point.position)?;
+            let w = weights.map_or(1.0, |w| w[i]);
+            for (c, &v) in point.position.iter().enumerate() {
+                let row = index * n_outputs + c;
+                samples[row] = v;
+                rows.push(row);
+                row_weights.push(w);
+            }
+        }
+        Ok(Self {
+            n_outputs,
+            window,
+            samples,
+            points: Some(Selection {
+                rows,
+                weights: row_weights,
+            }),
+        })
+    }
+
+    /// The prescribed rows of a point-to-point task (None: a whole trajectory, every row).
+    pub fn selection(&self) -> Option<&Selection> {
+        self.points.as_ref()
+    }
+
+    /// ‖r − y‖₂ over the rows that count: every row of a trajectory, the prescribed rows of
+    /// a point-to-point task (unweighted).
+    pub fn error_norm(&self, y: &[f64]) -> f64 {
+        match &self.points {
+            None => self
+                .samples
+                .iter()
+                .zip(y)
+                .map(|(r, y)| (r - y) * (r - y))
+                .sum::<f64>()
+                .sqrt(),
+            Some(sel) => sel
+                .rows
+                .iter()
+                .map(|&i| {
+                    let d = self.samples[i] - y.get(i).copied().unwrap_or(f64::NAN);
+                    d * d
+                })
+                .sum::<f64>()
+                .sqrt(),
+        }
     }
 
     /// A reference from a function of the output sample index: `f(step)` gives the p

@@ -125,8 +125,12 @@ pub fn cmd_check(path: &Path, options: &CheckOptions) -> Result<i32> {
             }
         );
     }
+    let points = scenario.reference.selection().is_some();
     let certificate = scenario.certificate();
     match &certificate {
+        _ if points => println!(
+            "a point-to-point task: the laws iterate the point errors only; each run's line below certifies e_P ← (I − S_a K) e_P (S_a: the actual plant's prescribed rows of G, K: the law's gain)"
+        ),
         Ok((k, a)) => println!(
             "ILC-QP's operator I − G_actual G_nominal⁻¹: ‖·‖₂ {} {:.6}, spectral radius {:.6} (asymptotic only: e_k → 0 eventually, not a bound on any trial); σ(G_nominal) ∈ [{:.3e}, {:.3e}] — {}",
             if a.method == "lanczos" { "≥" } else { "=" },
@@ -187,6 +191,10 @@ pub fn cmd_check(path: &Path, options: &CheckOptions) -> Result<i32> {
             Some(c) => c.as_ref().ok(),
             None => contraction.as_ref().ok(),
         };
+        // The methods' own lines are of their whole-trajectory laws.
+        if points {
+            continue;
+        }
         for line in r
             .method
             .certificate(&r.name, own.as_ref().unwrap_or(&scenario), k)

@@ -198,7 +198,11 @@ fn diagnose(scenario: &Scenario, result: &RunResult) -> Option<Growth> {
 /// The intersample deviation of input `u` on the actual plant, where it is defined.
 fn intersample(scenario: &Scenario, u: &[f64]) -> Option<ilc_model::IntersampleDeviation> {
     let spec = &scenario.spec;
-    if scenario.nonlinear.is_some() || spec.actual.reference_inputs() > 0 {
+    // A points task prescribes no path between its points: nothing to interpolate.
+    if scenario.nonlinear.is_some()
+        || spec.actual.reference_inputs() > 0
+        || scenario.reference.selection().is_some()
+    {
         return None;
     }
     let continuous = spec.actual.continuous()?.ok()?;

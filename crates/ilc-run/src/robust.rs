@@ -574,6 +574,27 @@ impl<'a> Checker<'a> {
     /// Checks one run.
     pub fn check(&self, run: &RunSpec, suggest: bool, raw: Option<&Retune<'_>>) -> RunCheck {
         let method = run.method.as_ref();
+        if self.scenario.reference.selection().is_some() {
+            // A points task iterates the point errors only: its operator is points × points.
+            let (domain, certificate, spectral_radius) =
+                crate::methods::points::certificate(self.scenario, method);
+            return RunCheck {
+                name: run.name.clone(),
+                kind: method.kind().to_string(),
+                domain,
+                certificate,
+                spectral_radius,
+                robust: self.set.map(|_| Robust {
+                    robust: None,
+                    reason: "not checked for a points task (the set's operators are those of whole trajectories)".into(),
+                    basis: String::new(),
+                    worst_upper: f64::INFINITY,
+                    worst_plant: String::new(),
+                    witness: None,
+                }),
+                suggestion: None,
+            };
+        }
         // Beyond the dense size no law is designed or probed (a dense G at N·m = 2·10⁴ is
         // 3 GB); ILC-QP's bound needs neither.
         let op = if self.dense_size() {

@@ -444,10 +444,10 @@ impl Scenario {
                 .map_err(at(key, "simulating u_0"))
         };
         simulate(&nominal_model, "plant.nominal", &mut y)?;
-        initial.error_nominal = error_norm(y_ref, &y);
+        initial.error_nominal = reference.error_norm(&y);
         initial.y_nominal = y.clone();
         simulate(&actual_model, "plant.actual", &mut y)?;
-        initial.error_actual = error_norm(y_ref, &y);
+        initial.error_actual = reference.error_norm(&y);
         if initial.kind == "zero" {
             initial.objective = 0.0;
             initial.max_abs_input = 0.0;

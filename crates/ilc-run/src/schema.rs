@@ -684,6 +684,23 @@ pub fn validate(raw: &RawConfig, source: &Source) -> Result<Config, ConfigError>
         if let Err(why) = r.method.plant_support(nonlinear) {
             return Err(ctx.err(&root.key("run").index(i).key("kind"), why));
         }
+        let at = root.key("run").index(i);
+        if reference.is_points() {
+            if let Err(why) = r.method.points_support() {
+                return Err(ctx.err(&at.key("kind"), why));
+            }
+        } else if let Some(key) = r.method.needs_points() {
+            return Err(ctx.err(
+                &at.key(key),
+                "applies to a points reference (`[reference] kind = \"points\"`) only",
+            ));
+        }
+    }
+    if reference.is_points() && nonlinear {
+        return Err(ctx.err(
+            &root.key("reference").key("kind"),
+            "a points reference needs a linear plant (the prescribed rows of a lifted G)",
+        ));
     }
     let noise = crate::noise::parse(&ctx, raw.noise.as_ref(), raw.disturbance.as_ref(), steps, p)?;
     let guard = crate::guard::parse(&ctx, raw.guard.as_ref(), m)?;
@@ -720,7 +737,13 @@ pub fn validate(raw: &RawConfig, source: &Source) -> Result<Config, ConfigError>
             }
         }
     }
-    let warnings = check_models(&ctx, &runs, nominal.as_ref(), dt)?;
+    // The whole-trajectory laws' model checks (e.g. ILC-QP's inverse of a non-minimum-phase
+    // G) do not concern a points task's laws, which invert only the prescribed rows.
+    let warnings = if reference.is_points() {
+        Vec::new()
+    } else {
+        check_models(&ctx, &runs, nominal.as_ref(), dt)?
+    };
     let sweep = raw
         .sweep
         .as_ref()

@@ -45,6 +45,8 @@ pub enum Look {
     Dashed,
     /// Line with dots.
     LinePoints,
+    /// Filled circles only (the points of a point-to-point task).
+    Markers,
 }
 
 /// One curve.
@@ -176,6 +178,9 @@ macro_rules! draw_body {
                     .map_err(|e| anyhow!("{e}"))?,
                 Look::LinePoints => chart
                     .draw_series(LineSeries::new(pts, style).point_size(3))
+                    .map_err(|e| anyhow!("{e}"))?,
+                Look::Markers => chart
+                    .draw_series(pts.map(|p| Circle::new(p, 6, color.filled())))
                     .map_err(|e| anyhow!("{e}"))?,
             };
             // An empty label keeps a curve out of the legend (e.g. a bound's mirror line).

@@ -38,6 +38,32 @@ fn drawn(snaps: &[ilc_laws::Snapshot]) -> Vec<&ilc_laws::Snapshot> {
     picked.iter().map(|&i| &snaps[i]).collect()
 }
 
+/// The reference as drawn: a line, or for a points task only its points (markers), per
+/// output channel `j` of `p` against `x` (None: against channel 0, an x-y plot of channel 1).
+fn reference_series(
+    scenario: &Scenario,
+    label: &str,
+    x: &[f64],
+    j: usize,
+    color: RGBColor,
+    look: Look,
+) -> Series {
+    let p = scenario.nominal_model.n_outputs();
+    let y_ref = scenario.reference.lifted();
+    let y = channel(y_ref, p, j);
+    match scenario.reference.selection() {
+        None => series(label, x, &y, color, look),
+        Some(sel) => {
+            let steps: Vec<usize> = sel.rows().iter().map(|r| r / p).collect();
+            let mut steps = steps;
+            steps.dedup();
+            let xs: Vec<f64> = steps.iter().map(|&i| x[i]).collect();
+            let ys: Vec<f64> = steps.iter().map(|&i| y[i]).collect();
+            series(&format!("{label} points"), &xs, &ys, color, Look::Markers)
+        }
+    }
+}
+
 /// All figures of a `run`.
 ///
 /// # Errors
@@ -83,15 +109,7 @@ pub fn scenario_figures(
         x_label: "t [s]".into(),
         y_label: "position".into(),
         series: (0..p)
-            .map(|j| {
-                series(
-                    &names[j],
-                    &t,
-                    &channel(y_ref, p, j),
-                    PALETTE[j % 8],
-                    Look::Line,
-                )
-            })
+            .map(|j| reference_series(scenario, &names[j], &t, j, PALETTE[j % 8], Look::Line))
             .collect(),
         ..Panel::default()
     });
@@ -100,10 +118,11 @@ pub fn scenario_figures(
             title: "Reference: X-Y plane".into(),
             x_label: "x".into(),
             y_label: "y".into(),
-            series: vec![series(
+            series: vec![reference_series(
+                scenario,
                 "reference",
                 &channel(y_ref, 2, 0),
-                &channel(y_ref, 2, 1),
+                1,
                 PALETTE[0],
                 Look::Line,
             )],
@@ -179,10 +198,11 @@ pub fn scenario_figures(
                 ));
             }
             // Drawn last, so that it stays visible on top of a converged trajectory.
-            s.push(series(
+            s.push(reference_series(
+                scenario,
                 "reference",
                 &channel(y_ref, 2, 0),
-                &channel(y_ref, 2, 1),
+                1,
                 RGBColor(0, 0, 0),
                 Look::Dashed,
             ));

@@ -35,6 +35,8 @@ use serde::Deserialize;
 #[derive(Debug, Clone, PartialEq)]
 pub struct Constrained {
     params: ConstrainedParams,
+    /// The keys given that a point-to-point task does not use (it bounds |u| only).
+    trajectory_keys: Vec<&'static str>,
 }
 
 /// A number, or one per channel.
@@ -192,13 +194,35 @@ impl MethodKind for Constrained {
             previous_input,
             y_max,
         };
+        let given = [
+            ("q", k.q.is_some()),
+            ("r", k.r.is_some()),
+            ("alpha", k.alpha.is_some()),
+            ("du_max", k.du_max.is_some()),
+            ("y_max", k.y_max.is_some()),
+        ];
         Ok(Self {
             params: checked(ctx, path, params)?,
+            trajectory_keys: given.iter().filter(|g| g.1).map(|g| g.0).collect(),
         })
     }
 }
 
 impl Method for Constrained {
+    /// On a points task: u_{k+1} = argmin ‖v‖² s.t. the points are met on the nominal model,
+    /// |v| ≤ u_max ([`ilc_laws::PointUpdate::Bounded`]); the trajectory law's weights and the
+    /// rate and output bounds do not apply there.
+    fn points_support(&self) -> Result<(), String> {
+        match self.trajectory_keys.as_slice() {
+            [] => Ok(()),
+            keys => Err(format!(
+                "on a points reference `constrained` is the minimum-norm input within |u| ≤ u_max that meets the points; {} {} not apply there (remove {})",
+                keys.iter().map(|k| format!("`{k}`")).collect::<Vec<_>>().join(", "),
+                if keys.len() == 1 { "does" } else { "do" },
+                if keys.len() == 1 { "it" } else { "them" },
+            )),
+        }
+    }
     fn needs_dense(&self) -> bool {
         // The QP is sparse (the model's states are variables) and G u is a simulation.
         false
@@ -276,6 +300,12 @@ impl Method for Constrained {
 impl Learn for Constrained {
     fn law(&self, model: &DesignModel<'_>) -> Result<Designed, LawError> {
         let p = &self.params;
+        let bounded = ilc_laws::PointUpdate::Bounded {
+            u_max: p.u_max.clone(),
+        };
+        if let Some(designed) = super::points::law(model, bounded) {
+            return designed;
+        }
         let law: Box<dyn LearningLaw> = if let Some((nonlinear, x0, steps)) = model.nonlinear {
             let law = NonlinearConstrained::new(
                 nonlinear.clone(),

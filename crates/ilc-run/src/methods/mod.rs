@@ -24,6 +24,7 @@ pub mod lqr;
 pub mod mpc;
 pub mod newton;
 pub mod norm_optimal;
+pub mod points;
 pub mod qp;
 
 /// Every run kind, in the order `ilc` lists them.
@@ -381,6 +382,21 @@ pub trait Method: Described + fmt::Debug + Send + Sync {
             Ok(())
         }
     }
+    /// Whether the method learns a point-to-point task (`[reference] kind = "points"`),
+    /// checked when the config is read. The default: it learns whole trajectories only.
+    ///
+    /// # Errors
+    /// Why not, for the run's `kind`.
+    fn points_support(&self) -> Result<(), String> {
+        Err(format!(
+            "`{}` learns a whole trajectory; a points reference prescribes a few outputs only: use `qp` (the minimum-norm update), `norm_optimal` or `constrained`",
+            self.info().kind
+        ))
+    }
+    /// A key of this run that applies to a points reference only (None: none set).
+    fn needs_points(&self) -> Option<&'static str> {
+        None
+    }
     /// The bound per input channel the method keeps every input within (None: none, e.g.
     /// the unconstrained laws), for `ilc check`'s `input_limit` line.
     fn input_bound(&self) -> Option<Vec<f64>> {
@@ -466,6 +482,8 @@ pub struct DesignModel<'a> {
     pub u0: Option<&'a [f64]>,
     /// The scenario, when a runner designs (for numbers that need the actual plant).
     pub scenario: Option<&'a Scenario>,
+    /// The prescribed rows of a point-to-point task (None: the whole trajectory).
+    pub points: Option<&'a ilc_model::Selection>,
 }
 
 impl fmt::Debug for DesignModel<'_> {
@@ -489,6 +507,7 @@ impl<'a> DesignModel<'a> {
             offset: s.offsets.as_ref().map(|o| o.nominal.as_slice()),
             u0: Some(&s.initial.u0),
             scenario: Some(s),
+            points: s.reference.selection(),
         }
     }
     /// A linear nominal model alone.
@@ -499,6 +518,7 @@ impl<'a> DesignModel<'a> {
             offset: None,
             u0: None,
             scenario: None,
+            points: None,
         }
     }
     /// Whether the dense lifted G may be built ([`crate::scenario::DENSE_MAX`]).
@@ -585,6 +605,7 @@ pub fn session(scenario: &Scenario, stop: &StopRules) -> TrialLoop {
     TrialLoop::new(*stop)
         .keep_every_snapshot(every)
         .guard(scenario.guard().clone())
+        .points(scenario.reference.selection().map(|s| s.rows().to_vec()))
 }
 
 /// A learning run's result from its loop's outcome: the design's numbers, then the law's

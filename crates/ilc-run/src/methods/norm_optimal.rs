@@ -5,6 +5,11 @@
 //! | `q` | 1 | > 0 (a number: Q = q·I) |
 //! | `r` | 1e-6 | > 0 (R = r·I) |
 //! | `effort` | 0 | ρ ≥ 0: J adds ρ‖u_{k+1}‖² (Norrlöf's optimization ILC) |
+//! | `smoothness` | 0 | λ ≥ 0, points references only: R = r(I + λ DᵀD), the input change's first differences weighted too |
+//!
+//! On a points reference (`[reference] kind = "points"`) the law is
+//! Δu = argmin q‖e_P − S Δu‖²_W + r‖Δu‖²_R + ρ‖u + Δu‖² over the prescribed rows S of G and
+//! the points' weights W ([`ilc_laws::PointUpdate::Weighted`]).
 //!
 //! On a nonlinear plant G is the nominal Jacobian J(u_k), re-linearized every iteration and
 //! solved as the LQ tracking problem of the linearized trial (a Riccati sweep, O(N·(n + m)³),
@@ -26,6 +31,7 @@ use serde::Deserialize;
 #[derive(Debug, Clone, PartialEq)]
 pub struct NormOptimal {
     params: NormOptimalParams,
+    smoothness: f64,
 }
 
 /// The keys of `kind = "norm_optimal"`.
@@ -35,6 +41,7 @@ pub struct Keys {
     q: Option<Weight>,
     r: Option<Weight>,
     effort: Option<f64>,
+    smoothness: Option<f64>,
 }
 
 impl MethodKind for NormOptimal {
@@ -54,8 +61,16 @@ impl MethodKind for NormOptimal {
             r: scalar_weight(ctx, &path.key("r"), k.r.as_ref(), d.r)?,
             effort: k.effort.unwrap_or(d.effort),
         };
+        let smoothness = k.smoothness.unwrap_or(0.0);
+        if !(smoothness.is_finite() && smoothness >= 0.0) {
+            return Err(ctx.err(
+                &path.key("smoothness"),
+                format!("must be finite and ≥ 0, got {smoothness}"),
+            ));
+        }
         Ok(Self {
             params: checked(ctx, path, params)?,
+            smoothness,
         })
     }
 }
@@ -69,6 +84,12 @@ impl Method for NormOptimal {
     }
     fn plant_support(&self, _nonlinear: bool) -> Result<(), String> {
         Ok(())
+    }
+    fn points_support(&self) -> Result<(), String> {
+        Ok(())
+    }
+    fn needs_points(&self) -> Option<&'static str> {
+        (self.smoothness > 0.0).then_some("smoothness")
     }
     fn certificate(&self, name: &str, _: &Scenario, _: Option<&Contraction>) -> Vec<String> {
         vec![format!(
@@ -86,6 +107,16 @@ impl Method for NormOptimal {
 
 impl Learn for NormOptimal {
     fn law(&self, model: &DesignModel<'_>) -> Result<Designed, LawError> {
+        let p = self.params;
+        let weighted = ilc_laws::PointUpdate::Weighted {
+            q: p.q,
+            r: p.r,
+            effort: p.effort,
+            smoothness: self.smoothness,
+        };
+        if let Some(designed) = super::points::law(model, weighted) {
+            return designed;
+        }
         let Some((nonlinear, x0, steps)) = model.nonlinear else {
             return self.params.design(model.nominal).map(Designed::law);
         };

@@ -90,6 +90,13 @@ impl Method for Qp {
             }),
         }
     }
+    /// On a points task: Δu = γ S⁺ e_P ([`ilc_laws::PointUpdate::MinimumNorm`]).
+    fn points_support(&self) -> Result<(), String> {
+        match self.solver {
+            None => Ok(()),
+            Some(_) => Err("`solver` chooses how ILC-QP inverts the whole G; a points reference has its own update (the minimum-norm Δu = γ S⁺ e_P): remove `solver`".into()),
+        }
+    }
     fn needs_dense(&self) -> bool {
         !matches!(self.solver, None | Some(InverseSolver::Recursion))
     }
@@ -155,6 +162,12 @@ impl Method for Qp {
 
 impl Learn for Qp {
     fn law(&self, model: &DesignModel<'_>) -> Result<Designed, LawError> {
+        let gain = self.params.gain;
+        if let Some(designed) =
+            super::points::law(model, ilc_laws::PointUpdate::MinimumNorm { gain })
+        {
+            return designed;
+        }
         let (law, used) = match (self.solver, self.params.design(model.nominal)) {
             // The recursion does not apply (e.g. D ≠ 0): the dense LU, where G fits.
             (None, Err(_)) => {

@@ -9,9 +9,14 @@ use std::sync::Arc;
 
 pub mod circle;
 pub mod csv;
+pub mod points;
 
 /// Every reference kind.
-pub const REGISTRY: &[Entry] = &[entry::<circle::CircleKind>(), entry::<csv::CsvKind>()];
+pub const REGISTRY: &[Entry] = &[
+    entry::<circle::CircleKind>(),
+    entry::<csv::CsvKind>(),
+    entry::<points::PointsKind>(),
+];
 
 /// What the reference must fit: the trial length and the plant's outputs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -38,6 +43,10 @@ pub trait ReferenceModel: fmt::Debug + Send + Sync {
     /// sample), when the kind gives it; None: the loop's output at x_0.
     fn initial_sample(&self) -> Option<&[f64]> {
         None
+    }
+    /// Whether it is a point-to-point task (outputs at a few steps only).
+    fn is_points(&self) -> bool {
+        false
     }
     /// The circle, for the figure of its angle and rate (None for other kinds).
     fn as_circle(&self) -> Option<&ilc_model::Circle> {

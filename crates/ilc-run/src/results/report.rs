@@ -122,7 +122,14 @@ pub fn report_md(
         scenario.initial.error_nominal,
         scenario.initial.error_actual
     );
-    if let Some(k) = contraction {
+    if let Some(sel) = scenario.reference.selection() {
+        let _ = writeln!(
+            s,
+            "A point-to-point task: ‖e‖₂ is the error at the {} prescribed points ({} lifted rows), nothing is prescribed between them; each run's certificate of the point errors' iteration e_P ← (I − S_a K) e_P is in `ilc check`.",
+            sel.rows().len() / scenario.nominal_model.n_outputs().max(1),
+            sel.rows().len()
+        );
+    } else if let Some(k) = contraction {
         let _ = writeln!(
             s,
             "Contraction certificate ‖I − G_actual G_nominal⁻¹‖₂ = {:.6} (spectral radius {:.6}; σ(G_nominal) ∈ [{:.3e}, {:.3e}]){}.",
