@@ -49,6 +49,8 @@ fn run_checks(
         states: sys.n_states(),
         inputs: sys.n_inputs(),
         outputs: sys.n_outputs(),
+        steps: scenario.spec.steps,
+        dt: scenario.spec.dt,
     };
     let mut out = Vec::new();
     for (i, r) in c.runs.iter().enumerate() {

@@ -9,6 +9,7 @@ pub mod cli;
 pub mod diagnosis;
 pub mod encoding;
 pub mod engine;
+pub mod feedforward;
 pub mod figures;
 pub mod guard;
 pub mod identify;

@@ -574,10 +574,13 @@ impl<'a> Checker<'a> {
     /// Checks one run.
     pub fn check(&self, run: &RunSpec, suggest: bool, raw: Option<&Retune<'_>>) -> RunCheck {
         let method = run.method.as_ref();
-        if self.scenario.reference.selection().is_some() {
+        let own = if self.scenario.reference.selection().is_some() {
             // A points task iterates the point errors only: its operator is points × points.
-            let (domain, certificate, spectral_radius) =
-                crate::methods::points::certificate(self.scenario, method);
+            Some(crate::methods::points::certificate(self.scenario, method))
+        } else {
+            method.own_certificate(self.scenario)
+        };
+        if let Some((domain, certificate, spectral_radius)) = own {
             return RunCheck {
                 name: run.name.clone(),
                 kind: method.kind().to_string(),
@@ -586,7 +589,7 @@ impl<'a> Checker<'a> {
                 spectral_radius,
                 robust: self.set.map(|_| Robust {
                     robust: None,
-                    reason: "not checked for a points task (the set's operators are those of whole trajectories)".into(),
+                    reason: "not checked for this run (the set's operators are those of a whole-trajectory law)".into(),
                     basis: String::new(),
                     worst_upper: f64::INFINITY,
                     worst_plant: String::new(),

@@ -33,6 +33,13 @@ pub enum InitialInputSpec {
     },
     /// The same input per channel at every sample.
     Constant(Vec<f64>),
+    /// A learned feedforward u = Ψ(r) θ on this scenario's reference.
+    Feedforward {
+        /// θ and its basis definition.
+        learned: ilc_laws::Feedforward,
+        /// The file it was read from.
+        path: std::path::PathBuf,
+    },
 }
 
 /// `signal = "input" | "reference"`: where the learned signal a enters a feedback plant.
@@ -303,7 +310,9 @@ impl Scenario {
                     .unwrap_or_else(|| vec![0.0; spec.nominal.dims().0]);
                 let first = match &spec.initial_input {
                     InitialInputSpec::Constant(v) => v.clone(),
-                    InitialInputSpec::Zero => vec![0.0; spec.nominal.dims().1],
+                    InitialInputSpec::Zero | InitialInputSpec::Feedforward { .. } => {
+                        vec![0.0; spec.nominal.dims().1]
+                    }
                     InitialInputSpec::Collocation { .. } => {
                         return Err(ScenarioError {
                             key: KeyPath::parse("initial_input.kind").unwrap_or_default(),
@@ -371,6 +380,29 @@ impl Scenario {
                 u0: (0..n * m).map(|i| value[i % m]).collect(),
                 y_nominal: Vec::new(),
             },
+            InitialInputSpec::Feedforward { learned, path } => {
+                let u0 = learned
+                    .spec
+                    .matrix(reference.lifted(), &[])
+                    .and_then(|psi| learned.spec.input(&psi, &learned.theta))
+                    .map_err(|e| ScenarioError {
+                        key: KeyPath::parse("initial_input.path").unwrap_or_default(),
+                        message: format!("{}: {e}", path.display()),
+                    })?;
+                InitialInput {
+                    kind: "feedforward",
+                    objective: u0.iter().map(|u| u * u).sum(),
+                    max_abs_input: u0.iter().fold(0.0, |a: f64, v| a.max(v.abs())),
+                    waypoint_error: None,
+                    terminal_error: None,
+                    status: None,
+                    error_nominal: 0.0,
+                    error_actual: 0.0,
+                    seconds: 0.0,
+                    u0,
+                    y_nominal: Vec::new(),
+                }
+            }
             InitialInputSpec::Zero => InitialInput {
                 kind: "zero",
                 objective: 0.0,

@@ -95,6 +95,9 @@ pub enum InitialInputKind {
     Collocation,
     /// The same input at every sample: `value`, one per input channel (or one for all).
     Constant,
+    /// A learned basis-function feedforward u = Ψ(r) θ applied to this config's reference:
+    /// `path`, the `feedforward.json` of a `kind = "basis"` run.
+    Feedforward,
 }
 
 /// A waypoint as written in the file.
@@ -125,6 +128,9 @@ pub struct RawInitialInput {
     /// constant: the input per channel (one number for every channel).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub value: Option<Vec<f64>>,
+    /// feedforward: the learned `feedforward.json`, relative to the config.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub path: Option<String>,
 }
 
 /// `[stop]`; each key but `stall_tolerance` may be overridden per run.
@@ -493,7 +499,7 @@ fn run(
 fn initial_input(
     ctx: &Ctx<'_>,
     raw: &RawInitialInput,
-    steps: usize,
+    (steps, dt): (usize, f64),
     (n, p, m): (usize, usize, usize),
 ) -> Result<InitialInputSpec, ConfigError> {
     let ii = KeyPath::root().key("initial_input");
@@ -503,7 +509,22 @@ fn initial_input(
         ("waypoints", raw.waypoints.is_some()),
     ];
     let value = [("value", raw.value.is_some())];
+    let path = [("path", raw.path.is_some())];
+    if raw.kind != InitialInputKind::Feedforward {
+        ctx.reject(&ii, &path, "a key of kind `feedforward` only")?;
+    }
     match raw.kind {
+        InitialInputKind::Feedforward => {
+            ctx.reject(&ii, &keys, "not a key of kind `feedforward`")?;
+            ctx.reject(&ii, &value, "not a key of kind `feedforward`")?;
+            return crate::feedforward::parse(
+                ctx,
+                &ii.key("path"),
+                raw.path.as_deref(),
+                dt,
+                (p, m),
+            );
+        }
         InitialInputKind::Zero => {
             ctx.reject(&ii, &keys, "not a key of kind `zero`")?;
             ctx.reject(&ii, &value, "not a key of kind `zero`")?;
@@ -646,12 +667,20 @@ pub fn validate(raw: &RawConfig, source: &Source) -> Result<Config, ConfigError>
         feedback,
     };
     let reference = references::parse(&ctx, &root.key("reference"), raw.reference.clone(), shape)?;
-    let initial_input = initial_input(&ctx, &raw.initial_input, steps, (n, p, m))?;
+    let initial_input = initial_input(&ctx, &raw.initial_input, (steps, dt), (n, p, m))?;
+    if matches!(initial_input, InitialInputSpec::Feedforward { .. }) && reference.is_points() {
+        return Err(ctx.err(
+            &root.key("initial_input").key("kind"),
+            "a feedforward u = Ψ(r) θ needs a whole reference (its derivatives); a points reference prescribes a few outputs only",
+        ));
+    }
     let stop = stop_rules(&ctx, &raw.stop)?;
     let dims = Dims {
         states: n,
         inputs: m,
         outputs: p,
+        steps,
+        dt,
     };
     let mut runs: Vec<RunSpec> = Vec::with_capacity(raw.runs.len());
     for (i, r) in raw.runs.iter().enumerate() {
@@ -672,6 +701,12 @@ pub fn validate(raw: &RawConfig, source: &Source) -> Result<Config, ConfigError>
         return Err(ctx.err(
             &plant_path.key("actual"),
             "the nominal model and the actual plant must both be nonlinear (e.g. `unicycle`), or neither",
+        ));
+    }
+    if nonlinear && matches!(initial_input, InitialInputSpec::Feedforward { .. }) {
+        return Err(ctx.err(
+            &root.key("initial_input").key("kind"),
+            "a basis-function feedforward is learned on linear plants only",
         ));
     }
     if nonlinear && matches!(initial_input, InitialInputSpec::Collocation { .. }) {

@@ -145,3 +145,140 @@ fn bad_points_are_refused() {
         let _ = show(&o);
     }
 }
+
+fn theta(path: &Path) -> Vec<f64> {
+    read_json(path)["theta"]
+        .as_array()
+        .map(|a| a.iter().filter_map(Value::as_f64).collect())
+        .unwrap_or_default()
+}
+
+/// Basis feedforward on robot-lag, trained on the three training paths: θ beside the
+/// continuous-time inverse u = c v + (M + τc) a + τM j (0.2, 1.254, 0.025), the jerk term
+/// shifted by the ZOH's half-sample delay M·dt/2 = 0.03125; the committed
+/// `configs/data/robot-lag-feedforward.json` is what training gives.
+#[test]
+fn basis_feedforward_learns_the_physical_inverse() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let out = tmp.path().join("basis");
+    let summary = run_config("configs/robot-lag-basis.toml", &out);
+    let run = run_named(&summary, "basis");
+    assert_eq!(run["references"][2], "train-line");
+    let learned = theta(&out.join("basis/feedforward.json"));
+    assert_eq!(learned.len(), 6, "velocity, acceleration, jerk per axis");
+    let (m, c, tau, dt) = (1.25, 0.2, 0.02, 0.05);
+    for axis in 0..2 {
+        let (v, a, j) = (learned[axis], learned[2 + axis], learned[4 + axis]);
+        assert!((v - c).abs() < 1e-3, "velocity[{axis}] = {v}");
+        assert!(
+            (a - (m + tau * c)).abs() < 0.01,
+            "acceleration[{axis}] = {a}"
+        );
+        assert!(
+            (j - (tau * m + m * dt / 2.0)).abs() < 2e-3,
+            "jerk[{axis}] = {j}"
+        );
+    }
+    let committed = theta(&workspace().join("configs/data/robot-lag-feedforward.json"));
+    for (a, b) in learned.iter().zip(&committed) {
+        assert!(
+            (a - b).abs() <= 1e-9 * b.abs().max(1.0),
+            "{learned:?} vs {committed:?}"
+        );
+    }
+}
+
+/// On each test path (never trained on), the learned feedforward's ‖e‖₂ with zero learning
+/// iterations is ≥ 100× below the nominal model's feedforward u = a, and per-task ILC on the
+/// path starts from there.
+#[test]
+fn feedforward_carries_over_to_unseen_paths() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    for path in ["test-ellipse", "test-sbend", "test-rose"] {
+        let error = |feedforward: &str| -> f64 {
+            let out = tmp.path().join(format!("{path}-{feedforward}"));
+            let o = in_workspace(&[
+                "run",
+                "configs/robot-lag-feedforward.toml",
+                "--out",
+                arg(&out),
+                "--set",
+                &format!("reference.path=data/{path}.csv"),
+                "--set",
+                &format!("initial_input.path=data/{feedforward}.json"),
+            ]);
+            assert_exit(&o, 0);
+            let summary = read_json(&out.join("summary.json"));
+            assert_eq!(summary["initial_input"]["kind"], "feedforward");
+            let run = run_named(&summary, "feedforward");
+            assert_eq!(run["iterations"], 0);
+            errors(run)[0]
+        };
+        let (learned, nominal) = (error("robot-lag-feedforward"), error("nominal-feedforward"));
+        assert!(
+            learned * 100.0 <= nominal,
+            "{path}: ‖e‖ {learned} vs u = a {nominal}"
+        );
+    }
+}
+
+/// A basis that is zero on every training path (an axis that never moves), a feedforward of
+/// another plant's channels or sample time: named, exit 2.
+#[test]
+fn bad_bases_and_feedforward_files_are_refused() {
+    let flat: String = std::iter::once("x,y\n".to_string())
+        .chain((1..=200).map(|k| format!("{},0.0\n", (k as f64 / 200.0).powi(3))))
+        .collect();
+    let train = std::fs::read_to_string(workspace().join("configs/robot-lag-basis.toml"))
+        .unwrap_or_default()
+        .replace(
+            "references = [\"data/train-circle.csv\", \"data/train-eight.csv\", \"data/train-line.csv\"]",
+            "references = [\"flat.csv\"]",
+        )
+        .replace("data/train-circle.csv", "flat.csv");
+    let dir = common::folder_with(&[("train.toml", &train), ("flat.csv", &flat)]);
+    let o = ilc(dir.path(), &["check", "train.toml"]);
+    assert_exit(&o, 2);
+    let err = common::stderr(&o);
+    assert_contains(&err, "train.toml");
+    assert_contains(&err, "run[0].bases");
+    assert_contains(
+        &err,
+        "the basis velocity[1] is zero on every training reference",
+    );
+
+    let ff = std::fs::read_to_string(workspace().join("configs/data/nominal-feedforward.json"))
+        .unwrap_or_default();
+    let test = std::fs::read_to_string(workspace().join("configs/robot-lag-feedforward.toml"))
+        .unwrap_or_default()
+        .replace("data/robot-lag-feedforward.json", "ff.json")
+        .replace("data/test-ellipse.csv", "ellipse.csv");
+    let ellipse = std::fs::read_to_string(workspace().join("configs/data/test-ellipse.csv"))
+        .unwrap_or_default();
+    for (edit, message) in [
+        (
+            ff.replace("\"inputs\": 2", "\"inputs\": 1")
+                .replace("\"outputs\": 2", "\"outputs\": 1")
+                .replace("[1.0, 1.0]", "[1.0]"),
+            "learned for a plant with 1 inputs and 1 outputs; this plant has 2 and 2",
+        ),
+        (
+            ff.replace("0.05", "0.01"),
+            "learned with dt = 0.01, this config has dt = 0.05",
+        ),
+        (ff.replace("[1.0, 1.0]", "[1.0]"), "θ has 1 entries"),
+    ] {
+        let dir = common::folder_with(&[
+            ("test.toml", &test),
+            ("ff.json", &edit),
+            ("ellipse.csv", &ellipse),
+        ]);
+        let o = ilc(dir.path(), &["check", "test.toml"]);
+        assert_exit(&o, 2);
+        let err = common::stderr(&o);
+        assert_contains(&err, "test.toml");
+        assert_contains(&err, "initial_input.path");
+        assert_contains(&err, "ff.json");
+        assert_contains(&err, message);
+    }
+}

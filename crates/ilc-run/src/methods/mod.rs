@@ -17,6 +17,7 @@ use std::fmt;
 use std::sync::Arc;
 use std::time::Instant;
 
+pub mod basis;
 pub mod constrained;
 pub mod filter;
 pub mod gradient;
@@ -37,6 +38,7 @@ pub const REGISTRY: &[Entry] = &[
     entry::<constrained::Constrained>(),
     entry::<mpc::MpcRun>(),
     entry::<newton::Newton>(),
+    entry::<basis::BasisRun>(),
 ];
 
 /// The keys every `[[run]]` has besides its kind's own.
@@ -80,7 +82,7 @@ pub struct RunSpec {
 }
 
 /// Plant dimensions and sampling, for validating a method's keys.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Dims {
     /// States n.
     pub states: usize,
@@ -88,6 +90,10 @@ pub struct Dims {
     pub inputs: usize,
     /// Outputs p.
     pub outputs: usize,
+    /// Trial length N.
+    pub steps: usize,
+    /// Sample time, seconds.
+    pub dt: f64,
 }
 
 /// Reads the keys of one run kind.
@@ -186,6 +192,8 @@ pub fn law_from_keys(
         states: sys.n_states(),
         inputs: sys.n_inputs(),
         outputs: sys.n_outputs(),
+        steps: model.nominal.n_steps(),
+        dt: sys.dt().unwrap_or(f64::NAN),
     };
     let method = parse(&ctx, &KeyPath::root(), keys, dims).map_err(located)?;
     let Runs::Law(learn) = method.runs() else {
@@ -414,6 +422,20 @@ pub trait Method: Described + fmt::Debug + Send + Sync {
         let _ = scenario;
         None
     }
+    /// `ilc check`'s certificate when the method computes it itself instead of a probe of
+    /// its law (a law over changing tasks has no single operator): (domain, interval,
+    /// spectral radius). None (the default): the probe.
+    fn own_certificate(
+        &self,
+        scenario: &Scenario,
+    ) -> Option<(
+        Option<ilc_laws::operator::Domain>,
+        ilc_model::bound::Certificate,
+        Option<f64>,
+    )> {
+        let _ = scenario;
+        None
+    }
     /// γ when the update is γ G_nominal⁻¹ e (ILC-QP): its operator I − γ G_a G_n⁻¹ is block
     /// Toeplitz, so [`crate::robust`] bounds it at any N from its first block column.
     fn model_inverse_gain(&self) -> Option<f64> {
@@ -441,6 +463,21 @@ pub trait Learn {
     /// # Errors
     /// A [`LawError`] when the law cannot be designed on this model.
     fn law(&self, model: &DesignModel<'_>) -> Result<Designed, LawError>;
+    /// The tasks of a law that learns over references changing from trial to trial (trial k
+    /// tracks `references[k mod R]`), e.g. basis-function feedforward; None (the default):
+    /// every trial tracks the config's `[reference]`.
+    fn tasks(&self) -> Option<&Tasks> {
+        None
+    }
+}
+
+/// A list of references that the trials visit in turn.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Tasks {
+    /// Each reference's name (its file's stem), for the report and `ilc learn`'s trials.
+    pub names: Vec<String>,
+    /// Each lifted reference (N·p).
+    pub references: Vec<Vec<f64>>,
 }
 
 /// A designed law and what its design found for `summary.json` (e.g. the path that solves
@@ -585,13 +622,22 @@ pub fn learn(
     let setup = started.elapsed().as_secs_f64();
     let reference = scenario.reference.lifted();
     let u0 = &scenario.initial.u0;
-    let outcome = session(scenario, stop)
-        .run_observed(law.as_mut(), plant, reference, u0, observe)
-        .map_err(|e| Failure {
-            stage: Stage::Trial,
-            reason: e.to_string(),
-            setup,
-        })?;
+    let outcome = match method.tasks() {
+        // θ_0 = 0: trial 0 runs u = Ψ(r_0)·0.
+        Some(tasks) => session(scenario, stop).run_tasks(
+            law.as_mut(),
+            plant,
+            &tasks.references,
+            &vec![0.0; u0.len()],
+            observe,
+        ),
+        None => session(scenario, stop).run_observed(law.as_mut(), plant, reference, u0, observe),
+    }
+    .map_err(|e| Failure {
+        stage: Stage::Trial,
+        reason: e.to_string(),
+        setup,
+    })?;
     Ok(finished(outcome, setup, extras, law.as_ref()))
 }
 

@@ -217,6 +217,13 @@ pub fn write_run_files_in(
         Ok(())
     };
     put("history.csv", history_csv(r))?;
+    if let Some(learned) = r.extras.get("feedforward") {
+        // θ with its basis definition: `[initial_input] kind = "feedforward"` reads it.
+        put(
+            "feedforward.json",
+            serde_json::to_vec_pretty(learned).unwrap_or_default(),
+        )?;
+    }
     if r.trace.snapshots.is_empty() {
         return Ok(files);
     }
