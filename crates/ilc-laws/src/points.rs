@@ -265,7 +265,8 @@ impl PointToPoint {
     pub fn gain(&self) -> Option<Mat<f64>> {
         match &self.step {
             Step::Gain(k) => Some(k.clone()),
-            Step::Weighted { h, qstw, effort } if *effort == 0.0 => Some(h.solve(qstw)),
+            // effort ≥ 0 (checked): without it the step is linear in e_P alone.
+            Step::Weighted { h, qstw, effort } if *effort <= 0.0 => Some(h.solve(qstw)),
             _ => None,
         }
     }

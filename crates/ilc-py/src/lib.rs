@@ -502,6 +502,11 @@ struct PyLaw {
     iteration: usize,
     e: Vec<f64>,
     next: Vec<f64>,
+    /// The prescribed rows of a points task (the nominal model's config has one).
+    points: Option<Vec<usize>>,
+    /// The references of a law over a task list (`basis`), by name: trial k tracks
+    /// `tasks[k mod R]`.
+    tasks: Vec<String>,
 }
 
 #[pymethods]
@@ -570,6 +575,11 @@ impl PyLaw {
     fn iteration(&self) -> usize {
         self.iteration
     }
+    /// What the law recorded for a run's summary (e.g. the basis law's `feedforward`: θ with
+    /// its labels and basis definition, the constrained law's `qp_solves`), as JSON text.
+    fn report_json(&self) -> String {
+        serde_json::Value::Object(self.law.report()).to_string()
+    }
     fn __repr__(&self) -> String {
         format!("Law({:?}, iteration={})", self.kind, self.iteration)
     }
@@ -613,9 +623,17 @@ fn law(kind: &str, nominal: &PyNominal, keys: Option<&Bound<'_, PyDict>>) -> PyR
         Some(d) => toml_table(None, d).map_err(|e| refused(&e))?,
         None => toml::Table::new(),
     };
-    let designed = law_from_keys(kind, table, &nominal.design_model()).map_err(|e| refused(&e))?;
+    let model = nominal.design_model();
+    let designed = law_from_keys(kind, table, &model).map_err(|e| refused(&e))?;
     let p = n.model().n_outputs();
+    let tasks = designed
+        .extras
+        .get("references")
+        .and_then(|v| serde_json::from_value(v.clone()).ok())
+        .unwrap_or_default();
     Ok(PyLaw {
+        points: model.points.map(|s| s.rows().to_vec()),
+        tasks,
         kind: kind.to_string(),
         law: designed.law,
         n_steps: n.n_steps(),
@@ -758,8 +776,18 @@ impl PyTrialLoop {
             error: None,
         };
         self.guard.validate(law.m).map_err(value_error)?;
+        if law.tasks.len() > 1 {
+            return Err(value_error(format!(
+                "law {:?} learns over {} references in turn ({}): drive trial k along references[k % {}] and call law.update(u, y, that reference); TrialLoop.run tracks one reference",
+                law.kind,
+                law.tasks.len(),
+                law.tasks.join(", "),
+                law.tasks.len()
+            )));
+        }
         let outcome = TrialLoop::new(self.rules)
             .guard(self.guard.clone())
+            .points(law.points.clone())
             .run(law.law.as_mut(), &mut machine, &r, &u0)
             .map_err(value_error)?;
         law.iteration += outcome.iterations;

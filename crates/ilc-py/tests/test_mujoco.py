@@ -205,3 +205,46 @@ def test_learn_mode_is_the_trial_loop(tmp_path, run, kind, iterations):
     row = ex.drive(kind, ex.KEYS[kind], nominal, ex.MujocoRobot(), iterations)
     folder_errors = [r["error"] for r in records if not r["probe"]]
     np.testing.assert_allclose(folder_errors, row["error_norms"], rtol=1e-12, atol=0)
+
+
+def test_basis_feedforward_on_the_mujoco_robot(tmp_path):
+    """Basis feedforward (velocity, acceleration, jerk per axis) learned on the MuJoCo robot
+    along the three training paths in turn (30 trials, ``law.update``), then applied to the
+    test paths it never drove. Its continuous-time inverse without the dry friction is
+    u = c v + (M + τc) a + τM j = 0.2 v + 1.252 a + 0.0125 j; the ZOH adds M·dt/2 = 0.03125 to
+    the jerk term. The friction (0.05 N, sign(v)) is not in the bases: it is the error left."""
+    import json
+
+    nominal = ilc.Nominal.from_config(str(CONFIG))
+    data = ROOT / "configs" / "data"
+    train = [data / f"{n}.csv" for n in ("train-circle", "train-eight", "train-line")]
+    law = ilc.law("basis", nominal, bases=["velocity", "acceleration", "jerk"], references=[str(p) for p in train])
+    refs = [np.loadtxt(p, delimiter=",", skiprows=1) for p in train]
+    robot = ex.MujocoRobot()
+    u = np.zeros((N, 2))
+    for k in range(30):
+        u = law.update(u, robot(u), refs[k % 3])
+    learned = json.loads(law.report_json())["feedforward"]
+    theta = learned["theta"]
+    for axis in range(2):
+        assert abs(theta[axis] - C) < 0.02, theta
+        assert abs(theta[2 + axis] - (M + TAU * C)) < 0.02, theta
+        assert abs(theta[4 + axis] - (TAU * M + M * DT / 2)) < 0.01, theta
+    ff = tmp_path / "mujoco-feedforward.json"
+    ff.write_text(json.dumps(learned))
+    head = (ROOT / "configs" / "robot-lag-feedforward.toml").read_text().split("[[run]]")[0]
+    ratios = {}
+    for name in ("test-ellipse", "test-sbend", "test-rose"):
+        errors = []
+        for path in (ff, data / "nominal-feedforward.json"):
+            config = tmp_path / f"{name}.toml"
+            text = head.replace("data/test-ellipse.csv", str(data / f"{name}.csv")).replace(
+                "data/robot-lag-feedforward.json", str(path)
+            )
+            config.write_text(text + '[[run]]\nname = "feedforward"\nkind = "qp"\n')
+            u0 = ilc.Nominal.from_config(str(config)).u0
+            r = np.loadtxt(data / f"{name}.csv", delimiter=",", skiprows=1)
+            errors.append(float(np.linalg.norm(r - ex.MujocoRobot()(u0))))
+        ratios[name] = errors[1] / errors[0]
+    print("θ on MuJoCo:", dict(zip(learned["labels"], np.round(theta, 6))), "ratios:", ratios)
+    assert all(ratio >= 10 for ratio in ratios.values()), ratios

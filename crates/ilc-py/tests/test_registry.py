@@ -72,7 +72,7 @@ DIFFS = {}
 
 def test_kinds_are_the_registrys_learning_kinds():
     kinds = ilc.kinds()
-    assert list(kinds) == ["qp", "norm_optimal", "lqr", "gradient", "filter", "constrained", "newton"]
+    assert list(kinds) == ["qp", "norm_optimal", "lqr", "gradient", "filter", "constrained", "newton", "basis"]
     assert "mpc" not in kinds  # it runs its own trials: no law to hand out
     assert set(kinds["qp"]) == {"gain", "solver"}
     assert {"effort"} <= set(kinds["norm_optimal"])
@@ -80,7 +80,8 @@ def test_kinds_are_the_registrys_learning_kinds():
     assert {"u_max", "du_max", "previous_input"} <= set(kinds["constrained"])
     for _, kind, keys, _ in SAME_LAW:
         assert set(keys) <= set(kinds[kind])
-    assert {kind for _, kind, _, _ in SAME_LAW} == LINEAR_KINDS == set(kinds) - {"newton"}
+    # basis learns over its own list of references: tests/test_tasks.py compares it with ilc run.
+    assert {kind for _, kind, _, _ in SAME_LAW} == LINEAR_KINDS == set(kinds) - {"newton", "basis"}
 
 
 @pytest.mark.parametrize("case,kind,keys,cap", SAME_LAW, ids=[c[0] for c in SAME_LAW])

@@ -223,8 +223,10 @@ pub fn describe(c: &RunCheck, tolerance: f64) -> Vec<String> {
             let what = if cert.kind == BoundKind::UpperBound && cert.upper < 1.0 {
                 match c.domain {
                     Some(ilc_laws::operator::Domain::Input) => format!(
-                        "certified: the input converges monotonically (by ≤ {:.6} per trial) to a fixed point whose error this does not bound",
-                        cert.upper
+                        "certified: the input converges monotonically (by ≤ {:.6} per {}) to a fixed point whose error this does not bound",
+                        cert.upper,
+                        // A law over a task list maps θ over one cycle of its references.
+                        if c.kind == "basis" { "cycle of its references" } else { "trial" }
                     ),
                     _ if cert.upper > 1.0 - 1e-6 => format!(
                         "certified: the error never grows (‖M‖₂ < 1 by only {:.1e}: the directions it barely updates barely decay)",

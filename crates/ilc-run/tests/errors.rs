@@ -794,6 +794,56 @@ fn cases() -> Vec<Case> {
             "kind = \"qp\"",
             "kind = \"newton\"",
         ),
+        case(
+            "points: a step outside the trial",
+            "`points = [{ step = 51, … }]` with `steps = 50`",
+            "kind = \"circle\"\ncenter = [-1.0, 0.0]\nradius = 1.0",
+            "kind = \"points\"\npoints = [{ step = 10, position = [-1.0, 1.0] }, { step = 51, position = [0.0, 0.0] }]",
+        ),
+        case(
+            "points: two points at one step",
+            "two `points` with `step = 10`",
+            "kind = \"circle\"\ncenter = [-1.0, 0.0]\nradius = 1.0",
+            "kind = \"points\"\npoints = [{ step = 10, position = [-1.0, 1.0] }, { step = 10, position = [0.0, 0.0] }]",
+        ),
+        case(
+            "points: a law of whole trajectories",
+            "`kind = \"lqr\"` on a points reference",
+            "kind = \"circle\"\ncenter = [-1.0, 0.0]\nradius = 1.0",
+            "kind = \"points\"\npoints = [{ step = 10, position = [-1.0, 1.0] }]",
+        ),
+        case(
+            "`smoothness` on a trajectory",
+            "`kind = \"norm_optimal\"`, `smoothness = 10.0` on a circle",
+            "kind = \"qp\"",
+            "kind = \"norm_optimal\"\nsmoothness = 10.0",
+        ),
+        Case {
+            setup: Some(|dir: &Path| {
+                let flat: String = std::iter::once("x,y\n".to_string())
+                    .chain((1..=50).map(|k| format!("{},0.0\n", f64::from(k) / 50.0)))
+                    .collect();
+                std::fs::write(dir.join("flat.csv"), flat).expect("write flat.csv");
+            }),
+            ..case(
+                "basis: zero on every training reference",
+                "`bases = [\"velocity\"]`, a reference whose y never moves",
+                "kind = \"qp\"",
+                "kind = \"basis\"\nbases = [\"velocity\"]\nreferences = [\"flat.csv\"]",
+            )
+        },
+        Case {
+            setup: Some(|dir: &Path| {
+                let ff = r#"{"labels": ["acceleration[0]"], "spec": {"bases": [{"derivative": "acceleration"}], "dt": 0.05, "inputs": 1, "outputs": 1}, "theta": [1.0]}"#;
+                std::fs::write(dir.join("ff.json"), ff).expect("write ff.json");
+            }),
+            ..case(
+                "feedforward of another plant",
+                "`[initial_input] kind = \"feedforward\"`, a file of a 1-input plant",
+                "kind = \"collocation\"\nu_max = 2.0\nwaypoints = [\n  { step = 10, position = [-1.0, 1.0] },\n  { step = 30, position = [-2.0, 0.0] },\n]",
+                "kind = \"feedforward\"\npath = \"ff.json\"",
+            )
+        },
         Case {
             args: vec!["--set", "time.dt=-1"],
             ..case("`--set` value invalid", "`--set time.dt=-1`", "", "")

@@ -282,3 +282,52 @@ fn bad_bases_and_feedforward_files_are_refused() {
         assert_contains(&err, message);
     }
 }
+
+/// `ilc learn` with the basis law: each trial names the path the robot must drive (the
+/// training list in turn), and the folder learns the θ that `ilc run` learns.
+#[test]
+fn learn_folder_names_the_path_of_every_trial() {
+    let config = workspace().join("configs/robot-lag-basis.toml");
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let dir = tmp.path().join("bf");
+    let o = ilc(
+        tmp.path(),
+        &[
+            "learn",
+            "init",
+            arg(&config),
+            "--run",
+            "basis",
+            "--out",
+            arg(&dir),
+        ],
+    );
+    assert_exit(&o, 0);
+    assert_contains(&common::stdout(&o), "along the path train-circle");
+    let mut machine = common::machine::Machine::new(&config);
+    let names = ["train-circle", "train-eight", "train-line"];
+    let mut k = 0;
+    while let Some((input, output, _)) = common::machine::next(&dir) {
+        let summary = read_json(&dir.join("summary.json"));
+        assert_eq!(summary["next"]["reference"], names[k % 3], "trial {k}");
+        machine.run(&dir, &input, &output);
+        let state = ilc_run::learn::step(&dir, false).expect("step");
+        assert_eq!(state.read, 1);
+        k += 1;
+    }
+    assert_eq!(k, 31, "u_000 … u_030");
+    let summary = read_json(&dir.join("summary.json"));
+    let learned: Vec<f64> = summary["result"]["feedforward"]["theta"]
+        .as_array()
+        .or_else(|| summary["feedforward"]["theta"].as_array())
+        .map(|a| a.iter().filter_map(Value::as_f64).collect())
+        .unwrap_or_default();
+    let committed = theta(&workspace().join("configs/data/robot-lag-feedforward.json"));
+    assert_eq!(learned.len(), 6, "{summary}");
+    for (a, b) in learned.iter().zip(&committed) {
+        assert!(
+            (a - b).abs() <= 1e-9 * b.abs().max(1.0),
+            "{learned:?} vs {committed:?}"
+        );
+    }
+}

@@ -91,6 +91,10 @@ class Law:
     def kind(self) -> str: ...
     @property
     def iteration(self) -> int: ...
+    def report_json(self) -> str:
+        """What the law recorded for a run's summary, as JSON text (the basis law's
+        ``feedforward``: θ with its labels and basis definition; the constrained law's
+        ``qp_solves``)."""
 
 def law(kind: str, nominal: Nominal, **keys: Any) -> Law:
     """The law of ``kind`` designed on ``nominal``, with the keys of a TOML ``[[run]]`` table

@@ -90,6 +90,10 @@ pub struct Next {
     /// Whether it is an identification trial (`[identification]`, before the law is
     /// designed on the model identified from them).
     pub identification: bool,
+    /// The reference this trial must track, for a law over a task list (`kind = "basis"`:
+    /// the robot drives that path); None: the config's `[reference]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reference: Option<String>,
 }
 
 /// The state of a folder after replaying everything measured.
@@ -238,8 +242,12 @@ impl State {
                 n.input
             )),
             Some(n) => s.push_str(&format!(
-                "next: run {} on the machine{}, save the output as {}, then `ilc learn step {}`\n",
+                "next: run {} on the machine{}{}, save the output as {}, then `ilc learn step {}`\n",
                 n.input,
+                n.reference
+                    .as_ref()
+                    .map(|r| format!(" along the path {r}"))
+                    .unwrap_or_default(),
                 if n.probe {
                     " (the law's extra experiment)"
                 } else {
@@ -866,6 +874,9 @@ fn evaluate(dir: &Path, verify: bool) -> Result<State> {
     if let Some(summary) = identification {
         extras.insert("identification".into(), summary);
     }
+    // A law over a task list (basis feedforward): trial k tracks tasks[k mod R], from θ = 0.
+    let tasks = learn.tasks();
+    let reference = tasks.map_or(reference, |t| t.references[0].as_slice());
     let on_file = read_stored(dir, &state.meta)?;
     if let Some(st) = &on_file {
         st.session
@@ -884,10 +895,12 @@ fn evaluate(dir: &Path, verify: bool) -> Result<State> {
     let (mut session, memory) = match resumable.cloned() {
         Some(st) => (st.session, st.memory),
         None => {
-            let fresh = methods::session(s, &spec.stop)
-                .unclocked(true)
-                .start(reference, &s.initial.u0)
-                .map_err(|e| input_err(format!("{shown}: {e}")))?;
+            let looped = methods::session(s, &spec.stop).unclocked(true);
+            let fresh = match tasks {
+                Some(t) => looped.start_tasks(&t.references, &vec![0.0; n_inputs]),
+                None => looped.start(reference, &s.initial.u0),
+            }
+            .map_err(|e| input_err(format!("{shown}: {e}")))?;
             (fresh, serde_json::Value::Null)
         }
     };
@@ -947,6 +960,10 @@ fn evaluate(dir: &Path, verify: bool) -> Result<State> {
                     probe: matches!(label, Label::Probe(..)),
                     written: recorded.is_some(),
                     identification: false,
+                    reference: match (tasks, label) {
+                        (Some(t), Label::Trial(k)) => Some(t.names[k % t.names.len()].clone()),
+                        _ => None,
+                    },
                 },
                 u.to_vec(),
             ));
@@ -1015,6 +1032,7 @@ fn identification_phase(
                 probe: false,
                 written,
                 identification: true,
+                reference: None,
             },
             u.to_vec(),
         ))

@@ -247,7 +247,7 @@ impl Method for BasisRun {
                     |e| Certificate::none(e.to_string()),
                     |mut c| {
                         c.method = format!(
-                            "θ's iteration over one cycle of the {} references on the actual plant, Π_j (I − γ(Φ_jᵀΦ_j + wI)⁻¹Φ_jᵀΦ_a,j) ({}×{}), {}; per trial and of θ, not of the error",
+                            "θ's iteration over one cycle of the {} references on the actual plant, Π_j (I − γ(Φ_jᵀΦ_j + wI)⁻¹Φ_jᵀΦ_a,j) ({}×{}), {}; of θ over a cycle, not of the error",
                             self.psis.len(),
                             m.nrows(),
                             m.ncols(),
