@@ -11,7 +11,7 @@
 //!
 //! ```
 //! use ilc_laws::basis::{Basis, BasisLaw, BasisSpec, Derivative};
-//! use ilc_laws::{LearningLaw, Nominal, SimulatedPlant, Status, StopRules, TrialLoop};
+//! use ilc_laws::{Nominal, SimulatedPlant, StopRules, TrialLoop};
 //! use ilc_model::{Discretization, StateSpace};
 //! let zoh = |m: f64| StateSpace::double_integrator_2d(m)?.discretize(0.05, Discretization::ZeroOrderHold);
 //! let nominal = Nominal::new(zoh(1.0)?, 200, vec![0.0; 4])?;
@@ -22,9 +22,12 @@
 //! let spec = BasisSpec::new(vec![Basis::Derivative(Derivative::Acceleration)], 0.05, 2, 2)?;
 //! let psi = spec.matrix(&task, &[])?;
 //! let mut law = BasisLaw::design(&nominal, spec, vec![psi], 1.0, 0.0)?;
-//! let outcome = TrialLoop::new(StopRules { tolerance: 1e-3, ..StopRules::default() })
-//!     .run(&mut law, &mut plant, &task, &vec![0.0; 400])?;
-//! assert_eq!(outcome.status, Status::Converged);
+//! let rules = StopRules { tolerance: 0.0, max_iterations: 5, ..StopRules::default() };
+//! let outcome = TrialLoop::new(rules).run(&mut law, &mut plant, &task, &vec![0.0; 400])?;
+//! let e = &outcome.history.error_2;
+//! // 10.09 → 0.040 in five trials; what is left is the ZOH's half-sample delay, which an
+//! // acceleration basis alone cannot represent (a jerk basis would).
+//! assert!(e[5] < 0.005 * e[0]);
 //! assert!((law.theta()[0] - 1.25).abs() < 0.01); // acceleration[x]: 1 / 0.8
 //! # Ok::<(), ilc_laws::LawError>(())
 //! ```

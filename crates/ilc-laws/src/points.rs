@@ -476,7 +476,7 @@ mod tests {
                 0.0
             }
         });
-        let mut r_mat = (&d.transpose() * &d) * faer::Scale(lambda);
+        let mut r_mat = (d.transpose() * &d) * faer::Scale(lambda);
         for i in 0..400 {
             r_mat[(i, i)] += 1.0;
         }

@@ -93,7 +93,7 @@ pub struct Next {
     /// The reference this trial must track, for a law over a task list (`kind = "basis"`:
     /// the robot drives that path); None: the config's `[reference]`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub reference: Option<String>,
+    pub reference: Option<Box<str>>,
 }
 
 /// The state of a folder after replaying everything measured.
@@ -961,7 +961,7 @@ fn evaluate(dir: &Path, verify: bool) -> Result<State> {
                     written: recorded.is_some(),
                     identification: false,
                     reference: match (tasks, label) {
-                        (Some(t), Label::Trial(k)) => Some(t.names[k % t.names.len()].clone()),
+                        (Some(t), Label::Trial(k)) => Some(t.names[k % t.names.len()].as_str().into()),
                         _ => None,
                     },
                 },
