@@ -961,7 +961,9 @@ fn evaluate(dir: &Path, verify: bool) -> Result<State> {
                     written: recorded.is_some(),
                     identification: false,
                     reference: match (tasks, label) {
-                        (Some(t), Label::Trial(k)) => Some(t.names[k % t.names.len()].as_str().into()),
+                        (Some(t), Label::Trial(k)) => {
+                            Some(t.names[k % t.names.len()].as_str().into())
+                        }
                         _ => None,
                     },
                 },
