@@ -90,6 +90,9 @@ impl Derivative {
 pub enum Basis {
     /// A derivative of the reference: input channel c gets the derivative of output c.
     Derivative(Derivative),
+    /// Coulomb friction: input channel c gets sign(ṙ_c), the sign of output c's velocity
+    /// (0 where it is exactly 0), one parameter per axis (the friction force).
+    Coulomb,
     /// A user's column, given with every reference (N values), on one input channel.
     Column {
         /// The column's name (in each reference's data).
@@ -140,7 +143,7 @@ impl BasisSpec {
                 )));
             }
             match b {
-                Basis::Derivative(_) if inputs != outputs => {
+                Basis::Derivative(_) | Basis::Coulomb if inputs != outputs => {
                     crate::law::require_square("a derivative basis", inputs, outputs)?
                 }
                 Basis::Column { channel, .. } if *channel >= inputs => {
@@ -166,7 +169,7 @@ impl BasisSpec {
         self.bases
             .iter()
             .map(|b| match b {
-                Basis::Derivative(_) => self.inputs,
+                Basis::Derivative(_) | Basis::Coulomb => self.inputs,
                 Basis::Column { .. } => 1,
             })
             .sum()
@@ -177,7 +180,9 @@ impl BasisSpec {
         self.bases
             .iter()
             .flat_map(|b| match b {
-                Basis::Derivative(_) => (0..self.inputs).map(|c| label(b, Some(c))).collect(),
+                Basis::Derivative(_) | Basis::Coulomb => {
+                    (0..self.inputs).map(|c| label(b, Some(c))).collect()
+                }
                 Basis::Column { .. } => vec![label(b, None)],
             })
             .collect()
@@ -189,7 +194,7 @@ impl BasisSpec {
             .iter()
             .filter_map(|b| match b {
                 Basis::Column { name, .. } => Some(name.as_str()),
-                Basis::Derivative(_) => None,
+                Basis::Derivative(_) | Basis::Coulomb => None,
             })
             .collect()
     }
@@ -242,6 +247,22 @@ impl BasisSpec {
                                 .map(|i| stencil[i] * at(t as isize + i as isize - 2, c))
                                 .sum();
                             psi[(t * m + c, col)] = v / scale;
+                        }
+                        col += 1;
+                    }
+                }
+                Basis::Coulomb => {
+                    for c in 0..m {
+                        for t in 0..n {
+                            let v = at(t as isize + 1, c) - at(t as isize - 1, c);
+                            // The sign of the central difference: exactly 0 at rest.
+                            psi[(t * m + c, col)] = if v > 0.0 {
+                                1.0
+                            } else if v < 0.0 {
+                                -1.0
+                            } else {
+                                0.0
+                            };
                         }
                         col += 1;
                     }
@@ -351,6 +372,8 @@ fn label(b: &Basis, axis: Option<usize>) -> String {
     match (b, axis) {
         (Basis::Derivative(d), Some(c)) => format!("{}[{c}]", d.name()),
         (Basis::Derivative(d), None) => d.name().to_string(),
+        (Basis::Coulomb, Some(c)) => format!("coulomb[{c}]"),
+        (Basis::Coulomb, None) => "coulomb".to_string(),
         (Basis::Column { name, .. }, _) => name.clone(),
     }
 }
@@ -572,6 +595,21 @@ mod tests {
             assert!((psi[(t, 3)] - 6.0).abs() < 1e-7);
             assert!(psi[(t, 4)].abs() < 1e-5);
         }
+    }
+
+    /// sign(ṙ): +1 while the reference rises, −1 while it falls, 0 at rest (the held ends).
+    #[test]
+    fn coulomb_is_the_sign_of_the_velocity() {
+        let r: Vec<f64> = (1..=10).map(|k| f64::from(5 - (k - 5_i32).abs())).collect();
+        let s = BasisSpec::new(vec![Basis::Coulomb], 0.1, 1, 1).unwrap_or_else(|e| panic!("{e}"));
+        let psi = s.matrix(&r, &[]).unwrap_or_else(|e| panic!("{e}"));
+        let signs: Vec<f64> = (0..10).map(|t| psi[(t, 0)]).collect();
+        // r at input samples t = 0..10: 1 (held), 1, 2, 3, 4, 5, 4, 3, 2, 1, 0.
+        assert_eq!(
+            signs,
+            [0.0, 1.0, 1.0, 1.0, 1.0, 0.0, -1.0, -1.0, -1.0, -1.0]
+        );
+        assert_eq!(s.labels(), ["coulomb[0]"]);
     }
 
     #[test]

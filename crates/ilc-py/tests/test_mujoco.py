@@ -208,34 +208,45 @@ def test_learn_mode_is_the_trial_loop(tmp_path, run, kind, iterations):
 
 
 def test_basis_feedforward_on_the_mujoco_robot(tmp_path):
-    """Basis feedforward (velocity, acceleration, jerk per axis) learned on the MuJoCo robot
-    along the three training paths in turn (30 trials, ``law.update``), then applied to the
-    test paths it never drove. Its continuous-time inverse without the dry friction is
-    u = c v + (M + τc) a + τM j = 0.2 v + 1.252 a + 0.0125 j; the ZOH adds M·dt/2 = 0.03125 to
-    the jerk term. The friction (0.05 N, sign(v)) is not in the bases: it is the error left."""
+    """Basis feedforward learned on the MuJoCo robot along the three training paths in turn
+    (30 trials, ``law.update``), then applied to the test paths it never drove. The robot's
+    inverse is u = c v + (M + τc) a + τM j + F_c sign(v) = 0.2 v + 1.252 a + 0.0125 j + 0.05
+    sign(v); the ZOH adds M·dt/2 = 0.03125 to the jerk term. Without the ``coulomb`` basis the
+    dry friction (a quarter of the peak force on these slow paths) throws θ off: the robot
+    sticks at every start."""
     import json
 
     nominal = ilc.Nominal.from_config(str(CONFIG))
     data = ROOT / "configs" / "data"
     train = [data / f"{n}.csv" for n in ("train-circle", "train-eight", "train-line")]
-    law = ilc.law("basis", nominal, bases=["velocity", "acceleration", "jerk"], references=[str(p) for p in train])
     refs = [np.loadtxt(p, delimiter=",", skiprows=1) for p in train]
-    robot = ex.MujocoRobot()
-    u = np.zeros((N, 2))
-    for k in range(30):
-        u = law.update(u, robot(u), refs[k % 3])
-    learned = json.loads(law.report_json())["feedforward"]
+
+    def learn(bases):
+        law = ilc.law("basis", nominal, bases=bases, references=[str(p) for p in train])
+        robot, u, errors = ex.MujocoRobot(), np.zeros((N, 2)), []
+        for k in range(30):
+            y = robot(u)
+            errors.append(float(np.linalg.norm(refs[k % 3] - y)))
+            u = law.update(u, y, refs[k % 3])
+        return json.loads(law.report_json())["feedforward"], errors
+
+    without, errors_without = learn(["velocity", "acceleration", "jerk"])
+    learned, errors = learn(["velocity", "acceleration", "jerk", "coulomb"])
     theta = learned["theta"]
+    print("θ on MuJoCo without coulomb:", dict(zip(without["labels"], np.round(without["theta"], 4))), errors_without[-3:])
+    print("θ on MuJoCo:", dict(zip(learned["labels"], np.round(theta, 4))), errors[-3:])
     for axis in range(2):
-        assert abs(theta[axis] - C) < 0.02, theta
-        assert abs(theta[2 + axis] - (M + TAU * C)) < 0.02, theta
+        assert abs(theta[axis] - C) < 0.01, theta
+        assert abs(theta[2 + axis] - (M + TAU * C)) < 0.03, theta
         assert abs(theta[4 + axis] - (TAU * M + M * DT / 2)) < 0.01, theta
+        assert abs(theta[6 + axis] - FC) < 0.005, theta
+    assert max(errors[-3:]) < 0.02 * min(errors_without[-3:])
     ff = tmp_path / "mujoco-feedforward.json"
     ff.write_text(json.dumps(learned))
     head = (ROOT / "configs" / "robot-lag-feedforward.toml").read_text().split("[[run]]")[0]
     ratios = {}
     for name in ("test-ellipse", "test-sbend", "test-rose"):
-        errors = []
+        e = []
         for path in (ff, data / "nominal-feedforward.json"):
             config = tmp_path / f"{name}.toml"
             text = head.replace("data/test-ellipse.csv", str(data / f"{name}.csv")).replace(
@@ -244,7 +255,10 @@ def test_basis_feedforward_on_the_mujoco_robot(tmp_path):
             config.write_text(text + '[[run]]\nname = "feedforward"\nkind = "qp"\n')
             u0 = ilc.Nominal.from_config(str(config)).u0
             r = np.loadtxt(data / f"{name}.csv", delimiter=",", skiprows=1)
-            errors.append(float(np.linalg.norm(r - ex.MujocoRobot()(u0))))
-        ratios[name] = errors[1] / errors[0]
-    print("θ on MuJoCo:", dict(zip(learned["labels"], np.round(theta, 6))), "ratios:", ratios)
-    assert all(ratio >= 10 for ratio in ratios.values()), ratios
+            e.append(float(np.linalg.norm(r - ex.MujocoRobot()(u0))))
+        ratios[name] = (e[0], e[1], e[1] / e[0])
+    print("on the test paths (learned, u = a, ratio):", ratios)
+    # ≥ 100× on the ellipse and the S-bend (139×, 147×); the rose reverses direction most, and
+    # each reversal sticks for a moment (stick-slip the sign basis cannot time): 43×.
+    assert ratios["test-ellipse"][2] >= 100 and ratios["test-sbend"][2] >= 100, ratios
+    assert ratios["test-rose"][2] >= 30, ratios

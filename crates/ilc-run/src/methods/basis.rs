@@ -6,7 +6,7 @@
 //!
 //! | key | default | range |
 //! |---|---|---|
-//! | `bases` | required | derivatives of the reference per axis — `"position"`, `"velocity"`, `"acceleration"`, `"jerk"`, `"snap"` — and a user's columns `{ column = "name", channel = 0 }` (the column of that name in each reference file, on one input channel) |
+//! | `bases` | required | derivatives of the reference per axis — `"position"`, `"velocity"`, `"acceleration"`, `"jerk"`, `"snap"` —, `"coulomb"` (sign(ṙ) per axis: dry friction), and a user's columns `{ column = "name", channel = 0 }` (the column of that name in each reference file, on one input channel) |
 //! | `references` | required | CSV files (relative to the config) with a header and N rows (output steps 1..N): one column per output, plus the user columns; the references should start and end at rest (the derivatives hold the first and last sample beyond the trial) |
 //! | `gain` | 1 | γ > 0 |
 //! | `weight` | 0 | w ≥ 0: θ's change weighted (θ_{k+1} − θ_k)ᵀ w (θ_{k+1} − θ_k) |
@@ -77,6 +77,7 @@ impl MethodKind for BasisRun {
         let mut bases = Vec::new();
         for (i, b) in k.bases.iter().enumerate() {
             bases.push(match b {
+                BasisKey::Name(name) if name == "coulomb" => Basis::Coulomb,
                 BasisKey::Name(name) => Basis::Derivative(
                     Derivative::ALL
                         .into_iter()
@@ -85,7 +86,7 @@ impl MethodKind for BasisRun {
                             ctx.err(
                                 &bases_key.index(i),
                                 format!(
-                                    "unknown basis `{name}`: expected one of {}, or {{ column = \"name\", channel = 0 }}",
+                                    "unknown basis `{name}`: expected one of {}, `coulomb`, or {{ column = \"name\", channel = 0 }}",
                                     Derivative::ALL.map(|d| format!("`{}`", d.name())).join(", ")
                                 ),
                             )
