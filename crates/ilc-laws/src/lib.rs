@@ -44,6 +44,7 @@ mod qp_path;
 // here, for that module only, until the link is fixed there.
 #[allow(rustdoc::private_intra_doc_links)]
 pub mod riccati;
+pub mod schedule;
 pub mod trial;
 
 pub use basis::{Basis, BasisLaw, BasisSpec, Derivative, Feedforward};
@@ -64,6 +65,7 @@ pub use lqr::{LqrLaw, LqrMethod, LqrParams};
 pub use norm_optimal::{NormOptimalLaw, NormOptimalParams};
 #[cfg(feature = "qp")]
 pub use points::{PointToPoint, PointUpdate};
+pub use schedule::{GainSchedule, Scheduled};
 pub use trial::{
     Best, Experiment, History, Outcome, Session, Snapshot, Status, StopRules, TrialLoop,
 };

@@ -116,7 +116,13 @@ fn single(
     let kind = method.kind();
     let ran = match method.runs() {
         Runs::Law(law) => match scenario.actual_plant() {
-            Ok(mut plant) => learn(scenario, &spec.stop, law, plant.as_mut(), observe),
+            Ok(mut plant) => learn(
+                scenario,
+                (&spec.stop, spec.schedule),
+                law,
+                plant.as_mut(),
+                observe,
+            ),
             Err(e) => Err(Failure {
                 stage: Stage::Trial,
                 reason: e.to_string(),

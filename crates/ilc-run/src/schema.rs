@@ -165,6 +165,7 @@ struct RunCommon {
     stall_window: Option<usize>,
     signal: Option<Signal>,
     design: Option<methods::Design>,
+    gain_schedule: Option<ilc_laws::GainSchedule>,
 }
 
 /// `[sweep]`: axes of a grid.
@@ -486,6 +487,11 @@ fn run(
             ));
         }
     }
+    let schedule = c.gain_schedule.unwrap_or_default();
+    if !schedule.is_constant() && !method.learns() {
+        return Err(ctx.err(&path.key("gain_schedule"), "only for learning laws"));
+    }
+    let schedule = methods::checked(ctx, &path.key("gain_schedule"), schedule)?;
     Ok(RunSpec {
         name: c.name,
         stop,
@@ -493,6 +499,7 @@ fn run(
         method,
         signal,
         design,
+        schedule,
     })
 }
 

@@ -229,3 +229,91 @@ fn input_and_initial_state_noise_reach_their_closed_forms() {
         );
     }
 }
+
+/// A decreasing gain γ_k = 1/(k + 1) (`gain_schedule`, ../shared/spec/real-machines.md §4):
+/// per sample ε⁺ = (1 − 0.8γ_k) ε + 0.8γ_k n, so after 60 updates
+/// E‖ε₆₀‖² = ‖ε₀‖² Π(1 − 0.8γ_k)² + 2Nσ² Σ_j (0.8γ_j)² Π_{i>j}(1 − 0.8γ_i)² = 0.0021342,
+/// 12.5× below the constant gain; the Monte Carlo mean over 100 seeds is within 10 % of it.
+/// A constant schedule changes nothing, bit for bit.
+#[test]
+fn a_harmonic_gain_beats_the_noise_floor() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let v = run("configs/seed-noise.toml", &tmp.path().join("h"), &[]);
+    let ms = |name: &str| list(&run_named(&v, name)["monte_carlo"]["true_error_ms"]);
+    let harmonic = ms("qp-harmonic");
+    let e0 = harmonic[0];
+    assert!((e0.sqrt() - 4.6250).abs() < 1e-3, "‖ε₀‖ = {}", e0.sqrt());
+    let gamma = |k: usize| 1.0 / (k as f64 + 1.0);
+    let decay = |from: usize| {
+        (from..60)
+            .map(|i| (1.0 - 0.8 * gamma(i)).powi(2))
+            .product::<f64>()
+    };
+    let transient = e0 * decay(0);
+    let noise: f64 = (0..60)
+        .map(|j| 2.0 * 200.0 * 1e-4 * (0.8 * gamma(j)).powi(2) * decay(j + 1))
+        .sum();
+    assert!(
+        (transient - 0.0014462).abs() < 2e-7,
+        "transient {transient}"
+    );
+    assert!((noise - 0.00068800).abs() < 1e-7, "noise {noise}");
+    let want = transient + noise;
+    assert!(
+        (harmonic[60] - want).abs() < 0.1 * want,
+        "true_error_ms[60] = {}, closed form {want}",
+        harmonic[60]
+    );
+    let constant = ms("qp");
+    assert!(
+        harmonic[60] * 10.0 < constant[60],
+        "{} vs {}",
+        harmonic[60],
+        constant[60]
+    );
+    // Norm-optimal (r = 1e-4) with the same schedule: ≈ 0.0026 (spec §4).
+    let no = ms("norm-optimal-harmonic");
+    assert!(
+        (no[60] - 0.0026).abs() < 0.15 * 0.0026,
+        "norm-optimal: {}",
+        no[60]
+    );
+    // The last input of stream 0: the random walk in the sampling zero's directions shrinks.
+    let peak = |name: &str| {
+        list(&run_named(&v, name)["max_abs_input"])
+            .into_iter()
+            .fold(0.0, f64::max)
+    };
+    eprintln!(
+        "max|u₆₀| (stream 0): qp {:.1}, qp-harmonic {:.1}, norm-optimal {:.1}, norm-optimal-harmonic {:.1}",
+        peak("qp"),
+        peak("qp-harmonic"),
+        peak("norm-optimal"),
+        peak("norm-optimal-harmonic")
+    );
+    assert!(peak("qp-harmonic") < 0.5 * peak("qp"));
+    // A constant schedule is the law as designed: the same bits.
+    let text =
+        std::fs::read_to_string(workspace().join("configs/seed-noise.toml")).expect("config");
+    let constant_schedule = text.replacen(
+        "name = \"qp\"\nkind = \"qp\"\n",
+        "name = \"qp\"\nkind = \"qp\"\ngain_schedule = { kind = \"constant\" }\n",
+        1,
+    );
+    assert_ne!(text, constant_schedule);
+    let dir = common::folder_with(&[("noise.toml", &constant_schedule)]);
+    let o = common::ilc(
+        dir.path(),
+        &["run", "noise.toml", "--out", "out", "--no-plots", "--quiet"],
+    );
+    assert_exit(&o, 0);
+    let w = read_json(&dir.path().join("out/summary.json"));
+    assert_eq!(
+        run_named(&w, "qp")["monte_carlo"],
+        run_named(&v, "qp")["monte_carlo"]
+    );
+    assert_eq!(
+        run_named(&w, "qp")["error_norms"],
+        run_named(&v, "qp")["error_norms"]
+    );
+}

@@ -188,9 +188,15 @@ pub fn scenario_figures(
         }
         if p == 2 {
             let mut s = Vec::with_capacity(r.trace.snapshots.len() + 1);
+            // A law over a task list: each trial drove its own path, named in the legend.
+            let tasks: Vec<String> = r.extra("references").unwrap_or_default();
+            let path_of = |k: usize| match tasks.len() {
+                0 | 1 => String::new(),
+                n => format!(" ({})", tasks[k % n]),
+            };
             for (i, snap) in drawn(&r.trace.snapshots).into_iter().enumerate() {
                 s.push(series(
-                    &format!("iteration {}", snap.iteration),
+                    &format!("iteration {}{}", snap.iteration, path_of(snap.iteration)),
                     &channel(&snap.y, 2, 0),
                     &channel(&snap.y, 2, 1),
                     PALETTE[(i + 1) % 8],

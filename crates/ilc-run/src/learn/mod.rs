@@ -863,7 +863,12 @@ fn evaluate(dir: &Path, verify: bool) -> Result<State> {
     let Designed {
         mut law,
         mut extras,
-    } = match learn.law(&DesignModel::of(s)) {
+    } = match learn.law(&DesignModel::of(s)).and_then(|d| {
+        Ok(Designed {
+            law: methods::scheduled(d.law, spec.schedule)?,
+            extras: d.extras,
+        })
+    }) {
         Ok(d) => d,
         Err(e) => {
             state.result =

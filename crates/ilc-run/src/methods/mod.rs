@@ -51,6 +51,7 @@ pub const COMMON_KEYS: &[&str] = &[
     "stall_window",
     "signal",
     "design",
+    "gain_schedule",
 ];
 
 /// `design`: the model a run's law is designed on.
@@ -79,6 +80,8 @@ pub struct RunSpec {
     pub signal: Signal,
     /// The model its law is designed on.
     pub design: Design,
+    /// γ_k of its updates (`gain_schedule`; constant: the law as designed).
+    pub schedule: ilc_laws::GainSchedule,
 }
 
 /// Plant dimensions and sampling, for validating a method's keys.
@@ -605,20 +608,21 @@ pub const EVERY_SNAPSHOT_MAX: usize = 2_000_000;
 /// A design failure ([`Stage::Design`]).
 pub fn learn(
     scenario: &Scenario,
-    stop: &StopRules,
+    (stop, schedule): (&StopRules, ilc_laws::GainSchedule),
     method: &dyn Learn,
     plant: &mut dyn Plant,
     observe: Observe<'_>,
 ) -> Result<Finished, Failure> {
     let started = Instant::now();
-    let Designed { mut law, extras } =
-        method
-            .law(&DesignModel::of(scenario))
-            .map_err(|e| Failure {
-                stage: Stage::Design,
-                reason: format!("design: {e}"),
-                setup: started.elapsed().as_secs_f64(),
-            })?;
+    let design_failed = |e: LawError| Failure {
+        stage: Stage::Design,
+        reason: format!("design: {e}"),
+        setup: started.elapsed().as_secs_f64(),
+    };
+    let Designed { law, extras } = method
+        .law(&DesignModel::of(scenario))
+        .map_err(design_failed)?;
+    let mut law = scheduled(law, schedule).map_err(design_failed)?;
     let setup = started.elapsed().as_secs_f64();
     let reference = scenario.reference.lifted();
     let u0 = &scenario.initial.u0;
@@ -639,6 +643,22 @@ pub fn learn(
         setup,
     })?;
     Ok(finished(outcome, setup, extras, law.as_ref()))
+}
+
+/// `law` with its steps scaled by `schedule` (the law itself when it is constant, so that a
+/// constant schedule changes nothing, bit for bit).
+///
+/// # Errors
+/// A schedule out of range.
+pub fn scheduled(
+    law: Box<dyn LearningLaw>,
+    schedule: ilc_laws::GainSchedule,
+) -> Result<Box<dyn LearningLaw>, LawError> {
+    if schedule.is_constant() {
+        Ok(law)
+    } else {
+        Ok(Box::new(ilc_laws::Scheduled::new(law, schedule)?))
+    }
 }
 
 /// The trial loop of a learning run on `scenario`: on a nonlinear plant every iteration's
