@@ -202,6 +202,13 @@ pub trait LearningLaw: Send {
     fn report(&self) -> serde_json::Map<String, serde_json::Value> {
         serde_json::Map::new()
     }
+
+    /// A copy of the law in its present state, so that runs on many plants at once share
+    /// one design (the Monte Carlo noise streams: one Cholesky factor instead of one per
+    /// stream); None (the default): design it again for each.
+    fn clone_law(&self) -> Option<Box<dyn LearningLaw>> {
+        None
+    }
 }
 
 /// A boxed law is a law, so `TrialLoop::run(&mut law, ..)` works with the
@@ -223,6 +230,9 @@ impl<L: LearningLaw + ?Sized> LearningLaw for Box<L> {
     }
     fn report(&self) -> serde_json::Map<String, serde_json::Value> {
         (**self).report()
+    }
+    fn clone_law(&self) -> Option<Box<dyn LearningLaw>> {
+        (**self).clone_law()
     }
 }
 

@@ -82,6 +82,7 @@ pub(crate) fn weighted_gram(g: faer::MatRef<'_, f64>, q: f64, s: f64) -> faer::M
 }
 
 /// Norm-optimal ILC designed for a nominal model (a Cholesky factor of qGᵀG + rI).
+#[derive(Clone)]
 pub struct NormOptimalLaw {
     /// G of the nominal model (n_outputs × n_inputs).
     g: Mat<f64>,
@@ -120,6 +121,9 @@ impl LearningLaw for NormOptimalLaw {
         self.llt.solve_in_place(&mut rhs);
         apply_step(next, trial.u, rhs.col_as_slice(0), false);
         Ok(UpdateInfo::default())
+    }
+    fn clone_law(&self) -> Option<Box<dyn LearningLaw>> {
+        Some(Box::new(self.clone()))
     }
 }
 

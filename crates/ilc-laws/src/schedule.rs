@@ -108,6 +108,12 @@ impl LearningLaw for Scheduled {
     fn restore(&mut self, memory: &serde_json::Value) -> Result<(), LawError> {
         self.inner.restore(memory)
     }
+    fn clone_law(&self) -> Option<Box<dyn LearningLaw>> {
+        Some(Box::new(Self {
+            inner: self.inner.clone_law()?,
+            schedule: self.schedule,
+        }))
+    }
     fn report(&self) -> serde_json::Map<String, serde_json::Value> {
         let mut map = self.inner.report();
         map.insert(

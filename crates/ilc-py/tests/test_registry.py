@@ -52,7 +52,7 @@ def actual_plant():
     return ilc.simulate_plant(ilc.StateSpace.double_integrator_2d(0.8).discretize(DT), N)
 
 
-LINEAR_KINDS = {"qp", "norm_optimal", "lqr", "gradient", "filter", "constrained"}
+LINEAR_KINDS = {"qp", "norm_optimal", "lqr", "gradient", "filter", "constrained", "kalman"}
 
 # (case, kind, keys, max_iterations): one run of every learning kind on the seed's plant.
 SAME_LAW = [
@@ -65,6 +65,7 @@ SAME_LAW = [
     ("filter-pd", "filter", {"learning": "pd", "kp": 0.5, "kd": 0.1}, 10),
     ("filter-d2-butterworth", "filter", {"learning": "d2", "q_filter": "butterworth", "cutoff_hz": 4.0}, 10),
     ("constrained", "constrained", {"u_max": 2.0, "alpha": 2.0}, 10),
+    ("kalman", "kalman", {"sigma": 0.01, "p0": 1.0}, 10),
 ]
 
 DIFFS = {}
@@ -72,7 +73,7 @@ DIFFS = {}
 
 def test_kinds_are_the_registrys_learning_kinds():
     kinds = ilc.kinds()
-    assert list(kinds) == ["qp", "norm_optimal", "lqr", "gradient", "filter", "constrained", "newton", "basis"]
+    assert list(kinds) == ["qp", "norm_optimal", "lqr", "gradient", "filter", "constrained", "newton", "basis", "kalman"]
     assert "mpc" not in kinds  # it runs its own trials: no law to hand out
     assert set(kinds["qp"]) == {"gain", "solver"}
     assert {"effort"} <= set(kinds["norm_optimal"])
@@ -138,6 +139,8 @@ BAD_KEYS = [
     ("unknown lqr method", "lqr", {"method": "x"}),
     ("nominal model with BB step", "gradient", {"model": "nominal"}),
     ("unknown kind", "qpp", {"gain": 1.0}),
+    ("kalman: repeats < 2", "kalman", {"repeats": 1}),
+    ("kalman: sigma and repeats", "kalman", {"sigma": 0.01, "repeats": 5}),
     ("newton on a linear plant", "newton", {}),
 ]
 

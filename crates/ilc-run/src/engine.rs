@@ -1,6 +1,6 @@
 //! Running `[[run]]` entries on a built scenario: one run, one run guarded against panics (a
 //! bug in one run is that run's failure, never the batch's), and all runs in parallel.
-use crate::methods::{learn, Failure, Finished, RunSpec, Runs};
+use crate::methods::{learn, Failure, Finished, RunSpec, Runs, SharedDesign};
 use crate::noise::{MonteCarlo, NoiseSpec, Stream, TrialRecord};
 use crate::record::{RunResult, Seconds, Stage};
 use crate::scenario::Scenario;
@@ -93,7 +93,7 @@ pub fn run_one(
     }
     let mut result = match &scenario.spec.noise {
         Some(noise) if scenario.stream.is_none() => monte_carlo(scenario, spec, noise, observe),
-        _ => single(scenario, spec, observe, started),
+        _ => single(scenario, (spec, None), observe, started),
     };
     if identified.is_some() {
         if let Ok(design) = scenario.identified() {
@@ -108,7 +108,7 @@ pub fn run_one(
 /// One run on one plant (the noise-free one, or one Monte Carlo stream's).
 fn single(
     scenario: &Scenario,
-    spec: &RunSpec,
+    (spec, shared): (&RunSpec, Option<&SharedDesign>),
     observe: &mut dyn FnMut(usize, f64),
     started: Instant,
 ) -> RunResult {
@@ -119,7 +119,7 @@ fn single(
             Ok(mut plant) => learn(
                 scenario,
                 (&spec.stop, spec.schedule),
-                law,
+                (law, shared),
                 plant.as_mut(),
                 observe,
             ),
@@ -187,13 +187,19 @@ fn monte_carlo(
     let started = Instant::now();
     // Only stream 0's result is kept whole (it is the run's representative); the others keep
     // their main trials' records, so memory does not grow with S times a trace.
+    // The streams differ in their noise only: one design serves them all.
+    let shared = match spec.method.runs() {
+        Runs::Law(law) => SharedDesign::of(scenario, law),
+        Runs::Itself(_) => None,
+    };
+    let shared = shared.as_ref();
     let (results, streams): (Vec<Option<RunResult>>, Vec<Vec<TrialRecord>>) = (0..noise.seeds)
         .into_par_iter()
         .map(|i| {
             let stream = Stream::new(Arc::clone(noise), &spec.name, i);
             let log = Arc::clone(&stream.log);
             let r = match scenario.with_stream(stream) {
-                Ok(view) => single(&view, spec, &mut |_, _| {}, Instant::now()),
+                Ok(view) => single(&view, (spec, shared), &mut |_, _| {}, Instant::now()),
                 Err(e) => failed(spec, Stage::Scenario, e.to_string()),
             };
             let main = log.lock().map(|l| main_trials(&r, &l)).unwrap_or_default();

@@ -844,6 +844,30 @@ fn cases() -> Vec<Case> {
                 "kind = \"feedforward\"\npath = \"ff.json\"",
             )
         },
+        case(
+            "gain schedule: non-positive a",
+            "`gain_schedule = { kind = \"harmonic\", a = 0.0, b = 1.0 }`",
+            "kind = \"qp\"",
+            "kind = \"qp\"\ngain_schedule = { kind = \"harmonic\", a = 0.0, b = 1.0 }",
+        ),
+        case(
+            "gain schedule: non-positive b",
+            "`gain_schedule = { kind = \"harmonic\", a = 1.0, b = -1.0 }`",
+            "kind = \"qp\"",
+            "kind = \"qp\"\ngain_schedule = { kind = \"harmonic\", a = 1.0, b = -1.0 }",
+        ),
+        case(
+            "Kalman ILC: too few trials to estimate σ",
+            "`kind = \"kalman\"`, no `sigma`, `repeats = 1`",
+            "kind = \"qp\"",
+            "kind = \"kalman\"\nrepeats = 1",
+        ),
+        case(
+            "Kalman ILC: σ given and estimated",
+            "`kind = \"kalman\"`, `sigma = 0.01`, `repeats = 5`",
+            "kind = \"qp\"",
+            "kind = \"kalman\"\nsigma = 0.01\nrepeats = 5",
+        ),
         Case {
             args: vec!["--set", "time.dt=-1"],
             ..case("`--set` value invalid", "`--set time.dt=-1`", "", "")

@@ -317,3 +317,47 @@ fn a_harmonic_gain_beats_the_noise_floor() {
         run_named(&v, "qp")["error_norms"]
     );
 }
+
+/// Kalman-filter ILC on the same 100 streams: per singular direction of G the gain from the
+/// propagated covariance and σ², with the innovation gate resetting the directions where the
+/// model's error (not the noise) dominates. It ends below the harmonic schedule's mean
+/// square with an input that does not random-walk in the sampling zero's directions; with σ
+/// estimated from 5 trials of u₀ the estimate is within 10 % and the result as good.
+#[test]
+fn kalman_ilc_learns_below_the_harmonic_schedule() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let v = run("configs/seed-noise.toml", &tmp.path().join("k"), &[]);
+    let ms = |name: &str| list(&run_named(&v, name)["monte_carlo"]["true_error_ms"]);
+    let peak = |name: &str| {
+        list(&run_named(&v, name)["max_abs_input"])
+            .into_iter()
+            .fold(0.0, f64::max)
+    };
+    let harmonic = ms("qp-harmonic")[60];
+    for name in ["kalman", "kalman-estimated"] {
+        let t = ms(name);
+        let last = t[60];
+        let settled = (0..t.len())
+            .find(|&i| t[i..].iter().all(|x| (x - last).abs() <= 0.1 * last))
+            .unwrap_or(t.len());
+        eprintln!(
+            "{name}: true_error_ms[60] = {last:.7} (qp-harmonic {harmonic:.7}, ratio {:.2}), within 10 % of it from iteration {settled}, max|u₆₀| {:.1} (qp-harmonic {:.1})",
+            harmonic / last,
+            peak(name),
+            peak("qp-harmonic")
+        );
+        assert!(last <= harmonic, "{name}: {last} vs harmonic {harmonic}");
+        assert!(peak(name) < 0.25 * peak("qp-harmonic"), "{name}");
+        // Faster too: at iteration 5 the harmonic gain is still learning the model's error.
+        assert!(t[5] < 0.2 * ms("qp-harmonic")[5], "{name}: {}", t[5]);
+    }
+    let estimated = run_named(&v, "kalman-estimated");
+    let est = &estimated["noise_estimate"];
+    let sigma = est["sigma"].as_f64().expect("sigma");
+    assert_eq!(est["trials"], 5);
+    assert_eq!(est["method"], "repeats");
+    assert!((sigma - 0.01).abs() < 0.1 * 0.01, "σ̂ = {sigma}");
+    // The 4 extra trials of u₀ are counted.
+    assert_eq!(estimated["trials"], 65);
+    assert_eq!(run_named(&v, "kalman")["trials"], 61);
+}

@@ -21,6 +21,7 @@ pub mod basis;
 pub mod constrained;
 pub mod filter;
 pub mod gradient;
+pub mod kalman;
 pub mod lqr;
 pub mod mpc;
 pub mod newton;
@@ -39,6 +40,7 @@ pub const REGISTRY: &[Entry] = &[
     entry::<mpc::MpcRun>(),
     entry::<newton::Newton>(),
     entry::<basis::BasisRun>(),
+    entry::<kalman::Kalman>(),
 ];
 
 /// The keys every `[[run]]` has besides its kind's own.
@@ -609,7 +611,7 @@ pub const EVERY_SNAPSHOT_MAX: usize = 2_000_000;
 pub fn learn(
     scenario: &Scenario,
     (stop, schedule): (&StopRules, ilc_laws::GainSchedule),
-    method: &dyn Learn,
+    (method, shared): (&dyn Learn, Option<&SharedDesign>),
     plant: &mut dyn Plant,
     observe: Observe<'_>,
 ) -> Result<Finished, Failure> {
@@ -619,9 +621,12 @@ pub fn learn(
         reason: format!("design: {e}"),
         setup: started.elapsed().as_secs_f64(),
     };
-    let Designed { law, extras } = method
-        .law(&DesignModel::of(scenario))
-        .map_err(design_failed)?;
+    let Designed { law, extras } = match shared.and_then(SharedDesign::copy) {
+        Some(copy) => copy,
+        None => method
+            .law(&DesignModel::of(scenario))
+            .map_err(design_failed)?,
+    };
     let mut law = scheduled(law, schedule).map_err(design_failed)?;
     let setup = started.elapsed().as_secs_f64();
     let reference = scenario.reference.lifted();
@@ -643,6 +648,36 @@ pub fn learn(
         setup,
     })?;
     Ok(finished(outcome, setup, extras, law.as_ref()))
+}
+
+/// One design shared by runs of a law on plants that differ only in their noise (the Monte
+/// Carlo streams): each run starts from a copy of the designed law instead of designing it
+/// again (norm-optimal's Cholesky factor once instead of once per stream).
+pub struct SharedDesign {
+    law: std::sync::Mutex<Box<dyn LearningLaw>>,
+    extras: serde_json::Map<String, serde_json::Value>,
+}
+
+impl SharedDesign {
+    /// The law of `method` designed once on `scenario`'s model; None where the law cannot
+    /// be copied ([`LearningLaw::clone_law`]) or its design fails (each run then designs,
+    /// and reports the failure, itself).
+    pub fn of(scenario: &Scenario, method: &dyn Learn) -> Option<Self> {
+        let Designed { law, extras } = method.law(&DesignModel::of(scenario)).ok()?;
+        law.clone_law()?;
+        Some(Self {
+            law: std::sync::Mutex::new(law),
+            extras,
+        })
+    }
+    /// A fresh copy of the designed law, with its design's numbers.
+    fn copy(&self) -> Option<Designed> {
+        let law = self.law.lock().ok()?.clone_law()?;
+        Some(Designed {
+            law,
+            extras: self.extras.clone(),
+        })
+    }
 }
 
 /// `law` with its steps scaled by `schedule` (the law itself when it is constant, so that a
