@@ -10,10 +10,11 @@
 //! - **roughness** ([`from_roughness`]): one trial's error, whose noise-free part is smooth
 //!   (the trial of an input that no noise has been learned into, e.g. u_0): the third
 //!   difference of white noise has variance C(6, 3)·σ² = 20σ² while a smooth signal's third
-//!   difference is O(dt³). The differences are correlated (Σρ² = 2.31 over the lags), so N·p
-//!   samples give about N·p/2.31 degrees of freedom: 400 samples, σ to about 5 %. After
-//!   learning from noisy trials the true error itself carries the noise learned into the
-//!   input, so use it on a trial before learning (u_0's).
+//!   difference is O(dt³). Taken as the median absolute third difference, so that a few
+//!   non-smooth samples do not count; the differences are correlated (Σρ² = 2.31 over the
+//!   lags) and the median is worth 37 % of a mean square, so 400 samples give σ to about 6 %
+//!   (one standard deviation). After learning from noisy trials the true error itself
+//!   carries the noise learned into the input, so use it on a trial before learning (u_0's).
 //!
 //! ```
 //! use ilc_laws::noise_level::{from_repeats, from_roughness};
@@ -75,28 +76,40 @@ const THIRD_DIFFERENCE_VARIANCE: f64 = 20.0;
 /// samples make one degree of freedom.
 const THIRD_DIFFERENCE_CORRELATION: f64 = 2.3125;
 
+/// The median of |N(0, 1)|: MAD/0.6745 estimates σ of Gaussian data.
+const MAD_TO_SIGMA: f64 = 0.674_489_750_196_081_7;
+/// The asymptotic efficiency of the MAD against the sample standard deviation for Gaussian
+/// data (2/π·… = 0.3675): the degrees of freedom it is worth.
+const MAD_EFFICIENCY: f64 = 0.3675;
+
 /// σ̂ from one trial's lifted error `e` (time-major: sample t of channel c at t·channels + c)
-/// whose noise-free part is smooth. None with fewer than 8 samples per channel, or
-/// non-finite data.
+/// whose noise-free part is smooth, by the median absolute third difference (the MAD, as in
+/// wavelet noise estimation, Donoho & Johnstone 1994): a few non-smooth samples — the seed's
+/// start, where the reference demands a velocity jump, a reversal against friction — do not
+/// move it, where they would move a mean square. None with fewer than 8 samples per channel,
+/// or non-finite data.
 pub fn from_roughness(e: &[f64], channels: usize) -> Option<NoiseEstimate> {
     if channels == 0 || e.len() % channels != 0 || e.len() / channels < 8 {
         return None;
     }
+    if e.iter().any(|x| !x.is_finite()) {
+        return None;
+    }
     let steps = e.len() / channels;
-    let mut ss = 0.0;
+    let mut d: Vec<f64> = Vec::with_capacity((steps - 3) * channels);
     for c in 0..channels {
         let x = |t: usize| e[t * channels + c];
-        ss += (3..steps)
-            .map(|t| (x(t) - 3.0 * x(t - 1) + 3.0 * x(t - 2) - x(t - 3)).powi(2))
-            .sum::<f64>();
+        d.extend((3..steps).map(|t| (x(t) - 3.0 * x(t - 1) + 3.0 * x(t - 2) - x(t - 3)).abs()));
     }
-    let count = (steps - 3) * channels;
-    let sigma = (ss / (count as f64 * THIRD_DIFFERENCE_VARIANCE)).sqrt();
+    let count = d.len();
+    let mid = count / 2;
+    let (_, median, _) = d.select_nth_unstable_by(mid, f64::total_cmp);
+    let sigma = *median / (MAD_TO_SIGMA * THIRD_DIFFERENCE_VARIANCE.sqrt());
     sigma.is_finite().then_some(NoiseEstimate {
         sigma,
         method: "roughness",
         trials: 1,
-        degrees_of_freedom: (count as f64 / THIRD_DIFFERENCE_CORRELATION) as usize,
+        degrees_of_freedom: (count as f64 * MAD_EFFICIENCY / THIRD_DIFFERENCE_CORRELATION) as usize,
     })
 }
 
@@ -143,6 +156,15 @@ mod tests {
                 rough.sigma
             );
         }
+        // Five kinks (slope jumps of 0.5 per sample) among 400 samples: the median does not
+        // see them.
+        let kinked: Vec<f64> = trials[0]
+            .iter()
+            .enumerate()
+            .map(|(i, v)| v + 0.5 * (((i / 2) % 40) as f64))
+            .collect();
+        let rough = from_roughness(&kinked, 2).expect("200 steps");
+        assert!((rough.sigma / sigma - 1.0).abs() < 0.15, "{}", rough.sigma);
         assert!(from_repeats(&views[..1]).is_none());
         assert!(from_roughness(&[1.0; 10], 2).is_none());
     }

@@ -122,7 +122,13 @@ fn each_bad_value_is_named_by_its_key() {
         con(|p| p.previous_input = PreviousInput::Value(vec![0.0, 3.0])),
         "previous_input[1]"
     );
-    assert_eq!(refused(&NewtonParams { gain: 0.0 }), "gain");
+    assert_eq!(
+        refused(&NewtonParams {
+            gain: 0.0,
+            ..NewtonParams::default()
+        }),
+        "gain"
+    );
 }
 
 #[test]

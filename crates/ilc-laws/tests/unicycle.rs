@@ -46,7 +46,7 @@ fn check(out: &Outcome, want: &[f64], what: &str) {
 #[test]
 fn newton_ilc_reproduces_the_spec() {
     let nominal = Unicycle::new(0.05, 1.0, 1.0).unwrap();
-    let mut law = NewtonParams { gain: 1.0 }.design(nominal, &X0, N).unwrap();
+    let mut law = NewtonParams::default().design(nominal, &X0, N).unwrap();
     let want = [
         6.63535, 1.44830, 0.71192, 0.34127, 0.16408, 0.09548, 0.05754, 0.03064, 0.01645, 0.01018,
         0.00606,

@@ -857,6 +857,18 @@ fn cases() -> Vec<Case> {
             "kind = \"qp\"\ngain_schedule = { kind = \"harmonic\", a = 1.0, b = -1.0 }",
         ),
         case(
+            "gain schedule: non-positive noise-floor factor",
+            "`gain_schedule = { kind = \"noise_floor\", factor = 0.0 }`",
+            "kind = \"qp\"",
+            "kind = \"qp\"\ngain_schedule = { kind = \"noise_floor\", factor = 0.0 }",
+        ),
+        case(
+            "gain schedule: unknown key",
+            "`gain_schedule = { kind = \"noise_floor\", facotr = 3.0 }`",
+            "kind = \"qp\"",
+            "kind = \"qp\"\ngain_schedule = { kind = \"noise_floor\", facotr = 3.0 }",
+        ),
+        case(
             "Kalman ILC: too few trials to estimate σ",
             "`kind = \"kalman\"`, no `sigma`, `repeats = 1`",
             "kind = \"qp\"",
@@ -867,6 +879,18 @@ fn cases() -> Vec<Case> {
             "`kind = \"kalman\"`, `sigma = 0.01`, `repeats = 5`",
             "kind = \"qp\"",
             "kind = \"kalman\"\nsigma = 0.01\nrepeats = 5",
+        ),
+        unicycle(
+            "Newton: negative damping",
+            "`kind = \"newton\"`, `damping = -1e-3`",
+            "kind = \"newton\"",
+            "kind = \"newton\"\ndamping = -1e-3",
+        ),
+        unicycle(
+            "Newton: backtrack without damping",
+            "`kind = \"newton\"`, `backtrack = true`",
+            "kind = \"newton\"",
+            "kind = \"newton\"\nbacktrack = true",
         ),
         Case {
             args: vec!["--set", "time.dt=-1"],

@@ -351,6 +351,28 @@ fn kalman_ilc_learns_below_the_harmonic_schedule() {
         // Faster too: at iteration 5 the harmonic gain is still learning the model's error.
         assert!(t[5] < 0.2 * ms("qp-harmonic")[5], "{name}: {}", t[5]);
     }
+    // The noise-floor schedule: γ = 1 until ‖e_k‖² ≤ 2·n·σ̂² (σ̂ from u₀'s error's roughness),
+    // then 1/(k − k₀ + 1). Per sample that is the harmonic closed form started at k₀ from the
+    // constant gain's error, so it ends below the harmonic schedule's 0.0021342.
+    let floor = run_named(&v, "qp-floor");
+    let at = floor["noise_floor_at"]
+        .as_u64()
+        .expect("the floor was reached");
+    let rough = floor["noise_estimate"]["sigma"].as_f64().expect("σ̂");
+    assert_eq!(floor["noise_estimate"]["method"], "roughness");
+    eprintln!(
+        "qp-floor: floor at iteration {at}, σ̂ = {rough:.5} (roughness of e₀), true_error_ms[60] = {:.7}, max|u₆₀| {:.1}",
+        ms("qp-floor")[60],
+        peak("qp-floor")
+    );
+    // One trial's MAD of 394 third differences: about 9 % standard error.
+    assert!((rough / 0.01 - 1.0).abs() < 0.3, "σ̂ = {rough}");
+    assert!((1..=6).contains(&at), "floor at {at}");
+    assert!(
+        ms("qp-floor")[60] < 0.5 * harmonic,
+        "{}",
+        ms("qp-floor")[60]
+    );
     let estimated = run_named(&v, "kalman-estimated");
     let est = &estimated["noise_estimate"];
     let sigma = est["sigma"].as_f64().expect("sigma");

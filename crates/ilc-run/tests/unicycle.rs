@@ -133,3 +133,63 @@ fn a_zero_initial_input_is_a_reported_failure_not_a_nan() {
     assert!(e.iter().all(|x| x.is_finite()));
     assert!(*e.last().expect("trial") < 0.1 * e[0], "{e:?}");
 }
+
+/// configs/unicycle-noise.toml: σ_y = 0.001 on 40 streams. Newton's exact inverse amplifies
+/// the noise and diverges on every stream; the damped step (Levenberg–Marquardt, μ = 1e-4)
+/// survives on all 40 with a median true ‖e₃₀‖₂ within 2× of the norm-optimal law's, and
+/// backtracking to the best input brings it closer.
+#[test]
+fn damped_newton_survives_measurement_noise() {
+    let (_tmp, _, v) = run("configs/unicycle-noise.toml", false);
+    let mc = |name: &str, key: &str| -> Vec<f64> {
+        run_field(&v, name, "monte_carlo")[key]
+            .as_array()
+            .unwrap_or_else(|| panic!("{name}: monte_carlo.{key}"))
+            .iter()
+            .map(|x| x.as_f64().unwrap_or(f64::NAN))
+            .collect()
+    };
+    let counts = |name: &str, key: &str| -> Vec<u64> {
+        run_field(&v, name, "monte_carlo")[key]
+            .as_array()
+            .unwrap_or_else(|| panic!("{name}: monte_carlo.{key}"))
+            .iter()
+            .map(|x| x.as_u64().unwrap_or(u64::MAX))
+            .collect()
+    };
+    // Exact Newton: no stream reaches iteration 30.
+    let reached = counts("newton", "seeds_reached");
+    assert_eq!(reached[0], 40);
+    assert!(reached.len() < 31, "exact Newton reached {:?}", reached);
+    assert_eq!(run_field(&v, "newton", "status"), "diverged");
+    let norm_optimal = mc("norm-optimal", "true_error_p50")[30];
+    for name in ["newton-lm", "newton-damped"] {
+        let reached = counts(name, "seeds_reached");
+        assert_eq!(reached.len(), 31, "{name}");
+        assert!(reached.iter().all(|&r| r == 40), "{name}: {reached:?}");
+        assert!(counts(name, "non_finite").iter().all(|&n| n == 0), "{name}");
+        let median = mc(name, "true_error_p50")[30];
+        eprintln!(
+            "{name}: median true ‖e₃₀‖₂ = {median:.5}, norm-optimal {norm_optimal:.5} ({:.2}×), p95 {:.5}",
+            median / norm_optimal,
+            mc(name, "true_error_p95")[30]
+        );
+        assert!(
+            median <= 2.0 * norm_optimal,
+            "{name}: {median} vs {norm_optimal}"
+        );
+        // The input stays in the robot's range (u₀ = 0.6; the diverging Newton's is 1e14).
+        let peak = run_field(&v, name, "max_abs_input")
+            .as_array()
+            .expect("max_abs_input")
+            .iter()
+            .map(|x| x.as_f64().unwrap_or(f64::INFINITY))
+            .fold(0.0, f64::max);
+        assert!(peak < 1.5, "{name}: max|u| {peak}");
+    }
+    assert!(
+        mc("newton-damped", "true_error_p50")[30] < mc("newton-lm", "true_error_p50")[30],
+        "backtracking"
+    );
+    assert!(run_field(&v, "newton-damped", "rejected_trials").as_u64() > Some(0));
+}

@@ -27,7 +27,7 @@
 //! let mut robot = NonlinearPlant::new(Unicycle::new(0.05, 0.8, 0.9)?, n, &x0)?;
 //! let window = OutputWindow { n_steps: n, relative_degree: 1 };
 //! let reference = Reference::circle(&Circle::seed(), 0.05, window)?;
-//! let mut law = NewtonParams { gain: 1.0 }.design(nominal, &x0, n)?;
+//! let mut law = NewtonParams::default().design(nominal, &x0, n)?;
 //! let rules = StopRules { tolerance: 0.01, max_iterations: 30, ..StopRules::default() };
 //! let out = TrialLoop::new(rules).run(&mut law, &mut robot, reference.lifted(), &vec![0.6; 2 * n])?;
 //! assert_eq!((out.status, out.history.error_2.len() - 1), (Status::Converged, 10));

@@ -3,26 +3,48 @@
 //! along the nominal model simulated with u_k — and J⁻¹e by the plant-inversion recursion of
 //! that linear time-varying system, O(N·n²), no dense J.
 //! See [`crate::nonlinear`] for the recursion.
+//!
+//! Under measurement noise the exact inverse is what throws Newton off: J⁻¹ amplifies the
+//! noise through J's small singular values (for the unicycle, ω reaches the position only
+//! through v·dt²), the next trial's input is far from the last linearization, and the run
+//! diverges within a few trials. `damping` μ > 0 makes the step the Levenberg–Marquardt one,
+//! δu = γ (JᵀJ + μI)⁻¹ Jᵀe, by the LQ sweep of [`super::lq_tracking_step`]: directions with
+//! s_i² ≪ μ are not inverted. With `backtrack`, a trial whose measured error is above the best
+//! one so far is not learned from: the next step is taken again from the best input, with μ
+//! four times larger (and halved again, down to `damping`, after each trial that improved).
+//! At the noise floor about every other trial is "worse" by chance, so μ grows and the steps
+//! shrink: the input settles on the best one instead of random-walking.
 use super::Along;
 use crate::law::positive;
 use crate::{LawError, LearningLaw, Plant, TrialView, UpdateInfo};
 use ilc_model::kernel::dot_onto;
 use ilc_model::nonlinear::{linearize, NonlinearModel};
+use serde::{Deserialize, Serialize};
 
 /// Parameters of Newton ILC.
 ///
 /// | key | default | range |
 /// |---|---|---|
 /// | `gain` | 1 | γ > 0 (1: the full Newton step) |
+/// | `damping` | 0 | μ ≥ 0 (0: the exact inverse J⁻¹; > 0: (JᵀJ + μI)⁻¹Jᵀ) |
+/// | `backtrack` | false | retake the step from the best input, with 4μ, after a trial that got worse (needs μ > 0) |
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NewtonParams {
     /// The step γ.
     pub gain: f64,
+    /// μ of the Levenberg–Marquardt step; 0 is Newton's exact inverse.
+    pub damping: f64,
+    /// Return to the best input and raise μ after a trial whose error grew.
+    pub backtrack: bool,
 }
 
 impl Default for NewtonParams {
     fn default() -> Self {
-        Self { gain: 1.0 }
+        Self {
+            gain: 1.0,
+            damping: 0.0,
+            backtrack: false,
+        }
     }
 }
 
@@ -39,10 +61,15 @@ impl NewtonParams {
         n_steps: usize,
     ) -> Result<NewtonLaw<M>, LawError> {
         crate::Checked::check(self)?;
-        let gain = self.gain;
         Ok(NewtonLaw {
             along: Along::new(model, x0, n_steps)?,
-            gain,
+            gain: self.gain,
+            floor: self.damping,
+            backtrack: self.backtrack,
+            state: Backtrack {
+                mu: self.damping,
+                ..Backtrack::default()
+            },
         })
     }
 }
@@ -52,6 +79,23 @@ impl NewtonParams {
 pub struct NewtonLaw<M: NonlinearModel> {
     along: Along<M>,
     gain: f64,
+    /// μ as designed: the smallest the adaptation goes.
+    floor: f64,
+    backtrack: bool,
+    state: Backtrack,
+}
+
+/// What a damped, backtracking Newton law carries between trials (`ilc learn` resumes it).
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+struct Backtrack {
+    /// μ now.
+    mu: f64,
+    /// The best trial so far: its input, measured error and ‖e‖₂.
+    best_u: Vec<f64>,
+    best_e: Vec<f64>,
+    best_norm: Option<f64>,
+    /// Trials not learned from.
+    rejected: usize,
 }
 
 impl<M: NonlinearModel> NewtonLaw<M> {
@@ -142,17 +186,96 @@ impl<M: NonlinearModel> LearningLaw for NewtonLaw<M> {
     ) -> Result<UpdateInfo, LawError> {
         let (_, m, p) = self.along.model.dims();
         trial.check_lengths(next, self.along.n_steps * m, self.along.n_steps * p)?;
-        self.step(trial.u, trial.e, next)?;
-        for (n, u) in next.iter_mut().zip(trial.u) {
-            *n += u;
+        if self.floor == 0.0 {
+            self.step(trial.u, trial.e, next)?;
+            for (n, u) in next.iter_mut().zip(trial.u) {
+                *n += u;
+            }
+            return Ok(UpdateInfo::default());
+        }
+        let worse = self
+            .state
+            .best_norm
+            .is_some_and(|best| trial.error_norm.is_nan() || trial.error_norm > best);
+        let (u, e) = if self.backtrack && worse {
+            self.state.mu *= 4.0;
+            self.state.rejected += 1;
+            (self.state.best_u.clone(), self.state.best_e.clone())
+        } else {
+            if self.backtrack {
+                self.state.best_u = trial.u.to_vec();
+                self.state.best_e = trial.e.to_vec();
+                self.state.best_norm = Some(trial.error_norm);
+                self.state.mu = (0.5 * self.state.mu).max(self.floor);
+            }
+            (trial.u.to_vec(), trial.e.to_vec())
+        };
+        let (ltv, _) = linearize(&self.along.model, &self.along.x0, &u)?;
+        super::lq_tracking_step(&ltv, &e, 1.0, self.state.mu, next)?;
+        for (n, u) in next.iter_mut().zip(&u) {
+            *n = u + self.gain * *n;
         }
         Ok(UpdateInfo::default())
+    }
+
+    fn memory(&self) -> serde_json::Value {
+        if self.backtrack && self.state.best_norm.is_some() {
+            serde_json::to_value(&self.state).unwrap_or_default()
+        } else {
+            serde_json::Value::Null
+        }
+    }
+
+    fn restore(&mut self, memory: &serde_json::Value) -> Result<(), LawError> {
+        if memory.is_null() {
+            return Ok(());
+        }
+        let state: Backtrack = serde_json::from_value(memory.clone())
+            .map_err(|e| LawError::Unsupported(format!("Newton ILC memory: {e}")))?;
+        let (_, m, p) = self.along.model.dims();
+        let n = self.along.n_steps;
+        if state.best_u.len() != n * m || state.best_e.len() != n * p {
+            return Err(LawError::Unsupported(format!(
+                "Newton ILC memory is for another trial length ({} inputs, the law {})",
+                state.best_u.len(),
+                n * m
+            )));
+        }
+        self.state = state;
+        Ok(())
+    }
+
+    fn report(&self) -> serde_json::Map<String, serde_json::Value> {
+        let mut map = serde_json::Map::new();
+        if self.floor > 0.0 {
+            map.insert("damping_last".into(), self.state.mu.into());
+        }
+        if self.backtrack {
+            map.insert("rejected_trials".into(), self.state.rejected.into());
+        }
+        map
     }
 }
 
 impl crate::Checked for NewtonParams {
     fn check(&self) -> Result<(), LawError> {
-        positive("gain", self.gain).map(drop)
+        positive("gain", self.gain)?;
+        let mu = crate::law::finite("damping", self.damping)?;
+        if mu < 0.0 {
+            return Err(LawError::InvalidParameter {
+                what: "damping",
+                expected: "μ ≥ 0 (0: the exact Newton step)",
+                value: mu,
+            });
+        }
+        if self.backtrack && mu == 0.0 {
+            return Err(LawError::InvalidParameter {
+                what: "backtrack",
+                expected: "a damping μ > 0 to raise after a worse trial",
+                value: mu,
+            });
+        }
+        Ok(())
     }
 }
 
@@ -172,7 +295,12 @@ mod tests {
             .map(|i| 0.5 + 0.2 * (i as f64 * 0.3).cos())
             .collect();
         let e: Vec<f64> = (0..2 * n).map(|i| (i as f64 * 0.11).sin()).collect();
-        let law = NewtonParams { gain: 0.7 }.design(model, &x0, n).unwrap();
+        let law = NewtonParams {
+            gain: 0.7,
+            ..NewtonParams::default()
+        }
+        .design(model, &x0, n)
+        .unwrap();
         let mut du = vec![0.0; 2 * n];
         law.step(&u, &e, &mut du).unwrap();
         let (ltv, _) = linearize(&model, &x0, &u).unwrap();
@@ -181,6 +309,66 @@ mod tests {
         for (a, b) in jdu.iter().zip(&e) {
             assert!((a - 0.7 * b).abs() < 1e-9, "{a} vs {}", 0.7 * b);
         }
+    }
+
+    /// After a trial worse than the best, the next input is the best one plus the damped step
+    /// from its error with 4μ: the LQ sweep called directly on the best trial gives it. The
+    /// memory carries that state over (`ilc learn`).
+    #[test]
+    fn a_worse_trial_steps_again_from_the_best_input() {
+        let model = Unicycle::new(0.05, 1.0, 1.0).unwrap();
+        let x0 = [0.0, 0.0, 1.0];
+        let n = 20;
+        let mu = 1e-3;
+        let params = NewtonParams {
+            damping: mu,
+            backtrack: true,
+            ..NewtonParams::default()
+        };
+        let mut law = params.design(model, &x0, n).unwrap();
+        let mut plant = crate::SimulatedPlant::new(
+            &ilc_model::StateSpace::double_integrator_2d(1.0)
+                .and_then(|s| s.discretize(0.05, ilc_model::Discretization::ZeroOrderHold))
+                .unwrap(),
+            n,
+            &[0.0; 4],
+        )
+        .unwrap();
+        let ua: Vec<f64> = (0..2 * n).map(|i| 0.6 + 0.01 * i as f64).collect();
+        let ea: Vec<f64> = (0..2 * n).map(|i| 0.1 * (i as f64 * 0.3).sin()).collect();
+        let ub = vec![0.7; 2 * n];
+        let eb = vec![0.5; 2 * n];
+        fn view<'a>(u: &'a [f64], e: &'a [f64], error_norm: f64) -> TrialView<'a> {
+            TrialView {
+                iteration: 0,
+                u,
+                y: u,
+                e,
+                error_norm,
+            }
+        }
+        let (ua, ea, ub, eb) = (&ua[..], &ea[..], &ub[..], &eb[..]);
+        let mut next = vec![0.0; 2 * n];
+        law.update(&view(ua, ea, 1.0), &mut plant, &mut next)
+            .unwrap();
+        let memory = law.memory();
+        law.update(&view(ub, eb, 2.0), &mut plant, &mut next)
+            .unwrap();
+        let (ltv, _) = linearize(&model, &x0, ua).unwrap();
+        let mut want = vec![0.0; 2 * n];
+        crate::nonlinear::lq_tracking_step(&ltv, ea, 1.0, 4.0 * mu, &mut want).unwrap();
+        for ((g, w), u) in next.iter().zip(&want).zip(ua) {
+            assert!((g - (u + w)).abs() < 1e-12, "{g} vs {}", u + w);
+        }
+        assert_eq!(law.report()["rejected_trials"], 1);
+        // A law restored from the memory after trial A does the same.
+        let mut resumed = params.design(model, &x0, n).unwrap();
+        resumed.restore(&memory).unwrap();
+        let mut again = vec![0.0; 2 * n];
+        resumed
+            .update(&view(ub, eb, 2.0), &mut plant, &mut again)
+            .unwrap();
+        assert_eq!(again, next);
     }
 
     /// v = 0 at some step: a named error, not a NaN.

@@ -865,7 +865,7 @@ fn evaluate(dir: &Path, verify: bool) -> Result<State> {
         mut extras,
     } = match learn.law(&DesignModel::of(s)).and_then(|d| {
         Ok(Designed {
-            law: methods::scheduled(d.law, spec.schedule)?,
+            law: methods::scheduled(d.law, spec.schedule, s.reference.n_outputs())?,
             extras: d.extras,
         })
     }) {

@@ -627,7 +627,8 @@ pub fn learn(
             .law(&DesignModel::of(scenario))
             .map_err(design_failed)?,
     };
-    let mut law = scheduled(law, schedule).map_err(design_failed)?;
+    let mut law =
+        scheduled(law, schedule, scenario.reference.n_outputs()).map_err(design_failed)?;
     let setup = started.elapsed().as_secs_f64();
     let reference = scenario.reference.lifted();
     let u0 = &scenario.initial.u0;
@@ -681,18 +682,21 @@ impl SharedDesign {
 }
 
 /// `law` with its steps scaled by `schedule` (the law itself when it is constant, so that a
-/// constant schedule changes nothing, bit for bit).
+/// constant schedule changes nothing, bit for bit); `channels` outputs per step.
 ///
 /// # Errors
 /// A schedule out of range.
 pub fn scheduled(
     law: Box<dyn LearningLaw>,
     schedule: ilc_laws::GainSchedule,
+    channels: usize,
 ) -> Result<Box<dyn LearningLaw>, LawError> {
     if schedule.is_constant() {
         Ok(law)
     } else {
-        Ok(Box::new(ilc_laws::Scheduled::new(law, schedule)?))
+        Ok(Box::new(
+            ilc_laws::Scheduled::new(law, schedule)?.channels(channels),
+        ))
     }
 }
 

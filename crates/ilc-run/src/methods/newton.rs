@@ -6,6 +6,8 @@
 //! | key | default | range |
 //! |---|---|---|
 //! | `gain` | 1 | γ > 0 (1: the full Newton step) |
+//! | `damping` | 0 | μ ≥ 0: the Levenberg–Marquardt step γ(JᵀJ + μI)⁻¹Jᵀe by the LQ sweep (0: the exact inverse); under measurement noise it keeps J⁻¹ from amplifying the noise |
+//! | `backtrack` | false | after a trial whose error is above the best so far, step again from the best input with 4μ (μ halves back towards `damping` after each better trial); needs `damping` > 0. Writes `damping_last`, `rejected_trials` |
 use super::{checked, DesignModel, Designed, Dims, Info, Learn, Method, MethodKind, Runs};
 use crate::check::{ConfigError, Ctx};
 use crate::record::RunResult;
@@ -27,6 +29,8 @@ pub struct Newton {
 #[serde(deny_unknown_fields)]
 pub struct Keys {
     gain: Option<f64>,
+    damping: Option<f64>,
+    backtrack: Option<bool>,
 }
 
 impl MethodKind for Newton {
@@ -40,8 +44,11 @@ impl MethodKind for Newton {
     };
     type Keys = Keys;
     fn validate(k: Keys, ctx: &Ctx<'_>, path: &KeyPath, _: Dims) -> Result<Self, ConfigError> {
+        let d = NewtonParams::default();
         let params = NewtonParams {
-            gain: k.gain.unwrap_or(NewtonParams::default().gain),
+            gain: k.gain.unwrap_or(d.gain),
+            damping: k.damping.unwrap_or(d.damping),
+            backtrack: k.backtrack.unwrap_or(d.backtrack),
         };
         Ok(Self {
             params: checked(ctx, path, params)?,
