@@ -21,6 +21,7 @@ KEYS = {
     "gradient": {"step": "barzilai_borwein", "fallback_step": 0.01},
     "filter": {"learning": "d2", "gamma": 1.0, "q_filter": "none"},
     "constrained": {"q": 1.0, "r": 1e-4, "alpha": 1.0, "u_max": 2.0},
+    "kalman": {"sigma": 0.01},
     # One training path (TrialLoop.run tracks one reference).
     "basis": {
         "bases": ["velocity", "acceleration", "jerk"],
