@@ -11,16 +11,19 @@
 //!   model-free gradient measures Gᵀe with one extra trial). Laws: `qp_lu` (ILC-QP, LU of G
 //!   reused), `qp_recursion` (ILC-QP by the O(N·n²) plant-inversion recursion), `lqr`
 //!   (Δu = −K e, K dense), `mf` (model-free gradient, BB step), `pd` (D² learning function,
-//!   γ = 1, no Q-filter). `mf` and `pd` also run at N = 10⁴ and 10⁵.
+//!   γ = 1, no Q-filter), `norm_optimal` (q = 1, r = 1e-4: the two-pass Riccati form, also
+//!   at N = 10⁴ and 10⁵) and `norm_optimal_dense` (the same law by the Cholesky factor of
+//!   qGᵀG + rI, the path it replaced). `mf` and `pd` also run at N = 10⁴ and 10⁵.
 //!
 //! Every factorization and gain is built outside the timed loop.
 //!
 //! `cargo bench -p ilc-bench --bench laws`
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use ilc_bench::{seed_actual, seed_nominal, seed_reference, sequential_faer};
+use ilc_laws::norm_optimal::NormOptimalParams;
 use ilc_laws::{
-    Design, FilterParams, GradientParams, InverseParams, InverseSolver, LearningLaw, LqrMethod,
-    LqrParams, Nominal, Plant, SimulatedPlant, TrialView,
+    Design, FilterParams, GradientParams, InverseParams, InverseSolver, LawError, LearningLaw,
+    LqrMethod, LqrParams, Nominal, Plant, SimulatedPlant, TrialView,
 };
 use std::hint::black_box;
 use std::time::Duration;
@@ -124,7 +127,27 @@ fn bench_law(c: &mut Criterion, name: &str, sizes: &[usize], design: &dyn Fn() -
     group.finish();
 }
 
+/// Norm-optimal ILC by its dense path (the check of the two-pass form).
+struct DenseNormOptimal(NormOptimalParams);
+
+impl Design for DenseNormOptimal {
+    fn design(&self, nominal: &Nominal) -> Result<Box<dyn LearningLaw>, LawError> {
+        self.0.design_dense(nominal)
+    }
+}
+
 fn iterations(c: &mut Criterion) {
+    let norm_optimal = NormOptimalParams {
+        q: 1.0,
+        r: 1e-4,
+        effort: 0.0,
+    };
+    bench_law(c, "norm_optimal", &MATRIX_FREE_N, &|| {
+        Box::new(norm_optimal)
+    });
+    bench_law(c, "norm_optimal_dense", &DENSE_N, &|| {
+        Box::new(DenseNormOptimal(norm_optimal))
+    });
     bench_law(c, "qp_lu", &DENSE_N, &|| {
         Box::new(InverseParams {
             solver: InverseSolver::Lu,

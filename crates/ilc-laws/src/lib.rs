@@ -37,6 +37,7 @@ pub mod lqr;
 pub mod noise_level;
 pub mod nonlinear;
 pub mod norm_optimal;
+pub mod norm_optimal_sweep;
 pub mod operator;
 #[cfg(feature = "qp")]
 pub mod points;

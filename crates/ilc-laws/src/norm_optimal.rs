@@ -1,6 +1,8 @@
 //! Norm-optimal ILC: Δu = argmin ‖e_k − G Δu‖²_Q + ‖Δu‖²_R, the generalization of ILC-QP
-//! ([`crate::inverse`]) that stays robust where G is ill-conditioned. The law factors
-//! q GᵀG + r I of the nominal dense G once (Cholesky); an update is two triangular solves.
+//! ([`crate::inverse`]) that stays robust where G is ill-conditioned. On an LTI model with
+//! relative degree ≥ 1 the law is the two-pass Riccati form of [`crate::norm_optimal_sweep`]
+//! (O(N·n²) per update, no G); otherwise ([`NormOptimalParams::design_dense`]) it factors
+//! q GᵀG + r I of the nominal dense G once (Cholesky), and an update is two triangular solves.
 //!
 //! ```
 //! use ilc_laws::norm_optimal::NormOptimalParams;
@@ -93,6 +95,26 @@ pub struct NormOptimalLaw {
 
 impl Design for NormOptimalParams {
     fn design(&self, nominal: &Nominal) -> Result<Box<dyn LearningLaw>, LawError> {
+        crate::Checked::check(self)?;
+        match crate::norm_optimal_sweep::SweepNormOptimal::design(
+            nominal,
+            self.q,
+            self.r,
+            self.effort,
+        )? {
+            Some(sweep) => Ok(Box::new(sweep)),
+            None => self.design_dense(nominal),
+        }
+    }
+}
+
+impl NormOptimalParams {
+    /// The dense law: a Cholesky factor of q GᵀG + (r + ρ)I of the nominal G, the check of the
+    /// two-pass form and the path for models with a feedthrough.
+    ///
+    /// # Errors
+    /// Parameters out of range, a G too large to form, a failed factorization.
+    pub fn design_dense(&self, nominal: &Nominal) -> Result<Box<dyn LearningLaw>, LawError> {
         crate::Checked::check(self)?;
         let (q, r, effort) = (self.q, self.r, self.effort);
         let g = nominal.dense()?.matrix().to_owned();
