@@ -115,14 +115,7 @@ impl Checked for KalmanParams {
                 value: self.gate,
             });
         }
-        let q = crate::law::finite("process", self.process)?;
-        if q < 0.0 {
-            return Err(LawError::InvalidParameter {
-                what: "process",
-                expected: "≥ 0",
-                value: q,
-            });
-        }
+        crate::law::non_negative("process", self.process)?;
         Ok(())
     }
 }
@@ -202,7 +195,7 @@ impl LearningLaw for KalmanLaw {
         let mut info = UpdateInfo::default();
         // The measurement: this trial's error, or on the first update without σ the mean
         // of u_0's repeats.
-        let mut e = trial.e.to_vec();
+        let mut mean = None;
         let mut variance_scale = 1.0;
         if self.sigma.is_none() {
             let Sigma::Repeats(r) = self.params.sigma else {
@@ -234,16 +227,19 @@ impl LearningLaw for KalmanLaw {
                     "σ: the repeats of u_0 are identical (a noise-free plant): give sigma".into(),
                 ));
             }
-            for (i, m) in e.iter_mut().enumerate() {
-                *m = errors.iter().map(|x| x[i]).sum::<f64>() / r as f64;
-            }
+            mean = Some(
+                (0..trial.e.len())
+                    .map(|i| errors.iter().map(|x| x[i]).sum::<f64>() / r as f64)
+                    .collect::<Vec<f64>>(),
+            );
             variance_scale = 1.0 / r as f64;
             self.sigma = Some(est.sigma);
             self.estimate = Some(est);
         }
         let sigma = self.sigma.unwrap_or(f64::NAN);
         let noise = sigma * sigma * variance_scale;
-        let em = MatRef::from_column_major_slice(&e, e.len(), 1);
+        let e: &[f64] = mean.as_deref().unwrap_or(trial.e);
+        let em = MatRef::from_column_major_slice(e, e.len(), 1);
         let c = self.u.transpose() * em;
         if self.w.is_empty() {
             self.w = match self.params.p0 {

@@ -48,6 +48,19 @@ pub(crate) fn finite(what: &'static str, value: f64) -> Result<f64, LawError> {
     }
 }
 
+/// `value` if finite and ≥ 0.
+pub(crate) fn non_negative(what: &'static str, value: f64) -> Result<f64, LawError> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(value)
+    } else {
+        Err(LawError::InvalidParameter {
+            what,
+            expected: "a finite number ≥ 0",
+            value,
+        })
+    }
+}
+
 /// Every entry of a per-channel parameter > 0 (`finite`: and finite).
 pub(crate) fn positive_entries(
     what: &'static str,

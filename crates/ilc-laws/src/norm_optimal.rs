@@ -153,14 +153,7 @@ impl crate::Checked for NormOptimalParams {
     fn check(&self) -> Result<(), LawError> {
         positive("q", self.q)?;
         positive("r", self.r)?;
-        let effort = crate::law::finite("effort", self.effort)?;
-        if effort < 0.0 {
-            return Err(LawError::InvalidParameter {
-                what: "effort",
-                expected: "≥ 0",
-                value: effort,
-            });
-        }
+        crate::law::non_negative("effort", self.effort)?;
         Ok(())
     }
 }

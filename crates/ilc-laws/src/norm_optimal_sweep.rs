@@ -33,7 +33,6 @@
 //! assert!(a.iter().zip(&b).all(|(a, b)| (a - b).abs() < 1e-9 * (1.0 + b.abs())));
 //! # Ok::<(), ilc_laws::LawError>(())
 //! ```
-use crate::law::apply_step;
 use crate::{LawError, LearningLaw, Nominal, Plant, TrialView, UpdateInfo};
 use faer::linalg::solvers::Solve;
 use faer::{Mat, Scale, Side};
@@ -194,9 +193,10 @@ impl LearningLaw for SweepNormOptimal {
     ) -> Result<UpdateInfo, LawError> {
         let (_, m, p) = self.dims;
         trial.check_lengths(next, self.steps * m, self.steps * p)?;
-        let mut du = vec![0.0; self.steps * m];
-        self.step(trial.e, trial.u, &mut du);
-        apply_step(next, trial.u, &du, false);
+        self.step(trial.e, trial.u, next);
+        for (n, u) in next.iter_mut().zip(trial.u) {
+            *n += u;
+        }
         Ok(UpdateInfo::default())
     }
     fn clone_law(&self) -> Option<Box<dyn LearningLaw>> {

@@ -197,22 +197,26 @@ impl<M: NonlinearModel> LearningLaw for NewtonLaw<M> {
             .state
             .best_norm
             .is_some_and(|best| trial.error_norm.is_nan() || trial.error_norm > best);
-        let (u, e) = if self.backtrack && worse {
+        let retake = self.backtrack && worse;
+        if retake {
             self.state.mu *= 4.0;
             self.state.rejected += 1;
-            (self.state.best_u.clone(), self.state.best_e.clone())
+        } else if self.backtrack {
+            self.state.best_u.clear();
+            self.state.best_u.extend_from_slice(trial.u);
+            self.state.best_e.clear();
+            self.state.best_e.extend_from_slice(trial.e);
+            self.state.best_norm = Some(trial.error_norm);
+            self.state.mu = (0.5 * self.state.mu).max(self.floor);
+        }
+        let (u, e) = if retake {
+            (&self.state.best_u[..], &self.state.best_e[..])
         } else {
-            if self.backtrack {
-                self.state.best_u = trial.u.to_vec();
-                self.state.best_e = trial.e.to_vec();
-                self.state.best_norm = Some(trial.error_norm);
-                self.state.mu = (0.5 * self.state.mu).max(self.floor);
-            }
-            (trial.u.to_vec(), trial.e.to_vec())
+            (trial.u, trial.e)
         };
-        let (ltv, _) = linearize(&self.along.model, &self.along.x0, &u)?;
-        super::lq_tracking_step(&ltv, &e, 1.0, self.state.mu, next)?;
-        for (n, u) in next.iter_mut().zip(&u) {
+        let (ltv, _) = linearize(&self.along.model, &self.along.x0, u)?;
+        super::lq_tracking_step(&ltv, e, 1.0, self.state.mu, next)?;
+        for (n, u) in next.iter_mut().zip(u) {
             *n = u + self.gain * *n;
         }
         Ok(UpdateInfo::default())
@@ -260,14 +264,7 @@ impl<M: NonlinearModel> LearningLaw for NewtonLaw<M> {
 impl crate::Checked for NewtonParams {
     fn check(&self) -> Result<(), LawError> {
         positive("gain", self.gain)?;
-        let mu = crate::law::finite("damping", self.damping)?;
-        if mu < 0.0 {
-            return Err(LawError::InvalidParameter {
-                what: "damping",
-                expected: "μ ≥ 0 (0: the exact Newton step)",
-                value: mu,
-            });
-        }
+        let mu = crate::law::non_negative("damping", self.damping)?;
         if self.backtrack && mu == 0.0 {
             return Err(LawError::InvalidParameter {
                 what: "backtrack",
