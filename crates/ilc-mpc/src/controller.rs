@@ -8,6 +8,11 @@
 //! `min ½UᵀHU + qᵀU s.t. |U|∞ ≤ u_max` with q = ΓᵀQ̄(Φx − Y_r); each step only q changes
 //! (`update_q`, the solver is never rebuilt). Γ is [`ilc_model::markov_toeplitz`] with shift 1.
 //!
+//! By default that QP goes first to [`ilc_opt::BoxQp`], an active-set method that keeps H⁻¹
+//! (−F's left factor, already computed), starts from the previous step's active set shifted
+//! by one input and checks its answer against the KKT conditions; clarabel solves the steps it
+//! cannot vouch for.
+//!
 //! ```
 //! use ilc_mpc::{Mpc, MpcSettings, StepPath};
 //! use ilc_model::{Discretization, StateSpace};
@@ -23,13 +28,15 @@
 //! ```
 #![allow(non_snake_case)]
 
-use crate::{MpcError, MpcSettings};
+use crate::{MpcError, MpcSettings, QpSolverChoice};
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt;
 use faer::linalg::solvers::Solve;
 use faer::{Mat, MatMut, MatRef, Par, Side};
 use ilc_model::{check_len, markov_toeplitz, DimensionError, StateSpace};
-use ilc_opt::{ActiveBound, QpMatrix, QpProblem, QpSettings, QpSolver};
+use ilc_opt::{
+    ActiveBound, BoxQp, BoxQpSettings, BoxQpStatus, QpMatrix, QpProblem, QpSettings, QpSolver,
+};
 use serde::{Deserialize, Serialize};
 
 pub use ilc_opt::QpStatus;
@@ -44,7 +51,14 @@ pub enum StepPath {
     /// The precomputed unconstrained minimiser, which satisfied the bound (so it is the QP's
     /// minimiser too).
     Unconstrained,
-    /// The QP (clarabel through [`ilc_opt::QpSolver`]).
+    /// The active-set method ([`ilc_opt::BoxQp`]), its answer KKT-checked.
+    ActiveSet {
+        /// Equality-constrained solves (active-set guesses); 1 when the warm start was right.
+        iterations: u32,
+        /// Active bounds over the horizon.
+        active: u32,
+    },
+    /// The QP by clarabel (through [`ilc_opt::QpSolver`]).
     Qp {
         /// The QP's termination status ([`QpStatus::UpdateRejected`] if the update of q was
         /// refused). Without a solution, the applied input is the unconstrained minimiser
@@ -55,6 +69,9 @@ pub enum StepPath {
         /// The interior-point solution was polished: the free inputs were re-solved exactly
         /// on clarabel's active set, and the result passed the KKT checks.
         polished: bool,
+        /// Why the active-set method handed the step to clarabel (`None`: clarabel was chosen,
+        /// [`crate::QpSolverChoice::Clarabel`]).
+        fallback: Option<BoxQpStatus>,
     },
 }
 
@@ -74,7 +91,7 @@ impl StepInfo {
     /// Whether the applied input is the QP's minimiser (fast path, or a QP with a solution).
     pub fn is_ok(&self) -> bool {
         match self.path {
-            StepPath::Unconstrained => true,
+            StepPath::Unconstrained | StepPath::ActiveSet { .. } => true,
             StepPath::Qp { status, .. } => status.has_solution(),
         }
     }
@@ -113,6 +130,8 @@ pub struct Mpc {
     /// Scratch memory of faer's in-place Cholesky factorization of the reduced matrix.
     llt_scratch: MemBuffer,
     solver: QpSolver,
+    /// The active-set method, when chosen and there is a bound.
+    box_qp: Option<BoxQp>,
 }
 
 impl std::fmt::Debug for Mpc {
@@ -240,6 +259,15 @@ impl Mpc {
             Par::Seq,
             Default::default(),
         ));
+        let box_qp = match (settings.qp_solver, settings.u_max) {
+            (QpSolverChoice::ActiveSet, Some(b)) => Some(BoxQp::new(
+                hessian.as_ref(),
+                &vec![-b; nu],
+                &vec![b; nu],
+                BoxQpSettings::default(),
+            )?),
+            _ => None,
+        };
         let h = to_col_major(hessian.as_ref());
         Ok(Self {
             settings,
@@ -262,6 +290,7 @@ impl Mpc {
             rhs: vec![0.0; nu],
             llt_scratch,
             solver,
+            box_qp,
         })
     }
 
@@ -292,6 +321,12 @@ impl Mpc {
     /// The condensed Hessian H = ΓᵀQ̄Γ + R̄ (the cost is UᵀHU + 2qᵀU + const).
     pub fn hessian(&self) -> MatRef<'_, f64> {
         self.hessian.as_ref()
+    }
+    /// The linear term q of the last step that went to the QP: that QP is
+    /// min ½UᵀHU + qᵀU s.t. |U|∞ ≤ u_max with H = [`Mpc::hessian`] (for comparisons with other
+    /// solvers on the same QPs). Zero before the first such step.
+    pub fn qp_linear_term(&self) -> &[f64] {
+        &self.q
     }
     /// The whole input sequence u_k..u_{k+N_p−1} planned at the last step, time-major.
     pub fn planned_sequence(&self) -> &[f64] {
@@ -421,6 +456,10 @@ impl Mpc {
         let path = if force_qp || bound_active {
             self.solve_qp(x, preview)
         } else {
+            if let Some(b) = self.box_qp.as_mut() {
+                // No bound active now: the next constrained step starts from none.
+                b.reset_warm_start();
+            }
             self.planned.copy_from_slice(&self.unconstrained);
             StepPath::Unconstrained
         };
@@ -437,9 +476,37 @@ impl Mpc {
         }
     }
 
+    /// Forgets the active-set warm start (a new trial starts from the unconstrained plan).
+    pub(crate) fn reset_warm_start(&mut self) {
+        if let Some(b) = self.box_qp.as_mut() {
+            b.reset_warm_start();
+        }
+    }
+
     /// Solves the QP for q = grad·[x; r]; leaves the applied sequence in `planned`.
     fn solve_qp(&mut self, x: &[f64], preview: &[f64]) -> StepPath {
         apply_map(&self.grad, x, preview, &mut self.q);
+        let mut fallback = None;
+        if let Some(b) = self.box_qp.as_mut() {
+            b.shift_warm_start(self.m);
+            // q and the unconstrained minimiser are finite here (checked state and preview,
+            // finite maps), so an error is impossible; it would still only mean "fall back".
+            match b.solve_with_unconstrained(&self.q, &self.unconstrained) {
+                Ok(info) if info.status == BoxQpStatus::Solved => {
+                    self.planned.copy_from_slice(b.x());
+                    let bound = self.settings.u_max.unwrap_or(f64::INFINITY);
+                    for u in &mut self.planned {
+                        *u = u.clamp(-bound, bound);
+                    }
+                    return StepPath::ActiveSet {
+                        iterations: info.iterations,
+                        active: u32::try_from(info.active).unwrap_or(u32::MAX),
+                    };
+                }
+                Ok(info) => fallback = Some(info.status),
+                Err(_) => fallback = Some(BoxQpStatus::NotCertified),
+            }
+        }
         let (status, iterations) = match self.solver.update_q(&self.q) {
             Ok(()) => {
                 let info = self.solver.solve_in_place();
@@ -466,6 +533,7 @@ impl Mpc {
             status,
             iterations,
             polished,
+            fallback,
         }
     }
 

@@ -8,5 +8,6 @@ mod trial;
 
 pub use controller::{Mpc, QpStatus, StepInfo, StepPath, SATURATION_MARGIN};
 pub use error::MpcError;
-pub use settings::{MpcSettings, Weight};
+pub use ilc_opt::BoxQpStatus;
+pub use settings::{MpcSettings, QpSolverChoice, Weight};
 pub use trial::{Environment, Ideal, MpcStatus, MpcTrial, StatusCounts};

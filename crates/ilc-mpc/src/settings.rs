@@ -73,6 +73,19 @@ impl Weight {
     }
 }
 
+/// The method for the QP of a step with an active bound.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum QpSolverChoice {
+    /// The primal–dual active-set method on the condensed Hessian ([`ilc_opt::BoxQp`]),
+    /// warm-started from the previous step's active set shifted by one input; when it cannot
+    /// vouch for its answer (KKT check, iteration limit) the step falls back to clarabel and
+    /// says so ([`crate::StepPath::Qp`]'s `fallback`).
+    ActiveSet,
+    /// clarabel's interior-point method on every such step.
+    Clarabel,
+}
+
 /// Settings of the linear MPC baseline.
 ///
 /// | Name | Default | Range | Meaning |
@@ -82,10 +95,11 @@ impl Weight {
 /// | `r` | 0.1 | > 0 (scalar or one per input) | input weight R |
 /// | `u_max` | `Some(2.0)` | > 0, or `None` | box bound \|u\|∞ ≤ u_max on every predicted input |
 /// | `fast_path` | `true` | | take the unconstrained solution when it satisfies the bound |
+/// | `qp_solver` | `ActiveSet` | | the QP of a step with an active bound: [`QpSolverChoice`] |
 /// | `qp_max_iter` | 200 | ≥ 1 | clarabel's interior-point iteration limit |
 /// | `polish` | `true` | | re-solve clarabel's answer exactly on its active set (KKT-checked) |
 ///
-/// With `fast_path = false` every step is solved by clarabel (the forced-QP path); the result
+/// With `fast_path = false` every step is solved as a QP (the forced-QP path); the result
 /// is the same to solver tolerance.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -100,6 +114,8 @@ pub struct MpcSettings {
     pub u_max: Option<f64>,
     /// Use the precomputed unconstrained solution on steps where it respects the bound.
     pub fast_path: bool,
+    /// Which method solves the QP of a step whose unconstrained minimiser breaks the bound.
+    pub qp_solver: QpSolverChoice,
     /// Iteration limit of clarabel's interior-point method.
     pub qp_max_iter: u32,
     /// Polish clarabel's interior-point solution: re-solve the free inputs exactly on its
@@ -115,6 +131,7 @@ impl Default for MpcSettings {
             r: Weight::Scalar(0.1),
             u_max: Some(2.0),
             fast_path: true,
+            qp_solver: QpSolverChoice::ActiveSet,
             qp_max_iter: 200,
             polish: true,
         }
@@ -150,6 +167,12 @@ impl MpcSettings {
     #[must_use]
     pub fn with_fast_path(mut self, fast_path: bool) -> Self {
         self.fast_path = fast_path;
+        self
+    }
+    /// Chooses the method for the QP of a step with an active bound.
+    #[must_use]
+    pub fn with_qp_solver(mut self, qp_solver: QpSolverChoice) -> Self {
+        self.qp_solver = qp_solver;
         self
     }
     /// Sets clarabel's iteration limit.

@@ -52,6 +52,12 @@ pub enum MpcStatus {
 pub struct StatusCounts {
     /// Steps solved by the unconstrained fast path.
     pub unconstrained: usize,
+    /// Steps solved by the active-set method (KKT-checked).
+    #[serde(default)]
+    pub active_set: usize,
+    /// Steps the active-set method handed to clarabel (counted again under clarabel's status).
+    #[serde(default)]
+    pub fallbacks: usize,
     /// Steps solved by clarabel with status `Solved`.
     pub solved: usize,
     /// Steps solved by clarabel with status `AlmostSolved`.
@@ -210,6 +216,7 @@ impl Mpc {
         let mut counts = StatusCounts::default();
         let (mut bound_active_steps, mut saturated_steps) = (0, 0);
         let force_qp = !self.settings().fast_path;
+        self.reset_warm_start();
 
         let mut measured = vec![0.0; n];
         for k in 0..n_steps {
@@ -222,8 +229,18 @@ impl Mpc {
 
             bound_active_steps += usize::from(info.bound_active);
             saturated_steps += usize::from(info.saturated);
+            if matches!(
+                info.path,
+                StepPath::Qp {
+                    fallback: Some(_),
+                    ..
+                }
+            ) {
+                counts.fallbacks += 1;
+            }
             match info.path {
                 StepPath::Unconstrained => counts.unconstrained += 1,
+                StepPath::ActiveSet { .. } => counts.active_set += 1,
                 StepPath::Qp {
                     status: QpStatus::Solved,
                     ..

@@ -9,7 +9,9 @@ use faer::Mat;
 use ilc_model::plant::InputLimit;
 use ilc_model::DimensionError;
 use ilc_model::{Circle, Discretization, OutputWindow, Reference, StateSpace, TimeDomain};
-use ilc_mpc::{Mpc, MpcError, MpcSettings, MpcStatus, MpcTrial, QpStatus, StepPath, Weight};
+use ilc_mpc::{
+    Mpc, MpcError, MpcSettings, MpcStatus, MpcTrial, QpSolverChoice, QpStatus, StepPath, Weight,
+};
 use proptest::prelude::*;
 
 const DT: f64 = 0.05;
@@ -203,14 +205,11 @@ fn seed_trial_matches_spec_figures() {
     // "steps_with_saturated_first_input": 3).
     assert_eq!(trial.saturated_steps, 3);
     assert_eq!(trial.counts.failed, 0);
-    assert_eq!(
-        trial.counts.unconstrained + trial.counts.solved + trial.counts.almost_solved,
-        N
-    );
-    assert_eq!(
-        trial.counts.solved + trial.counts.almost_solved,
-        trial.bound_active_steps
-    );
+    // Every constrained step by the active-set method, none handed to clarabel.
+    assert_eq!(trial.counts.fallbacks, 0);
+    assert_eq!(trial.counts.solved + trial.counts.almost_solved, 0);
+    assert_eq!(trial.counts.unconstrained + trial.counts.active_set, N);
+    assert_eq!(trial.counts.active_set, trial.bound_active_steps);
     assert!(trial.inputs.iter().all(|u| u.abs() <= 2.0));
     assert_eq!(trial.inputs.len(), 2 * N);
     assert_eq!(trial.outputs.len(), 2 * N);
@@ -247,7 +246,12 @@ fn perfect_model_error_is_much_smaller_and_grows_with_mismatch() {
 #[test]
 fn fast_path_equals_clarabel_qp_where_bounds_are_inactive() {
     // Raw clarabel (no polish), so the comparison is fast path vs interior point.
-    let (mut mpc, trial) = seed_trial(MpcSettings::default().with_polish(false), 0.8);
+    let (mut mpc, trial) = seed_trial(
+        MpcSettings::default()
+            .with_polish(false)
+            .with_qp_solver(QpSolverChoice::Clarabel),
+        0.8,
+    );
     let reference = seed_reference(N);
     let mut preview = vec![0.0; 2 * mpc.horizon()];
     let (mut u_fast, mut u_qp) = ([0.0; 2], [0.0; 2]);
@@ -280,11 +284,60 @@ fn fast_path_equals_clarabel_qp_where_bounds_are_inactive() {
 }
 
 #[test]
+fn active_set_equals_clarabel_on_every_step_of_the_seed_trial() {
+    // The same state and preview through both solvers, at every step of the seed's trial.
+    let (mut fast, trial) = seed_trial(MpcSettings::default(), 0.8);
+    let (mut ipm, ipm_trial) = seed_trial(
+        MpcSettings::default().with_qp_solver(QpSolverChoice::Clarabel),
+        0.8,
+    );
+    let reference = seed_reference(N);
+    let mut preview = vec![0.0; 2 * fast.horizon()];
+    let (mut u_a, mut u_c) = ([0.0; 2], [0.0; 2]);
+    let (mut worst_u, mut worst_seq, mut constrained, mut guesses) = (0.0_f64, 0.0_f64, 0, 0);
+    for k in 0..N {
+        let x = &trial.states[4 * k..4 * k + 4];
+        fast.fill_preview(&reference, k, &mut preview)
+            .expect("preview");
+        let a = fast.step(x, &preview, &mut u_a).expect("step");
+        let c = ipm.step(x, &preview, &mut u_c).expect("step");
+        assert_eq!(a.bound_active, c.bound_active, "step {k}");
+        if let StepPath::ActiveSet { iterations, .. } = a.path {
+            constrained += 1;
+            guesses += iterations;
+            assert!(matches!(
+                c.path,
+                StepPath::Qp {
+                    status: QpStatus::Solved,
+                    polished: true,
+                    ..
+                }
+            ));
+        } else {
+            assert_eq!(a.path, StepPath::Unconstrained, "step {k}: {a:?}");
+        }
+        worst_u = worst_u.max(max_abs_diff(&u_a, &u_c));
+        worst_seq = worst_seq.max(max_abs_diff(
+            fast.planned_sequence(),
+            ipm.planned_sequence(),
+        ));
+    }
+    println!("{constrained} constrained steps, {guesses} active-set solves; max |Δu_k| = {worst_u:e}, over the horizon {worst_seq:e}");
+    assert_eq!(constrained, trial.bound_active_steps);
+    assert!(constrained > 0);
+    assert!(worst_u < 1e-6 && worst_seq < 1e-6);
+    // The closed loop: the same inputs and the seed's error either way.
+    assert!(max_abs_diff(&trial.inputs, &ipm_trial.inputs) < 1e-6);
+    assert!((trial.error_norm_2 - ipm_trial.error_norm_2).abs() < 1e-9);
+    assert!((trial.error_norm_2 - 1.2426).abs() < 1e-3);
+}
+
+#[test]
 fn forced_qp_trial_equals_fast_path_trial() {
     let (_, fast) = seed_trial(MpcSettings::default(), 0.8);
     let (_, forced) = seed_trial(MpcSettings::default().with_fast_path(false), 0.8);
     assert_eq!(forced.counts.unconstrained, 0);
-    assert_eq!(forced.counts.solved, N);
+    assert_eq!(forced.counts.active_set, N);
     assert_eq!(forced.bound_active_steps, fast.bound_active_steps);
     assert!(max_abs_diff(&fast.inputs, &forced.inputs) < 1e-6);
     assert!((fast.error_norm_2 - forced.error_norm_2).abs() < 1e-6);
@@ -365,11 +418,18 @@ fn constrained_step_satisfies_kkt_conditions() {
     // simulating the nominal model. Polished: bounds met exactly; raw clarabel: to its gap.
     let sys = plant(1.0);
     let reference = seed_reference(N);
-    for polish in [true, false] {
+    // (solver, polish): clarabel polished, clarabel raw, the active-set method (exact on its
+    // active set, like the polish).
+    for (solver, polish) in [
+        (QpSolverChoice::Clarabel, true),
+        (QpSolverChoice::Clarabel, false),
+        (QpSolverChoice::ActiveSet, true),
+    ] {
         for (u_max, k) in [(2.0, 0), (0.5, 0), (0.5, 60)] {
             let settings = MpcSettings::default()
                 .with_u_max(Some(u_max))
-                .with_polish(polish);
+                .with_polish(polish)
+                .with_qp_solver(solver);
             let mut mpc = Mpc::new(&sys, settings).expect("design");
             let mut preview = vec![0.0; 40];
             mpc.fill_preview(&reference, k, &mut preview)
@@ -379,7 +439,14 @@ fn constrained_step_satisfies_kkt_conditions() {
             let info = mpc.step(&x, &preview, &mut u).expect("step");
             assert!(info.bound_active);
             assert!(info.is_ok());
-            assert!(matches!(info.path, StepPath::Qp { polished, .. } if polished == polish));
+            match solver {
+                QpSolverChoice::Clarabel => assert!(
+                    matches!(info.path, StepPath::Qp { polished, fallback: None, .. } if polished == polish)
+                ),
+                QpSolverChoice::ActiveSet => {
+                    assert!(matches!(info.path, StepPath::ActiveSet { .. }), "{info:?}")
+                }
+            }
             let seq = mpc.planned_sequence().to_vec();
             let g = gradient_by_simulation(&sys, &[10.0; 2], &[0.1; 2], &x, &seq, &preview);
             let gscale = g.iter().fold(1.0_f64, |a, v| a.max(v.abs()));
@@ -472,7 +539,12 @@ fn preview_holds_the_last_sample_past_the_end() {
 
 #[test]
 fn failed_qp_is_a_status_not_a_panic() {
-    let (_, trial) = seed_trial(MpcSettings::default().with_qp_max_iter(1), 0.8);
+    let (_, trial) = seed_trial(
+        MpcSettings::default()
+            .with_qp_max_iter(1)
+            .with_qp_solver(QpSolverChoice::Clarabel),
+        0.8,
+    );
     match trial.status {
         MpcStatus::QpFailed {
             first_step,

@@ -78,6 +78,12 @@ pub enum OptError {
         /// Size of the block of P (connected component of its sparsity graph) it belongs to.
         block_size: usize,
     },
+    /// A matrix that must be positive definite is not (its Cholesky factorization failed).
+    #[error("{what} must be positive definite: its Cholesky factorization failed")]
+    NotPositiveDefinite {
+        /// Which matrix.
+        what: &'static str,
+    },
     /// The input weight W of the collocation is not symmetric positive definite.
     #[error("the input weight W must be symmetric positive definite: {reason}")]
     WeightNotPositiveDefinite {

@@ -3,6 +3,8 @@
 
 // The QP layer and collocation need clarabel (feature `qp`, on by default); the DARE does not.
 #[cfg(feature = "qp")]
+mod box_qp;
+#[cfg(feature = "qp")]
 mod collocation;
 #[cfg(feature = "qp")]
 mod error;
@@ -16,6 +18,8 @@ pub mod riccati;
 #[cfg(feature = "qp")]
 mod settings;
 
+#[cfg(feature = "qp")]
+pub use box_qp::{BoxQp, BoxQpInfo, BoxQpSettings, BoxQpStatus};
 #[cfg(feature = "qp")]
 pub use collocation::{Collocation, CollocationMethod, CollocationSolution};
 #[cfg(feature = "qp")]

@@ -39,6 +39,7 @@ use ilc_model::nonlinear::{linearize, NonlinearModel};
 #[cfg(feature = "qp")]
 mod constrained;
 mod gradient;
+mod lq_sweep;
 mod newton;
 mod norm_optimal;
 

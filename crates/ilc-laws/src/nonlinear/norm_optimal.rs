@@ -1,5 +1,6 @@
 //! Norm-optimal ILC on a nonlinear plant, by the finite-horizon LQ tracking problem of the
 //! linearized trial.
+use super::lq_sweep;
 use super::Along;
 use crate::law::positive;
 use crate::{LawError, LearningLaw, Plant, TrialView, UpdateInfo};
@@ -79,6 +80,10 @@ impl<M: NonlinearModel> LearningLaw for NonlinearNormOptimal<M> {
 /// # Ok::<(), Box<dyn std::error::Error>>(())
 /// ```
 ///
+/// Up to 8 states the sweep runs on fixed-size arrays (the unicycle's update at N = 200 took
+/// 1.3 ms on faer's small matrices); the two give the same δu to rounding (a test checks
+/// 1e-12 relative).
+///
 /// # Errors
 /// [`LawError::Factorization`] when an S is not positive definite (a non-finite model).
 pub fn lq_tracking_step(
@@ -88,7 +93,6 @@ pub fn lq_tracking_step(
     r: f64,
     du: &mut [f64],
 ) -> Result<(), LawError> {
-    use faer::{Mat, MatRef, Scale, Side};
     let (n, m, p) = ltv.dims();
     let steps = ltv.n_steps();
     for (what, v, len) in [("error", e, steps * p), ("input step", &*du, steps * m)] {
@@ -100,6 +104,30 @@ pub fn lq_tracking_step(
             });
         }
     }
+    match n {
+        1 => lq_sweep::sweep_fixed::<1>(ltv, e, q, r, du),
+        2 => lq_sweep::sweep_fixed::<2>(ltv, e, q, r, du),
+        3 => lq_sweep::sweep_fixed::<3>(ltv, e, q, r, du),
+        4 => lq_sweep::sweep_fixed::<4>(ltv, e, q, r, du),
+        5 => lq_sweep::sweep_fixed::<5>(ltv, e, q, r, du),
+        6 => lq_sweep::sweep_fixed::<6>(ltv, e, q, r, du),
+        7 => lq_sweep::sweep_fixed::<7>(ltv, e, q, r, du),
+        8 => lq_sweep::sweep_fixed::<8>(ltv, e, q, r, du),
+        _ => sweep_dyn(ltv, e, q, r, du),
+    }
+}
+
+/// The sweep on faer matrices, for any state size (lengths checked by the caller).
+fn sweep_dyn(
+    ltv: &ilc_model::nonlinear::LtvLifted,
+    e: &[f64],
+    q: f64,
+    r: f64,
+    du: &mut [f64],
+) -> Result<(), LawError> {
+    use faer::{Mat, MatRef, Scale, Side};
+    let (n, m, p) = ltv.dims();
+    let steps = ltv.n_steps();
     let matrices = |t: usize| {
         let (a, b, c) = ltv.step_matrices(t);
         (
@@ -156,6 +184,33 @@ mod tests {
     /// LTV lifting and the system solved by Cholesky: a second algorithm. They differ by up to
     /// 3e-11 of max |δu| (at N = 120, r/q = 1e-5, where cond(q JᵀJ + r I) ≈ 1e7); the bound
     /// 1e-9 is that condition number times ε.
+    /// The fixed-size sweep against the faer one, on the unicycle config's trial (N = 200,
+    /// dt = 0.05) and on longer ones: the same δu to 1e-12 of max |δu| (the issue's bar).
+    #[test]
+    fn the_fixed_size_sweep_equals_the_faer_sweep() {
+        let x0 = [0.0, 0.0, std::f64::consts::FRAC_PI_2];
+        for (n, q, r) in [(200, 1.0, 1e-3), (200, 1.0, 1e-6), (2000, 10.0, 1e-2)] {
+            let model = Unicycle::new(10.0 / n as f64, 1.0, 1.0).unwrap();
+            let u: Vec<f64> = (0..2 * n)
+                .map(|i| 0.6 + 0.2 * (i as f64 * 0.029).sin())
+                .collect();
+            let e: Vec<f64> = (0..2 * n).map(|i| 0.3 * (i as f64 * 0.013).cos()).collect();
+            let (ltv, _) = linearize(&model, &x0, &u).unwrap();
+            let (mut fixed, mut faer) = (vec![0.0; 2 * n], vec![0.0; 2 * n]);
+            lq_tracking_step(&ltv, &e, q, r, &mut fixed).unwrap();
+            sweep_dyn(&ltv, &e, q, r, &mut faer).unwrap();
+            let scale = faer.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+            let worst = fixed
+                .iter()
+                .zip(&faer)
+                .fold(0.0_f64, |m, (a, b)| m.max((a - b).abs()));
+            assert!(
+                worst <= 1e-12 * scale,
+                "N = {n}, r = {r}: {worst:e} of {scale}"
+            );
+        }
+    }
+
     #[test]
     fn the_lq_sweep_equals_the_dense_norm_optimal_step() {
         let model = Unicycle::new(0.05, 1.0, 1.0).unwrap();

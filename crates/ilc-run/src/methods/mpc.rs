@@ -8,6 +8,10 @@
 //! | `u_max` | none | > 0: the box |u|∞ ≤ u_max |
 //! | `trials` | 2 | ≥ 1 (they are all the same: MPC has no memory of past trials) |
 //! | `fast_path` | true | the unconstrained closed form where no bound can be active |
+//! | `qp_solver` | "active_set" | "active_set" (KKT-checked, clarabel where it cannot vouch for its answer) or "clarabel" |
+//!
+//! `summary.json` gives each MPC run `bound_active_steps` and `qp_steps` (per trial:
+//! `active_set`, `clarabel`, `fallbacks`, the steps the active-set method handed to clarabel).
 use super::{Claim, Dims, Direct, Failure, Finished, Info, Method, MethodKind, Observe, Runs};
 use crate::check::{ConfigError, Ctx};
 use crate::record::{NoLearning, RunResult, RunStatus, Stage, Trace};
@@ -15,7 +19,7 @@ use crate::scenario::{error_norm, Scenario};
 use crate::source::KeyPath;
 use ilc_laws::{Snapshot, StopRules};
 use ilc_model::Contraction;
-use ilc_mpc::{Mpc, MpcSettings, MpcStatus, Weight};
+use ilc_mpc::{Mpc, MpcSettings, MpcStatus, QpSolverChoice, StatusCounts, Weight};
 use serde::Deserialize;
 use std::time::Instant;
 
@@ -36,6 +40,7 @@ pub struct Keys {
     u_max: Option<f64>,
     trials: Option<usize>,
     fast_path: Option<bool>,
+    qp_solver: Option<QpSolverChoice>,
 }
 
 fn weight(
@@ -97,6 +102,7 @@ impl MethodKind for MpcRun {
                 r,
                 u_max,
                 fast_path: k.fast_path.unwrap_or(d.fast_path),
+                qp_solver: k.qp_solver.unwrap_or(d.qp_solver),
                 ..d
             },
             trials,
@@ -186,6 +192,7 @@ impl Direct for MpcRun {
         let mut trace = Trace::default();
         let mut status = NoLearning::Completed;
         let mut bound = 0;
+        let mut counts = StatusCounts::default();
         let trials = self.trials(cap);
         let mut rng = s.stream.as_ref().map(crate::noise::Stream::rng);
         for k in 0..trials {
@@ -233,6 +240,7 @@ impl Direct for MpcRun {
             h.trials.push(k + 1);
             h.step.push(None);
             bound = trial.bound_active_steps;
+            counts = trial.counts;
             observe(k, e2);
             if k == 0 || k + 1 == trials {
                 trace.snapshots.push(Snapshot {
@@ -248,6 +256,14 @@ impl Direct for MpcRun {
         }
         let mut extras = serde_json::Map::new();
         extras.insert("bound_active_steps".into(), bound.into());
+        extras.insert(
+            "qp_steps".into(),
+            serde_json::json!({
+                "active_set": counts.active_set,
+                "clarabel": counts.solved + counts.almost_solved + counts.failed,
+                "fallbacks": counts.fallbacks,
+            }),
+        );
         Ok(Finished {
             status: RunStatus::NoLearning(status),
             trace,
