@@ -10,9 +10,12 @@
 //! half the bounds are active, the same on H_FF of the free set): microseconds for n = 40.
 //!
 //! The method can cycle on unlucky problems (it is globally convergent for M-matrices, not
-//! for every positive definite H). It therefore reports [`BoxQpStatus::MaxIterations`] or
-//! [`BoxQpStatus::NotCertified`] rather than an answer it cannot vouch for, and a caller falls
-//! back to an interior-point solver ([`crate::QpSolver`]).
+//! for every positive definite H). After half its iteration budget it therefore continues
+//! with the primal active-set method (one bound in or out per iteration, the cost decreasing
+//! monotonically) from its last iterate clipped to the box. It reports
+//! [`BoxQpStatus::MaxIterations`] or [`BoxQpStatus::NotCertified`] rather than an answer it
+//! cannot vouch for, and a caller falls back to an interior-point solver
+//! ([`crate::QpSolver`]).
 //!
 //! ```
 //! use ilc_opt::{BoxQp, BoxQpStatus};
@@ -39,7 +42,7 @@ use serde::{Deserialize, Serialize};
 ///
 /// | Name | Default | Meaning |
 /// |---|---|---|
-/// | `max_iter` | 50 | active-set changes before giving up ([`BoxQpStatus::MaxIterations`]) |
+/// | `max_iter` | 100 | equality-constrained solves before giving up ([`BoxQpStatus::MaxIterations`]): half for the primal–dual phase, the rest for the primal phase if it cycled |
 /// | `kkt_tolerance` | 1e-9 | the KKT check's tolerance, relative to max(1, ‖q‖∞) for the gradient and to max(1, bound) for feasibility |
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -54,7 +57,7 @@ pub struct BoxQpSettings {
 impl Default for BoxQpSettings {
     fn default() -> Self {
         Self {
-            max_iter: 50,
+            max_iter: 100,
             kkt_tolerance: 1e-9,
         }
     }
@@ -115,6 +118,8 @@ pub struct BoxQp {
     index: Vec<usize>,
     reduced: Vec<f64>,
     rhs: Vec<f64>,
+    /// The feasible iterate of the primal phase.
+    rhs_point: Vec<f64>,
     scratch: MemBuffer,
 }
 
@@ -256,6 +261,7 @@ impl BoxQp {
             index: Vec::with_capacity(n),
             reduced: vec![0.0; n * n],
             rhs: vec![0.0; n],
+            rhs_point: vec![0.0; n],
             scratch,
         })
     }
@@ -365,10 +371,11 @@ impl BoxQp {
 
     fn iterate(&mut self) -> BoxQpInfo {
         let n = self.n;
-        for iteration in 1..=self.settings.max_iter {
+        // The fast phase: primal–dual active set, half the budget.
+        let pdas_budget = self.settings.max_iter.div_ceil(2);
+        for iteration in 1..=pdas_budget {
             if !self.solve_on_active_set() {
-                self.reset_warm_start();
-                return self.info(BoxQpStatus::Singular, iteration);
+                break;
             }
             // The complementarity x = P(x − g/diag(H)) decides the next guess.
             let mut changed = false;
@@ -387,21 +394,104 @@ impl BoxQp {
                 }
             }
             if !changed {
-                let status = if self.kkt_holds() {
-                    BoxQpStatus::Solved
-                } else {
-                    BoxQpStatus::NotCertified
-                };
-                let info = self.info(status, iteration);
-                if status != BoxQpStatus::Solved {
-                    self.reset_warm_start();
-                }
-                return info;
+                return self.finish(iteration);
             }
         }
-        let info = self.info(BoxQpStatus::MaxIterations, self.settings.max_iter);
-        self.reset_warm_start();
+        // The safe phase: it cycled (possible unless H is an M-matrix). A primal active-set
+        // method from the last iterate clipped to the box decreases the cost monotonically
+        // and cannot cycle without degeneracy.
+        self.primal_phase(pdas_budget)
+    }
+
+    /// Verifies the point and reports; a failed check forgets the warm start.
+    fn finish(&mut self, iterations: u32) -> BoxQpInfo {
+        let status = if self.kkt_holds() {
+            BoxQpStatus::Solved
+        } else {
+            BoxQpStatus::NotCertified
+        };
+        let info = self.info(status, iterations);
+        if status != BoxQpStatus::Solved {
+            self.reset_warm_start();
+        }
         info
+    }
+
+    /// The primal active-set method (Nocedal & Wright, Algorithm 16.3, for bounds), from the
+    /// current `x` clipped to the box, with the iterations left after `used`.
+    fn primal_phase(&mut self, used: u32) -> BoxQpInfo {
+        let n = self.n;
+        let mut xf = std::mem::take(&mut self.rhs_point);
+        for (i, xi) in xf.iter_mut().enumerate() {
+            let v = if self.x[i].is_finite() {
+                self.x[i]
+            } else {
+                0.0
+            };
+            *xi = v.clamp(self.lower[i], self.upper[i]);
+            self.active[i] = if *xi >= self.upper[i] {
+                1
+            } else if *xi <= self.lower[i] {
+                -1
+            } else {
+                0
+            };
+        }
+        let mut outcome = None;
+        for iteration in used + 1..=self.settings.max_iter {
+            if !self.solve_on_active_set() {
+                outcome = Some(self.info(BoxQpStatus::Singular, iteration));
+                break;
+            }
+            // The longest step toward the working set's minimiser that stays in the box.
+            let (mut alpha, mut blocking) = (1.0_f64, None);
+            for (i, &xi) in xf.iter().enumerate() {
+                if self.active[i] != 0 {
+                    continue;
+                }
+                let d = self.x[i] - xi;
+                let room = if d > 0.0 {
+                    self.upper[i] - xi
+                } else if d < 0.0 {
+                    self.lower[i] - xi
+                } else {
+                    continue;
+                };
+                let a = room / d;
+                if a < alpha {
+                    alpha = a.max(0.0);
+                    blocking = Some((i, if d > 0.0 { 1 } else { -1 }));
+                }
+            }
+            if let Some((i, side)) = blocking {
+                for j in 0..n {
+                    xf[j] += alpha * (self.x[j] - xf[j]);
+                }
+                self.active[i] = side;
+                xf[i] = self.bound_of(i);
+                continue;
+            }
+            xf.copy_from_slice(&self.x);
+            // The working set's minimiser is feasible: release the bound whose multiplier
+            // has the wrong sign most (scaled as the dual rule above), or stop.
+            let worst = (0..n)
+                .filter(|&i| self.active[i] != 0)
+                .map(|i| (i, f64::from(self.active[i]) * self.g[i] * self.inv_diag[i]))
+                .max_by(|a, b| a.1.total_cmp(&b.1));
+            match worst {
+                Some((i, v)) if v > 0.0 => self.active[i] = 0,
+                _ => {
+                    outcome = Some(self.finish(iteration));
+                    break;
+                }
+            }
+        }
+        self.rhs_point = xf;
+        outcome.unwrap_or_else(|| {
+            let info = self.info(BoxQpStatus::MaxIterations, self.settings.max_iter);
+            self.reset_warm_start();
+            info
+        })
     }
 
     /// The minimiser with the current active set held at its bounds, into `x`, and the
@@ -569,6 +659,47 @@ mod tests {
         sol.x
     }
 
+    /// x is optimal by its own KKT conditions (the gradient computed here by faer), no worse
+    /// than the interior-point answer in cost, and near it. The distance bound is loose on
+    /// purpose: clarabel's duality gap 1e-11 with λ_min(H) = 0.01 leaves its x up to ≈ 3e-5
+    /// off, so the cost is the sharp comparison.
+    fn agrees_with(
+        h: &Mat<f64>,
+        q: &[f64],
+        bound: f64,
+        x: &[f64],
+        reference: &[f64],
+    ) -> Result<(), TestCaseError> {
+        let n = q.len();
+        let col = |v: &[f64]| Mat::from_fn(n, 1, |i, _| v[i]);
+        let cost = |v: &[f64]| {
+            let c = col(v);
+            0.5 * (c.transpose() * h * &c)[(0, 0)] + (0..n).map(|i| q[i] * v[i]).sum::<f64>()
+        };
+        let g = h * col(x);
+        let scale = q.iter().fold(1.0_f64, |a, v| a.max(v.abs()));
+        for i in 0..n {
+            let gi = g[(i, 0)] + q[i];
+            prop_assert!(x[i].abs() <= bound * (1.0 + 1e-12));
+            if x[i] >= bound {
+                prop_assert!(gi <= 1e-8 * scale, "upper {i}: g = {gi}");
+            } else if x[i] <= -bound {
+                prop_assert!(gi >= -1e-8 * scale, "lower {i}: g = {gi}");
+            } else {
+                prop_assert!(gi.abs() <= 1e-8 * scale, "free {i}: g = {gi}");
+            }
+        }
+        let (ours, theirs) = (cost(x), cost(reference));
+        prop_assert!(
+            ours <= theirs + 1e-10 * (1.0 + theirs.abs()),
+            "{ours} vs {theirs}"
+        );
+        for (a, b) in x.iter().zip(reference) {
+            prop_assert!((a - b).abs() <= 1e-4 * bound.max(1.0), "{a} vs {b}");
+        }
+        Ok(())
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(64))]
         /// Against clarabel (an interior-point method: a second algorithm) on random SPD
@@ -586,10 +717,40 @@ mod tests {
             let mut qp = BoxQp::new(h.as_ref(), &lo, &hi, BoxQpSettings::default()).expect("qp");
             let info = qp.solve(&q[..n]).expect("solve");
             let reference = clarabel(&h, &q[..n], &lo, &hi);
-            prop_assert_eq!(info.status, BoxQpStatus::Solved);
-            for (a, b) in qp.x().iter().zip(&reference) {
-                prop_assert!((a - b).abs() <= 1e-6 * bound.max(1.0), "{a} vs {b}");
-            }
+            prop_assert_eq!(info.status, BoxQpStatus::Solved, "{:?}", info);
+            agrees_with(&h, &q[..n], bound, qp.x(), &reference)?;
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+        /// The safe phase alone, from x = 0 with no bound active, against clarabel.
+        #[test]
+        fn the_primal_phase_alone_equals_the_interior_point_solution(
+            n in 1usize..12,
+            entries in proptest::collection::vec(-1.0f64..1.0, 16..160),
+            q in proptest::collection::vec(-5.0f64..5.0, 12),
+            bound in 0.05f64..2.0,
+            delta in 0.01f64..1.0,
+        ) {
+            let h = spd(n, &entries, delta);
+            let (lo, hi) = (vec![-bound; n], vec![bound; n]);
+            let mut qp = BoxQp::new(h.as_ref(), &lo, &hi, BoxQpSettings::default()).expect("qp");
+            qp.q.copy_from_slice(&q[..n]);
+            let q_col = faer::MatRef::from_column_major_slice(&q[..n], n, 1);
+            let u0 = -(qp.w_matrix() * q_col);
+            qp.unconstrained.copy_from_slice(u0.col_as_slice(0));
+            qp.x.fill(0.0);
+            let info = qp.primal_phase(0);
+            prop_assert_eq!(info.status, BoxQpStatus::Solved, "{:?}", info);
+            let reference = clarabel(&h, &q[..n], &lo, &hi);
+            agrees_with(&h, &q[..n], bound, qp.x(), &reference)?;
+        }
+    }
+
+    impl BoxQp {
+        fn w_matrix(&self) -> Mat<f64> {
+            Mat::from_fn(self.n, self.n, |i, j| self.w[j * self.n + i])
         }
     }
 
