@@ -464,8 +464,8 @@ impl BoxQp {
                 }
             }
             if let Some((i, side)) = blocking {
-                for j in 0..n {
-                    xf[j] += alpha * (self.x[j] - xf[j]);
+                for (xj, target) in xf.iter_mut().zip(&self.x) {
+                    *xj += alpha * (target - *xj);
                 }
                 self.active[i] = side;
                 xf[i] = self.bound_of(i);
