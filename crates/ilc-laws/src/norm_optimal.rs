@@ -109,6 +109,13 @@ impl Design for NormOptimalParams {
 }
 
 impl NormOptimalParams {
+    /// Whether [`Design::design`] on `nominal` builds the dense G (a feedthrough, or more
+    /// states than the two-pass form pays for); false where it takes the two-pass form, which
+    /// needs no G at any N.
+    pub fn needs_dense(&self, nominal: &Nominal) -> bool {
+        !crate::norm_optimal_sweep::SweepNormOptimal::applies(nominal)
+    }
+
     /// The dense law: a Cholesky factor of q GᵀG + (r + ρ)I of the nominal G, the check of the
     /// two-pass form and the path for models with a feedthrough.
     ///

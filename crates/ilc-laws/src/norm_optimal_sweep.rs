@@ -61,20 +61,28 @@ impl SweepNormOptimal {
     /// The law for `nominal` with weights q, r and effort ρ (checked by the caller); None
     /// where the two-pass form does not apply or does not pay (a feedthrough, relative degree
     /// 0; more than 64 states, or n² > N·m): the dense law then runs.
+    /// Whether the two-pass form is the law's path on `nominal` (else the dense Cholesky).
+    pub(crate) fn applies(nominal: &Nominal) -> bool {
+        let rd = nominal.window().relative_degree;
+        let model = nominal.model();
+        let (n, m) = (model.n_states(), model.n_inputs());
+        // Many states (an identified FIR realization has N·m): the sweep's O(N·n³) design
+        // and O(N·n²) update would cost more than the dense law.
+        rd > 0 && n <= 64 && n * n <= nominal.n_steps() * m
+    }
+
     pub(crate) fn design(
         nominal: &Nominal,
         q: f64,
         r: f64,
         effort: f64,
     ) -> Result<Option<Self>, LawError> {
+        if !Self::applies(nominal) {
+            return Ok(None);
+        }
         let rd = nominal.window().relative_degree;
         let model = nominal.model();
         let (n, m, p) = (model.n_states(), model.n_inputs(), model.n_outputs());
-        // Many states (an identified FIR realization has N·m): the sweep's O(N·n³) design
-        // and O(N·n²) update would cost more than the dense law.
-        if rd == 0 || n > 64 || n * n > nominal.n_steps() * m {
-            return Ok(None);
-        }
         let (a, b) = (model.a(), model.b());
         let mut ct = model.c().to_owned();
         for _ in 1..rd {

@@ -57,6 +57,45 @@ impl Default for StopRules {
     }
 }
 
+impl StopRules {
+    /// Checks every rule: a finite tolerance ≥ 0, a divergence factor > 1 (finite; a factor
+    /// ≤ 1 would call the first trial diverged, a NaN would switch the test off), a finite
+    /// stall tolerance in [0, 1).
+    ///
+    /// ```
+    /// use ilc_laws::StopRules;
+    /// assert!(StopRules::default().validate().is_ok());
+    /// let bad = StopRules { divergence_factor: 0.5, ..StopRules::default() };
+    /// assert!(bad.validate().is_err());
+    /// ```
+    ///
+    /// # Errors
+    /// [`LawError::InvalidParameter`] naming the rule.
+    pub fn validate(&self) -> Result<(), LawError> {
+        let bad = |what, expected, value| {
+            Err(LawError::InvalidParameter {
+                what,
+                expected,
+                value,
+            })
+        };
+        if !(self.tolerance.is_finite() && self.tolerance >= 0.0) {
+            return bad("tolerance", "finite and ≥ 0", self.tolerance);
+        }
+        if !(self.divergence_factor.is_finite() && self.divergence_factor > 1.0) {
+            return bad(
+                "divergence_factor",
+                "finite and > 1 (the error may grow to that many times max(‖e₀‖₂, 1))",
+                self.divergence_factor,
+            );
+        }
+        if !(self.stall_tolerance.is_finite() && (0.0..1.0).contains(&self.stall_tolerance)) {
+            return bad("stall_tolerance", "finite, in [0, 1)", self.stall_tolerance);
+        }
+        Ok(())
+    }
+}
+
 /// How a trial loop ended.
 ///
 /// `#[non_exhaustive]`: `Status::QpFailed` exists only with the cargo feature `qp`, so a
@@ -72,11 +111,13 @@ pub enum Status {
     MaxIterations,
     /// ‖e‖₂ grew past the divergence factor or became non-finite.
     Diverged,
-    /// The machine guard's rule for sustained growth fired ([`crate::guard::Divergence`]):
-    /// the loop stopped early and hands back the best input measured so far
+    /// The machine guard's rule for sustained growth fired ([`crate::guard::Divergence`]),
+    /// or the stall window saw no progress while the error stood above twice its best: the
+    /// loop stopped early and hands back the best input measured so far
     /// ([`Outcome::next_input`]).
     Diverging,
-    /// No progress over the stall window.
+    /// No progress over the stall window, the error within 2× its best (further above it
+    /// the loop reports [`Status::Diverging`]).
     Stalled,
     /// The law or the plant reported an error; see [`Outcome::message`].
     Failed,
@@ -285,6 +326,7 @@ impl TrialLoop {
     /// dividing the input's length) and [`LawError::OutsideBounds`] for a `u0` beyond
     /// `input_limit`.
     pub fn start(&self, reference: &[f64], u0: &[f64]) -> Result<Session, LawError> {
+        self.rules.validate()?;
         for (what, v) in [("initial input", u0), ("reference", reference)] {
             if v.is_empty() {
                 return Err(LawError::Length {
@@ -937,13 +979,28 @@ impl Session {
             };
             (Status::Diverging, Some(message))
         } else if let Some(best) = self.stalled() {
-            (
-                Status::Stalled,
-                Some(format!(
-                    "no progress in the last {} iterations (best {best:.3e})",
-                    rules.stall_window
-                )),
-            )
+            // No progress *and* far above the best: that is growth, not a plateau (a filter
+            // law rising from 0.054 to 254 was reported as "stalled").
+            let overall = self.best.as_ref().map_or(best, |b| b.error.min(best));
+            if two > Self::GROWN * overall {
+                let at = self.best.as_ref().map_or(0, |b| b.iteration);
+                (
+                    Status::Diverging,
+                    Some(format!(
+                        "the error grew: ‖e‖₂ = {two:.4e} at iteration {k}, {:.1}× the best ({overall:.6} at iteration {at}), with no progress in the last {} iterations; the best input is handed back",
+                        two / overall,
+                        rules.stall_window
+                    )),
+                )
+            } else {
+                (
+                    Status::Stalled,
+                    Some(format!(
+                        "no progress in the last {} iterations (best {best:.3e})",
+                        rules.stall_window
+                    )),
+                )
+            }
         } else if k >= rules.max_iterations {
             (Status::MaxIterations, None)
         } else {
@@ -952,6 +1009,10 @@ impl Session {
         self.end(status, message);
         true
     }
+
+    /// A stalled loop whose error is more than this many times its best is reported as
+    /// [`Status::Diverging`], not [`Status::Stalled`].
+    const GROWN: f64 = 2.0;
 
     /// The best recent ‖e‖₂ when the stall window saw no progress.
     fn stalled(&self) -> Option<f64> {

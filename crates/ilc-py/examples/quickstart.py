@@ -2,15 +2,22 @@
 
 Run from the repository root after `pip install ./crates/ilc-py`:
 
-    python crates/ilc-py/examples/quickstart.py
+    python crates/ilc-py/examples/quickstart.py [--out FOLDER]
 
-With matplotlib installed it also saves the convergence figure as quickstart.png.
+With matplotlib installed it also saves the convergence figure as FOLDER/quickstart.png
+(default FOLDER: results/quickstart under the current directory, created if missing).
 """
+import argparse
 import pathlib
 
 import numpy as np
 
 import ilc
+
+ap = argparse.ArgumentParser(description="The seed's Table 1 from Python, then a Python plant.")
+ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results") / "quickstart",
+                help="folder for quickstart.png (default: results/quickstart)")
+args = ap.parse_args()
 
 root = pathlib.Path(__file__).resolve().parents[3]
 summary = ilc.run(root / "configs" / "seed.toml")
@@ -60,5 +67,6 @@ if plt is not None:
     ax.set_xlim(0, 60)
     ax.legend()
     fig.tight_layout()
-    fig.savefig("quickstart.png", dpi=120)
-    print("saved quickstart.png")
+    args.out.mkdir(parents=True, exist_ok=True)
+    fig.savefig(args.out / "quickstart.png", dpi=120)
+    print(f"saved {args.out / 'quickstart.png'}")

@@ -28,6 +28,16 @@ fn value_error(e: impl std::fmt::Display) -> PyErr {
     PyValueError::new_err(e.to_string())
 }
 
+fn type_error(e: impl std::fmt::Display) -> PyErr {
+    pyo3::exceptions::PyTypeError::new_err(e.to_string())
+}
+
+/// A count given from Python: an int ≥ 0 (a negative one is a `ValueError` naming it, not
+/// an `OverflowError`).
+fn count(what: &str, v: i64) -> PyResult<usize> {
+    usize::try_from(v).map_err(|_| value_error(format!("{what} = {v}: must be an integer ≥ 0")))
+}
+
 /// A float64 array view of `obj`: a numpy float64 array as it is (no copy), anything else
 /// (lists, integer arrays) through `numpy.asarray(obj, dtype="float64")`.
 fn floats<'py>(what: &str, obj: &Bound<'py, PyAny>) -> PyResult<PyReadonlyArrayDyn<'py, f64>> {
@@ -38,7 +48,7 @@ fn floats<'py>(what: &str, obj: &Bound<'py, PyAny>) -> PyResult<PyReadonlyArrayD
         .py()
         .import("numpy")?
         .call_method1("asarray", (obj, "float64"))
-        .map_err(|e| value_error(format!("{what}: not an array of numbers: {e}")))?;
+        .map_err(|e| type_error(format!("{what}: not an array of numbers: {e}")))?;
     converted
         .extract::<PyReadonlyArrayDyn<'py, f64>>()
         .map_err(|e| value_error(format!("{what}: {e}")))
@@ -84,20 +94,82 @@ struct PyStateSpace {
 
 #[pymethods]
 impl PyStateSpace {
+    /// `StateSpace(A, B, C, D=None, dt=None)`, or `StateSpace(sys)` from any object with
+    /// attributes `A`, `B`, `C`, `D` and `dt` (python-control's `StateSpace`, scipy.signal's
+    /// `StateSpace`/`dlti`): dt = None or 0 is continuous, a number > 0 discrete; or from a
+    /// single-input single-output transfer function object with `num` and `den` (python-control
+    /// `TransferFunction`, scipy.signal `TransferFunction`).
     #[new]
-    #[pyo3(signature = (a, b, c, d=None, dt=None))]
+    #[pyo3(signature = (a, b=None, c=None, d=None, dt=None))]
     fn new(
         a: &Bound<'_, PyAny>,
-        b: &Bound<'_, PyAny>,
-        c: &Bound<'_, PyAny>,
+        b: Option<&Bound<'_, PyAny>>,
+        c: Option<&Bound<'_, PyAny>>,
         d: Option<&Bound<'_, PyAny>>,
         dt: Option<f64>,
     ) -> PyResult<Self> {
+        let (b, c) =
+            match (b, c) {
+                (Some(b), Some(c)) => (b, c),
+                (None, None) => return Self::from_object(a, dt),
+                _ => return Err(type_error(
+                    "StateSpace(A, B, C, D=None, dt=None) needs A, B and C (or one system object)",
+                )),
+            };
         let domain = dt.map_or(TimeDomain::Continuous, |dt| TimeDomain::Discrete { dt });
         let d = d.map(|d| matrix("D", d)).transpose()?;
         StateSpace::new(matrix("A", a)?, matrix("B", b)?, matrix("C", c)?, d, domain)
             .map(|inner| Self { inner })
             .map_err(value_error)
+    }
+
+    /// A.
+    #[getter(A)]
+    fn a_matrix<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        to_numpy(py, self.inner.a())
+    }
+    /// B.
+    #[getter(B)]
+    fn b_matrix<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        to_numpy(py, self.inner.b())
+    }
+    /// C.
+    #[getter(C)]
+    fn c_matrix<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        to_numpy(py, self.inner.c())
+    }
+    /// D.
+    #[getter(D)]
+    fn d_matrix<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        to_numpy(py, self.inner.d())
+    }
+
+    /// Pickling: rebuilt from (A, B, C, D, dt).
+    fn __reduce__<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, pyo3::types::PyTuple>)> {
+        let py = slf.py();
+        let this = slf.borrow();
+        let args = (
+            this.a_matrix(py),
+            this.b_matrix(py),
+            this.c_matrix(py),
+            this.d_matrix(py),
+            this.inner.dt(),
+        );
+        Ok((
+            slf.get_type().into_any(),
+            pyo3::types::PyTuple::new(
+                py,
+                [
+                    args.0.into_any(),
+                    args.1.into_any(),
+                    args.2.into_any(),
+                    args.3.into_any(),
+                    args.4.into_pyobject(py)?.into_any(),
+                ],
+            )?,
+        ))
     }
 
     /// The seed's planar double integrator (continuous; 4 states, 2 inputs, 2 outputs).
@@ -155,6 +227,69 @@ impl PyStateSpace {
     }
 }
 
+fn to_numpy<'py>(py: Python<'py>, m: faer::MatRef<'_, f64>) -> Bound<'py, PyArray2<f64>> {
+    Array2::from_shape_fn((m.nrows(), m.ncols()), |(i, j)| m[(i, j)]).into_pyarray(py)
+}
+
+impl PyStateSpace {
+    /// A system object: state-space attributes, or a SISO transfer function's num/den.
+    fn from_object(sys: &Bound<'_, PyAny>, dt: Option<f64>) -> PyResult<Self> {
+        let attr = |name: &str| sys.getattr(name).ok().filter(|v| !v.is_none());
+        let dt = match dt {
+            Some(dt) => Some(dt),
+            None => match attr("dt") {
+                None => None,
+                Some(v) => {
+                    if v.is_instance_of::<pyo3::types::PyBool>() {
+                        return Err(value_error(
+                            "sys.dt = True: a discrete system without a sample time; pass StateSpace(sys, dt=...)",
+                        ));
+                    }
+                    let dt: f64 = v.extract().map_err(|_| {
+                        type_error(format!("sys.dt = {v}: expected a number or None"))
+                    })?;
+                    (dt != 0.0).then_some(dt)
+                }
+            },
+        };
+        let domain = dt.map_or(TimeDomain::Continuous, |dt| TimeDomain::Discrete { dt });
+        if let (Some(a), Some(b), Some(c)) = (attr("A"), attr("B"), attr("C")) {
+            let d = attr("D").map(|d| matrix("D", &d)).transpose()?;
+            return StateSpace::new(
+                matrix("A", &a)?,
+                matrix("B", &b)?,
+                matrix("C", &c)?,
+                d,
+                domain,
+            )
+            .map(|inner| Self { inner })
+            .map_err(value_error);
+        }
+        if let (Some(num), Some(den)) = (attr("num"), attr("den")) {
+            let coefficients = |what: &str, v: &Bound<'_, PyAny>| -> PyResult<Vec<f64>> {
+                // python-control nests MIMO transfer functions as [output][input][coefficient].
+                let a = sys.py().import("numpy")?.call_method1("asarray", (v, "float64"))
+                    .map_err(|_| type_error(format!("{what}: not numbers (a MIMO transfer function? convert it with control.ss first)")))?;
+                let a = a.call_method0("squeeze")?;
+                let a: PyReadonlyArrayDyn<'_, f64> = a.extract()?;
+                match a.shape().len() {
+                    0 | 1 => Ok(a.as_array().iter().copied().collect()),
+                    _ => Err(value_error(format!("{what}: shape {}, expected one polynomial (a single-input single-output transfer function; convert MIMO ones with control.ss first)", py_shape(a.shape())))),
+                }
+            };
+            let (num, den) = (coefficients("num", &num)?, coefficients("den", &den)?);
+            return ilc_model::TransferFunction::new(&num, &den, domain)
+                .and_then(|tf| tf.to_state_space())
+                .map(|inner| Self { inner })
+                .map_err(value_error);
+        }
+        Err(type_error(format!(
+            "StateSpace(sys): {} has neither A, B, C attributes nor num, den; pass the matrices: StateSpace(A, B, C, D=None, dt=None)",
+            sys.get_type().name().map(|n| n.to_string()).unwrap_or_default()
+        )))
+    }
+}
+
 fn x0_or_zero(sys: &StateSpace, x0: Option<Vec<f64>>) -> Vec<f64> {
     x0.unwrap_or_else(|| vec![0.0; sys.n_states()])
 }
@@ -168,9 +303,10 @@ type Lifted<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>);
 fn lift<'py>(
     py: Python<'py>,
     sys: &PyStateSpace,
-    n: usize,
+    n: i64,
     x0: Option<Vec<f64>>,
 ) -> PyResult<Lifted<'py>> {
+    let n = count("n", n)?;
     let x0 = x0_or_zero(&sys.inner, x0);
     let lifted = ilc_model::DenseLifted::new(&sys.inner, n, &x0).map_err(value_error)?;
     let g = lifted.matrix();
@@ -212,7 +348,8 @@ impl PyNominal {
 impl PyNominal {
     #[new]
     #[pyo3(signature = (sys, n, x0=None))]
-    fn new(sys: &PyStateSpace, n: usize, x0: Option<Vec<f64>>) -> PyResult<Self> {
+    fn new(sys: &PyStateSpace, n: i64, x0: Option<Vec<f64>>) -> PyResult<Self> {
+        let n = count("n", n)?;
         let x0 = x0_or_zero(&sys.inner, x0);
         ilc_laws::Nominal::new(sys.inner.clone(), n, x0)
             .map(|inner| Self {
@@ -393,6 +530,8 @@ struct PyPlant {
     n_steps: usize,
     m: usize,
     n_outputs: usize,
+    /// Output channels.
+    p: usize,
     trials: usize,
     error: Option<PyErr>,
 }
@@ -411,7 +550,18 @@ impl Plant for PyPlant {
                 .into_pyarray(py);
             let out = self.callable.bind(py).call1((arr,))?;
             let out = floats("plant output", &out)?;
-            copy_flat("plant output", &out, y)
+            let p = self.p.max(1);
+            let mut buf = Vec::new();
+            let values = signal_any("plant output", &out, self.n_outputs / p, p, &mut buf)
+                .map_err(|e| {
+                    value_error(format!(
+                        "{} (y[k] is the output at step k + first_output_step, see Nominal.first_output_step)",
+                        e.value(py)
+                    ))
+                })?;
+            y.copy_from_slice(values);
+            // Ctrl-C between trials, also when the plant is native code.
+            py.check_signals()
         });
         self.trials += 1;
         result.map_err(|e| {
@@ -423,27 +573,6 @@ impl Plant for PyPlant {
     fn trials(&self) -> usize {
         self.trials
     }
-}
-
-/// Copies an array of `out.len()` numbers (any shape, C order) into `out`.
-fn copy_flat(what: &str, a: &PyReadonlyArrayDyn<'_, f64>, out: &mut [f64]) -> PyResult<()> {
-    let len = a.as_array().len();
-    if len != out.len() {
-        return Err(value_error(format!(
-            "{what}: shape {} ({len} numbers), expected {} numbers",
-            py_shape(a.shape()),
-            out.len()
-        )));
-    }
-    match a.as_slice().ok().filter(|_| a.is_c_contiguous()) {
-        Some(s) => out.copy_from_slice(s),
-        None => {
-            for (o, v) in out.iter_mut().zip(a.as_array().iter()) {
-                *o = *v;
-            }
-        }
-    }
-    Ok(())
 }
 
 /// A shape as Python writes it: `(200, 2)`, `(400,)`.
@@ -461,9 +590,36 @@ fn py_shape(shape: &[usize]) -> String {
     }
 }
 
-/// Reads a signal of `rows` × `cols` numbers: shape (rows, cols), or flat (rows·cols,).
+/// Reads a signal of `rows` × `cols` numbers, time-major: shape (rows, cols) — row k is time
+/// step k — or flat (rows·cols,), every entry finite. A channel-major (cols, rows) array (as
+/// python-control's `forced_response(...).outputs`) is refused with the fix (`.T`); a
+/// square one (rows = cols) cannot be told apart and is read time-major.
 /// A C-contiguous float64 array is read in place.
 fn signal<'a>(
+    what: &str,
+    a: &'a PyReadonlyArrayDyn<'_, f64>,
+    rows: usize,
+    cols: usize,
+    buf: &'a mut Vec<f64>,
+) -> PyResult<&'a [f64]> {
+    let values = signal_any(what, a, rows, cols, buf)?;
+    if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+        return Err(value_error(format!(
+            "{what}: entry [{}, {}] (time step {}, channel {}) is {}; every value must be finite, and nothing was sent to the plant",
+            i / cols.max(1),
+            i % cols.max(1),
+            i / cols.max(1),
+            i % cols.max(1),
+            values[i]
+        )));
+    }
+    Ok(values)
+}
+
+/// As [`signal`], non-finite values allowed: a plant's measurement, where NaN is the
+/// machine's numerical trouble that the loop reports as a status (`diverged`) with the
+/// history kept, not a caller's mistake.
+fn signal_any<'a>(
     what: &str,
     a: &'a PyReadonlyArrayDyn<'_, f64>,
     rows: usize,
@@ -473,21 +629,27 @@ fn signal<'a>(
     let shape = a.shape();
     let ok = shape == [rows, cols] || shape == [rows * cols] || (cols == 1 && shape == [rows]);
     if !ok {
+        if rows != cols && shape == [cols, rows] {
+            return Err(value_error(format!(
+                "{what}: shape ({cols}, {rows}) is channel-major (one row per channel, as python-control's forced_response(...).outputs); ilc's signals are time-major, shape ({rows}, {cols}) with row k the time step k: pass {what}.T (numpy: np.asarray(x).T)"
+            )));
+        }
         return Err(value_error(format!(
-            "{what}: shape {}, expected ({rows}, {cols}) or ({},)",
+            "{what}: shape {}, expected ({rows}, {cols}) — time-major, one row per step — or ({},)",
             py_shape(shape),
             rows * cols
         )));
     }
     // In place only for C order: a Fortran-ordered array is contiguous too, in the other order.
-    if a.is_c_contiguous() {
-        if let Ok(s) = a.as_slice() {
-            return Ok(s);
+    let values: &'a [f64] = match a.as_slice().ok().filter(|_| a.is_c_contiguous()) {
+        Some(s) => s,
+        None => {
+            buf.clear();
+            buf.extend(a.as_array().iter().copied());
+            buf.as_slice()
         }
-    }
-    buf.clear();
-    buf.extend(a.as_array().iter().copied());
-    Ok(buf.as_slice())
+    };
+    Ok(values)
 }
 
 /// A learning law designed on a nominal model.
@@ -548,6 +710,7 @@ impl PyLaw {
                 n_steps: self.n_steps,
                 m: self.m,
                 n_outputs: self.e.len(),
+                p: self.p,
                 trials: 0,
                 error: None,
             }),
@@ -688,9 +851,9 @@ impl PyTrialLoop {
     #[allow(clippy::too_many_arguments)]
     fn new(
         tolerance: f64,
-        max_iterations: usize,
+        max_iterations: i64,
         divergence_factor: Option<f64>,
-        stall_window: Option<usize>,
+        stall_window: Option<i64>,
         guard: bool,
         input_limit: Option<&Bound<'_, PyAny>>,
         max_input_change: Option<&Bound<'_, PyAny>>,
@@ -705,15 +868,16 @@ impl PyTrialLoop {
         }
         let mut rules = StopRules {
             tolerance,
-            max_iterations,
+            max_iterations: count("max_iterations", max_iterations)?,
             ..StopRules::default()
         };
         if let Some(f) = divergence_factor {
             rules.divergence_factor = f;
         }
         if let Some(w) = stall_window {
-            rules.stall_window = w;
+            rules.stall_window = count("stall_window", w)?;
         }
+        rules.validate().map_err(value_error)?;
         let input_limit = limits("input_limit", input_limit)?;
         let max_input_change = limits("max_input_change", max_input_change)?;
         let guard = if guard {
@@ -772,6 +936,7 @@ impl PyTrialLoop {
             n_steps: law.n_steps,
             m: law.m,
             n_outputs: r.len(),
+            p: law.p,
             trials: 0,
             error: None,
         };
@@ -789,7 +954,8 @@ impl PyTrialLoop {
             .guard(self.guard.clone())
             .points(law.points.clone())
             .run(law.law.as_mut(), &mut machine, &r, &u0)
-            .map_err(value_error)?;
+            // The plant's own exception, when it is what stopped the loop.
+            .map_err(|e| machine.error.take().unwrap_or_else(|| value_error(e)))?;
         law.iteration += outcome.iterations;
         let d = PyDict::new(py);
         d.set_item("status", outcome.status.as_str())?;
@@ -846,7 +1012,8 @@ impl PyTrialLoop {
 /// The simulated plant of a discrete model, as a callable u → y (for tests and examples).
 #[pyfunction]
 #[pyo3(signature = (sys, n, x0=None))]
-fn simulate_plant(sys: &PyStateSpace, n: usize, x0: Option<Vec<f64>>) -> PyResult<PySimulated> {
+fn simulate_plant(sys: &PyStateSpace, n: i64, x0: Option<Vec<f64>>) -> PyResult<PySimulated> {
+    let n = count("n", n)?;
     let x0 = x0_or_zero(&sys.inner, x0);
     let plant: Box<dyn Plant> =
         Box::new(ilc_laws::SimulatedPlant::new(&sys.inner, n, &x0).map_err(value_error)?);
@@ -899,6 +1066,7 @@ impl PySimulated {
 fn _ilc(m: &Bound<'_, PyModule>) -> PyResult<()> {
     // faer is built without its thread pool (the workspace's choice): nothing to set here.
     // `ilc.run` runs its runs in parallel by rayon as the CLI does.
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_function(wrap_pyfunction!(run_json, m)?)?;
     m.add_function(wrap_pyfunction!(lift, m)?)?;
     m.add_function(wrap_pyfunction!(law, m)?)?;

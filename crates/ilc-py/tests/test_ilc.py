@@ -230,7 +230,7 @@ def test_arrays_of_the_wrong_shape_are_refused():
     law = ilc.law("qp", nom)
     r = circle(1)
     u = np.zeros((N, 2))
-    with pytest.raises(ValueError, match=r"u: shape \(199, 2\), expected \(200, 2\) or \(400,\)"):
+    with pytest.raises(ValueError, match=r"u: shape \(199, 2\), expected \(200, 2\) — time-major, one row per step — or \(400,\)"):
         law.update(np.zeros((N - 1, 2)), r, r)
     with pytest.raises(ValueError, match=r"y: shape \(200, 3\)"):
         law.update(u, np.zeros((N, 3)), r)
@@ -244,7 +244,7 @@ def test_arrays_of_the_wrong_shape_are_refused():
     assert np.abs(b).max() > 0
     np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(c, b)
-    with pytest.raises(ValueError, match=r"plant output: shape \(3,\) \(3 numbers\), expected 400"):
+    with pytest.raises(ValueError, match=r"^plant output: shape \(3,\), expected \(200, 2\) — time-major, one row per step — or \(400,\) \(y\[k\] is the output at step k \+ first_output_step"):
         ilc.TrialLoop().run(law, plant=lambda u: np.zeros(3), reference=r, u0=u)
 
 

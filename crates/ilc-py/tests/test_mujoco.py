@@ -161,12 +161,11 @@ def test_a_non_finite_input_is_refused_and_the_loop_surfaces_it():
     nominal = ilc.Nominal.from_config(str(CONFIG))
     u0 = nominal.u0.copy()
     u0[3, 0] = np.inf
-    # The loop's guard refuses it before the robot sees it; unguarded, the robot refuses it.
-    with pytest.raises(ValueError, match=r"finite-input rule at component 6 \(u = inf\)"):
-        ilc.TrialLoop(max_iterations=3).run(ilc.law("qp", nominal), plant=robot, reference=nominal.reference, u0=u0)
-    assert robot.trials == 0
-    with pytest.raises(ValueError, match=r"input u\[3, 0\] = inf is not finite"):
-        ilc.TrialLoop(max_iterations=3, guard=False).run(ilc.law("qp", nominal), plant=robot, reference=nominal.reference, u0=u0)
+    # The loop refuses it before the robot sees it, guarded or not (issue 32: strict signals).
+    for guard in (True, False):
+        with pytest.raises(ValueError, match=r"u0: entry \[3, 0\] \(time step 3, channel 0\) is inf"):
+            ilc.TrialLoop(max_iterations=3, guard=guard).run(ilc.law("qp", nominal), plant=robot, reference=nominal.reference, u0=u0)
+        assert robot.trials == 0
 
 
 def test_measurement_noise_is_off_by_default_and_seeded():

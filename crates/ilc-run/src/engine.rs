@@ -86,7 +86,7 @@ pub fn run_one(
         }
     };
     let scenario: &Scenario = identified.as_ref().unwrap_or(scenario);
-    if method.needs_dense() {
+    if method.needs_dense_for(scenario) {
         if let Err(e) = scenario.dense_allowed() {
             return fail(Stage::Design, format!("design: {e}"));
         }

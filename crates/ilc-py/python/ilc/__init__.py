@@ -21,6 +21,7 @@ import json as _json
 import os as _os
 
 from ._ilc import (
+    __version__,
     Law,
     Nominal,
     SimulatedPlant,
@@ -34,6 +35,7 @@ from ._ilc import (
 from ._ilc import run_json as _run_json
 
 __all__ = [
+    "__version__",
     "Law",
     "Nominal",
     "SimulatedPlant",

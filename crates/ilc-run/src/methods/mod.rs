@@ -348,6 +348,12 @@ impl<M: MethodKind> Described for M {
 pub trait Method: Described + fmt::Debug + Send + Sync {
     /// Whether it needs the dense lifted G (refused beyond [`crate::scenario::DENSE_MAX`]).
     fn needs_dense(&self) -> bool;
+    /// Whether it needs the dense G on this scenario (a law whose path depends on the model
+    /// overrides it; by default [`Method::needs_dense`]).
+    fn needs_dense_for(&self, scenario: &crate::scenario::Scenario) -> bool {
+        let _ = scenario;
+        self.needs_dense()
+    }
     /// Relative cost, for scheduling the longest runs first.
     fn cost_hint(&self, stop: &StopRules) -> usize;
     /// Trials or iterations a progress bar counts to (`trial_cap`: `--max-iterations`); a

@@ -79,6 +79,13 @@ impl Method for NormOptimal {
     fn needs_dense(&self) -> bool {
         true
     }
+    fn needs_dense_for(&self, s: &Scenario) -> bool {
+        // Points tasks use rows of G; nonlinear plants their LTV sweep; LTI plants the
+        // two-pass form where it applies (no G at any N).
+        let model = DesignModel::of(s);
+        model.points.is_some()
+            || (model.nonlinear.is_none() && self.params.needs_dense(model.nominal))
+    }
     fn cost_hint(&self, stop: &StopRules) -> usize {
         stop.max_iterations + 200
     }
