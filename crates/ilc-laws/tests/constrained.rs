@@ -201,7 +201,7 @@ fn fixed_point_is_the_constrained_least_squares_optimum() {
 /// ILC-QP does not know the actuator: on the saturating plant its error jumps from 4.6250
 /// to 11.69 and stalls there while its input grows past 700.
 #[test]
-fn ilc_qp_on_the_saturating_plant_stalls_with_a_huge_input() {
+fn ilc_qp_on_the_saturating_plant_grows_to_a_plateau_with_a_huge_input() {
     let s = seed();
     let mut law = InverseParams::default().design(&s.nominal).unwrap();
     let mut plant = saturating_actual();
@@ -217,11 +217,21 @@ fn ilc_qp_on_the_saturating_plant_stalls_with_a_huge_input() {
     assert_rel(h[1], 11.692, 1e-3, "‖e₁‖");
     assert_rel(h[2], 11.672, 1e-3, "‖e₂‖");
     assert_rel(o.final_error(), 11.671, 1e-3, "stalls at");
+    // The error grew from ‖e₀‖ = 4.625 to a plateau 2.5× above it: growth, not a stall
+    // (issue 32), so the loop hands back the best input, u₀.
     assert!(
-        matches!(o.status, Status::Stalled | Status::MaxIterations),
+        matches!(o.status, Status::Diverging | Status::MaxIterations),
         "{:?}",
         o.status
     );
+    if o.status == Status::Diverging {
+        assert!(o
+            .message
+            .as_deref()
+            .is_some_and(|m| m.contains("the error grew")));
+        assert_eq!(o.best.as_ref().map(|b| b.iteration), Some(0));
+        assert_eq!(o.next_input.as_deref(), Some(&s.u0[..]));
+    }
     let u = &o.last().unwrap().u;
     assert!(max_abs(u) > 700.0, "max |u| = {}", max_abs(u));
 }

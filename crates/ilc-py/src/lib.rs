@@ -85,6 +85,64 @@ fn run_json(py: Python<'_>, config: PathBuf, out: Option<PathBuf>) -> PyResult<S
     serde_json::to_string(&value).map_err(value_error)
 }
 
+/// What `ilc check CONFIG --json` prints, as JSON text: per run its certificate (the interval
+/// for the iteration operator's 2-norm, the upper end proved), the robust verdict over
+/// `[uncertainty]`'s set and with `suggest` the fastest robust parameter.
+#[pyfunction]
+#[pyo3(signature = (config, set=None, exact_certificates=false, suggest=false))]
+fn check_json(
+    py: Python<'_>,
+    config: PathBuf,
+    set: Option<Vec<String>>,
+    exact_certificates: bool,
+    suggest: bool,
+) -> PyResult<String> {
+    let options = ilc_run::certify::CheckOptions {
+        set: set.unwrap_or_default(),
+        exact_certificates,
+        json: true,
+        suggest,
+    };
+    let value = py
+        .detach(|| ilc_run::certify::check_value(&config, &options))
+        .map_err(|e| value_error(format!("{e:#}")))?;
+    serde_json::to_string(&value).map_err(value_error)
+}
+
+/// One `ilc learn` action on a folder, as the folder's summary.json text: `init` (config, run,
+/// dir), `step` (dir; `verify` replays every trial), `status` (dir).
+#[pyfunction]
+#[pyo3(signature = (action, dir, config=None, run=None, verify=false, plots=false))]
+fn learn_json(
+    py: Python<'_>,
+    action: &str,
+    dir: PathBuf,
+    config: Option<PathBuf>,
+    run: Option<String>,
+    verify: bool,
+    plots: bool,
+) -> PyResult<String> {
+    use ilc_run::learn;
+    let state = py
+        .detach(|| -> Result<learn::State, String> {
+            let done = match (action, config, run) {
+                ("init", Some(config), Some(run)) => learn::init(&config, &run, &dir, plots),
+                ("step", None, None) if verify => learn::step_verified(&dir, plots),
+                ("step", None, None) => learn::step(&dir, plots),
+                ("status", None, None) => learn::status(&dir),
+                (other, ..) => {
+                    return Err(format!(
+                        "learn: action {other:?} with these arguments: init(config, run, dir), step(dir), status(dir)"
+                    ))
+                }
+            };
+            done.map_err(|e| format!("{e:#}"))
+        })
+        .map_err(value_error)?;
+    let bytes = state.summary_json().map_err(value_error)?;
+    String::from_utf8(bytes).map_err(value_error)
+}
+
 /// A linear time-invariant model x⁺ = A x + B u (or ẋ), y = C x + D u.
 #[pyclass(name = "StateSpace", module = "ilc")]
 #[derive(Debug, Clone)]
@@ -534,6 +592,21 @@ struct PyPlant {
     p: usize,
     trials: usize,
     error: Option<PyErr>,
+    /// What `TrialLoop.run`'s callback and `keep_every` see (None in `Law.update`).
+    watch: Option<std::sync::Arc<std::sync::Mutex<Watch>>>,
+}
+
+/// The last trial the plant ran, what was kept of the loop's trials, and a stop the
+/// callback asked for (the next trial is then refused, without calling the machine).
+#[derive(Default)]
+struct Watch {
+    last_u: Vec<f64>,
+    last_y: Vec<f64>,
+    inputs: Vec<f64>,
+    outputs: Vec<f64>,
+    kept: usize,
+    stop_after: Option<usize>,
+    error: Option<PyErr>,
 }
 
 impl Plant for PyPlant {
@@ -544,6 +617,11 @@ impl Plant for PyPlant {
         self.n_outputs
     }
     fn run(&mut self, u: &[f64], y: &mut [f64]) -> Result<(), PlantError> {
+        if let Some(k) = self.watch.as_ref().and_then(|w| w.lock().ok()?.stop_after) {
+            return Err(PlantError::trial(format!(
+                "stopped by the callback after iteration {k}"
+            )));
+        }
         let result = Python::attach(|py| -> PyResult<()> {
             let arr = Array2::from_shape_vec((self.n_steps, self.m), u.to_vec())
                 .map_err(value_error)?
@@ -564,6 +642,14 @@ impl Plant for PyPlant {
             py.check_signals()
         });
         self.trials += 1;
+        if let (Ok(()), Some(w)) = (&result, self.watch.as_ref()) {
+            if let Ok(mut w) = w.lock() {
+                w.last_u.clear();
+                w.last_u.extend_from_slice(u);
+                w.last_y.clear();
+                w.last_y.extend_from_slice(y);
+            }
+        }
         result.map_err(|e| {
             let msg = e.to_string();
             self.error = Some(e);
@@ -713,6 +799,7 @@ impl PyLaw {
                 p: self.p,
                 trials: 0,
                 error: None,
+                watch: None,
             }),
             None => Box::new(NoPlant {
                 n_inputs: u.len(),
@@ -917,8 +1004,12 @@ impl PyTrialLoop {
     }
 
     /// Runs `law` on `plant` (a callable u → y) from `u0`; returns a dict with `status`,
-    /// `iterations`, `trials`, `error_norms`, `message` and the last `u` and `y`.
-    #[pyo3(signature = (law, plant, reference, u0))]
+    /// `iterations`, `trials`, `error_norms`, `message`, the last `u` and `y`, the best input
+    /// `best_u`, and with `keep_every=True` every iteration's `inputs` and `outputs`.
+    /// `callback(k, u, y, e)` is called after the trial of iteration k; a true return value
+    /// stops the loop (status `stopped`), an exception stops it and is re-raised.
+    #[pyo3(signature = (law, plant, reference, u0, *, keep_every=false, callback=None))]
+    #[allow(clippy::too_many_arguments)]
     fn run<'py>(
         &self,
         py: Python<'py>,
@@ -926,7 +1017,16 @@ impl PyTrialLoop {
         plant: Py<PyAny>,
         reference: &Bound<'py, PyAny>,
         u0: &Bound<'py, PyAny>,
+        keep_every: bool,
+        callback: Option<Py<PyAny>>,
     ) -> PyResult<Bound<'py, PyDict>> {
+        if let Some(c) = &callback {
+            if !c.bind(py).is_callable() {
+                return Err(type_error(
+                    "callback: must be callable as callback(k, u, y, e)",
+                ));
+            }
+        }
         let (reference, u0) = (floats("reference", reference)?, floats("u0", u0)?);
         let (mut br, mut bu) = (Vec::new(), Vec::new());
         let r = signal("reference", &reference, law.p_rows, law.p, &mut br)?.to_vec();
@@ -939,7 +1039,10 @@ impl PyTrialLoop {
             p: law.p,
             trials: 0,
             error: None,
+            watch: (keep_every || callback.is_some())
+                .then(|| std::sync::Arc::new(std::sync::Mutex::new(Watch::default()))),
         };
+        let watch = machine.watch.clone();
         self.guard.validate(law.m).map_err(value_error)?;
         if law.tasks.len() > 1 {
             return Err(value_error(format!(
@@ -950,10 +1053,55 @@ impl PyTrialLoop {
                 law.tasks.len()
             )));
         }
+        let (n_steps, m, p_rows, p) = (law.n_steps, law.m, law.p_rows, law.p);
+        let mut observe = |k: usize, _: f64| {
+            let Some(w) = watch.as_ref() else { return };
+            let Ok(mut w) = w.lock() else { return };
+            if keep_every {
+                let Watch {
+                    last_u,
+                    last_y,
+                    inputs,
+                    outputs,
+                    ..
+                } = &mut *w;
+                inputs.extend_from_slice(last_u);
+                outputs.extend_from_slice(last_y);
+                w.kept += 1;
+            }
+            let Some(callback) = callback.as_ref() else {
+                return;
+            };
+            let asked = Python::attach(|py| -> PyResult<bool> {
+                let e: Vec<f64> = r.iter().zip(&w.last_y).map(|(a, b)| a - b).collect();
+                let u =
+                    Array2::from_shape_vec((n_steps, m), w.last_u.clone()).map_err(value_error)?;
+                let y =
+                    Array2::from_shape_vec((p_rows, p), w.last_y.clone()).map_err(value_error)?;
+                let e = Array2::from_shape_vec((p_rows, p), e).map_err(value_error)?;
+                callback
+                    .bind(py)
+                    .call1((
+                        k,
+                        u.into_pyarray(py),
+                        y.into_pyarray(py),
+                        e.into_pyarray(py),
+                    ))?
+                    .is_truthy()
+            });
+            match asked {
+                Ok(false) => {}
+                Ok(true) => w.stop_after = Some(k),
+                Err(e) => {
+                    w.stop_after = Some(k);
+                    w.error = Some(e);
+                }
+            }
+        };
         let outcome = TrialLoop::new(self.rules)
             .guard(self.guard.clone())
             .points(law.points.clone())
-            .run(law.law.as_mut(), &mut machine, &r, &u0)
+            .run_observed(law.law.as_mut(), &mut machine, &r, &u0, &mut observe)
             // The plant's own exception, when it is what stopped the loop.
             .map_err(|e| machine.error.take().unwrap_or_else(|| value_error(e)))?;
         law.iteration += outcome.iterations;
@@ -991,6 +1139,48 @@ impl PyTrialLoop {
             clipped.append(e)?;
         }
         d.set_item("clipped", clipped)?;
+        let best_u = match &outcome.best {
+            Some(b) => Some(
+                Array2::from_shape_vec((law.n_steps, law.m), b.u.clone())
+                    .map_err(value_error)?
+                    .into_pyarray(py),
+            ),
+            None => None,
+        };
+        d.set_item("best_u", best_u)?;
+        if let Some(w) = machine.watch.take() {
+            let mut w = w
+                .lock()
+                .map_err(|_| value_error("the trial record was poisoned"))?;
+            if keep_every {
+                let k = w.kept;
+                let inputs = numpy::ndarray::Array3::from_shape_vec(
+                    (k, law.n_steps, law.m),
+                    std::mem::take(&mut w.inputs),
+                )
+                .map_err(value_error)?;
+                let outputs = numpy::ndarray::Array3::from_shape_vec(
+                    (k, law.p_rows, law.p),
+                    std::mem::take(&mut w.outputs),
+                )
+                .map_err(value_error)?;
+                d.set_item("inputs", inputs.into_pyarray(py))?;
+                d.set_item("outputs", outputs.into_pyarray(py))?;
+            }
+            if let Some(k) = w.stop_after {
+                d.set_item("status", "stopped")?;
+                d.set_item(
+                    "stop_reason",
+                    format!("the callback asked to stop after iteration {k}"),
+                )?;
+                if let Some(e) = w.error.take() {
+                    e.value(py).setattr("ilc_outcome", &d).ok();
+                    return Err(e);
+                }
+                // The refused trial is the loop's "plant error", not the machine's.
+                machine.error = None;
+            }
+        }
         if let Some(last) = outcome.snapshots.last() {
             let u = Array2::from_shape_vec((law.n_steps, law.m), last.u.clone())
                 .map_err(value_error)?;
@@ -1068,6 +1258,8 @@ fn _ilc(m: &Bound<'_, PyModule>) -> PyResult<()> {
     // `ilc.run` runs its runs in parallel by rayon as the CLI does.
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_function(wrap_pyfunction!(run_json, m)?)?;
+    m.add_function(wrap_pyfunction!(check_json, m)?)?;
+    m.add_function(wrap_pyfunction!(learn_json, m)?)?;
     m.add_function(wrap_pyfunction!(lift, m)?)?;
     m.add_function(wrap_pyfunction!(law, m)?)?;
     m.add_function(wrap_pyfunction!(kinds, m)?)?;

@@ -178,3 +178,125 @@ def test_scipy_systems():
 
 def test_version():
     assert isinstance(ilc.__version__, str) and ilc.__version__.count(".") == 2
+
+
+def test_the_whole_run_comes_back():
+    # ILC-QP on the seed: ‖e_k‖ = 0.2^k ‖e_0‖ exactly; every u_k, y_k kept.
+    nom, actual, ref = seed()
+    law = ilc.law("qp", nom)
+    out = ilc.TrialLoop(tolerance=1e-3, max_iterations=20).run(
+        law, actual, ref, np.zeros((N, 2)), keep_every=True)
+    k = out["iterations"]
+    assert out["inputs"].shape == (k + 1, N, 2) and out["outputs"].shape == (k + 1, N, 2)
+    for i in range(k + 1):
+        e = np.linalg.norm(ref - out["outputs"][i])
+        assert abs(e - out["error_norms"][i]) <= 1e-12 * max(e, 1.0)
+    np.testing.assert_array_equal(out["inputs"][-1], out["u"])
+    assert out["best_iteration"] == k
+    np.testing.assert_array_equal(out["best_u"], out["inputs"][k])
+    # replaying a kept input gives its kept output
+    np.testing.assert_allclose(actual(out["inputs"][2]), out["outputs"][2], rtol=0, atol=1e-12)
+
+
+def test_a_callback_sees_every_iteration_and_can_stop_the_loop():
+    nom, actual, ref = seed()
+    seen = []
+
+    def callback(k, u, y, e):
+        seen.append((k, float(np.linalg.norm(e))))
+        np.testing.assert_allclose(e, ref - y, rtol=0, atol=1e-15)
+        return k == 2  # enough
+
+    plant = Counting(actual)
+    out = ilc.TrialLoop(tolerance=1e-9, max_iterations=50).run(
+        ilc.law("qp", nom), plant, ref, np.zeros((N, 2)), callback=callback)
+    assert [k for k, _ in seen] == [0, 1, 2]
+    assert out["status"] == "stopped" and "after iteration 2" in out["stop_reason"]
+    assert plant.calls == 3  # the fourth trial was never run
+    assert [e for _, e in seen] == pytest.approx(out["error_norms"], rel=1e-12)
+
+
+def test_a_callback_that_raises_stops_the_loop_with_the_record():
+    nom, actual, ref = seed()
+
+    def callback(k, u, y, e):
+        if k == 1:
+            raise RuntimeError("operator abort")
+
+    with pytest.raises(RuntimeError, match="operator abort") as err:
+        ilc.TrialLoop(tolerance=1e-9, max_iterations=50).run(
+            ilc.law("qp", nom), actual, ref, np.zeros((N, 2)), callback=callback)
+    kept = err.value.ilc_outcome
+    assert kept["status"] == "stopped" and len(kept["error_norms"]) == 2
+    with pytest.raises(TypeError, match="callback: must be callable"):
+        ilc.TrialLoop().run(ilc.law("qp", nom), actual, ref, np.zeros((N, 2)), callback=3)
+
+
+def test_keep_every_memory_at_n_10000():
+    # Issue 32's figure: 50 iterations at N = 10⁴ (m = p = 2) keep 51 inputs and 51 outputs,
+    # 2 · 51 · 10⁴ · 2 · 8 bytes = 16.3 MB of arrays.
+    n = 10_000
+    nominal = ilc.StateSpace.double_integrator_2d(1.0).discretize(DT)
+    nom = ilc.Nominal(nominal, n)
+    plant = ilc.simulate_plant(ilc.StateSpace.double_integrator_2d(0.8).discretize(DT), n)
+    t = (np.arange(n) + 1) * DT
+    ref = np.column_stack([np.cos(t / 50) - 1, np.sin(t / 50)])
+    out = ilc.TrialLoop(tolerance=0.0, max_iterations=50, stall_window=0).run(
+        ilc.law("qp", nom, gain=0.1), plant, ref, np.zeros((n, 2)), keep_every=True)
+    assert out["inputs"].shape == (51, n, 2)
+    assert out["inputs"].nbytes + out["outputs"].nbytes == 2 * 51 * n * 2 * 8
+
+
+def test_check_gives_the_certificates_as_a_dict():
+    # ILC-QP on the seed: e_{k+1} = (1 − 0.8) e_k, so ‖I − G_a G_n⁻¹‖₂ = 0.2 exactly.
+    doc = ilc.check(ROOT / "configs" / "seed.toml")
+    assert doc["valid"] and doc["steps"] == 200
+    qp = next(r for r in doc["runs"] if r["name"] == "ilc-qp")
+    assert qp["certificate"]["kind"] == "upper_bound"
+    assert 0.2 <= qp["certificate"]["upper"] <= 0.2 + 1e-9
+    assert qp["certificate"]["lower"] <= 0.2 + 1e-9
+    # overrides as --set takes them: a gain of 0.5 gives |1 − 0.8·0.5| = 0.6
+    doc = ilc.check(ROOT / "configs" / "seed.toml", set=["run[ilc-qp].gain=0.5"])
+    qp = next(r for r in doc["runs"] if r["name"] == "ilc-qp")
+    assert abs(qp["certificate"]["upper"] - 0.6) < 1e-9
+    with pytest.raises(ValueError, match=r"expected usize \(after --set time.steps=-3\)"):
+        ilc.check(ROOT / "configs" / "seed.toml", set=["time.steps=-3"])
+
+
+def test_learn_drives_a_folder_from_python(tmp_path):
+    # ilc.learn.init/step/status on the seed's ILC-QP, the machine played here as the
+    # examples/play_machine.py stand-in does; it converges in the seed's 4 iterations, as
+    # `ilc run` does (the test_ilc suite checks that figure against 0.2^k).
+    folder = tmp_path / "qp"
+    s = ilc.learn.init(ROOT / "configs" / "seed.toml", "ilc-qp", folder)
+    plant = ilc.simulate_plant(ilc.StateSpace.double_integrator_2d(0.8).discretize(DT), N)
+    steps = 0
+    while s["next"] is not None:
+        nxt = s["next"]
+        text = (folder / nxt["input"]).read_text()
+        tag = text.splitlines()[0]
+        rows = [line for line in text.splitlines() if line and not line.startswith("#")][1:]
+        u = np.array([[float(v) for v in row.split(",")[1:]] for row in rows])
+        y = plant(np.ascontiguousarray(u))
+        t = (np.arange(y.shape[0]) + 1) * DT
+        with open(folder / nxt["output"], "w") as f:
+            f.write(tag + "\n")
+            np.savetxt(f, np.column_stack([t, y]), delimiter=",", header="t,x,y", comments="",
+                       fmt="%.17g")
+        s = ilc.learn.step(folder)
+        steps += 1
+        assert steps < 20
+    assert s["status"] == "converged"
+    assert s["result"]["iterations"] == 4
+    assert ilc.learn.status(folder)["status"] == "converged"
+    assert ilc.learn.step(folder, verify=True)["status"] == "converged"
+    with pytest.raises(ValueError, match="no-such-run"):
+        ilc.learn.init(ROOT / "configs" / "seed.toml", "no-such-run", tmp_path / "x")
+
+
+def test_help_lists_every_kind_with_its_keys():
+    doc = ilc.law.__doc__
+    for kind, keys in ilc.kinds().items():
+        assert f"``{kind}``" in doc
+        for k in keys:
+            assert f"``{k}``" in doc

@@ -69,6 +69,38 @@ fn run_checks(
     Ok(out)
 }
 
+/// What `ilc check CONFIG --json` prints, as a value (for the Python package's `ilc.check`).
+///
+/// # Errors
+/// As [`cmd_check`].
+pub fn check_value(path: &Path, options: &CheckOptions) -> Result<serde_json::Value> {
+    let loaded = load_with_overrides(path, &options.set)?;
+    let mut scenario = build_scenario(&loaded)?;
+    scenario.exact_certificates = options.exact_certificates;
+    check_document(path, &loaded, &scenario, options)
+}
+
+fn check_document(
+    path: &Path,
+    loaded: &crate::schema::Loaded,
+    scenario: &crate::scenario::Scenario,
+    options: &CheckOptions,
+) -> Result<serde_json::Value> {
+    let c = &loaded.config;
+    let checks = run_checks(loaded, scenario, options)?;
+    Ok(serde_json::json!({
+        "config": path.display().to_string(),
+        "valid": true,
+        "steps": c.scenario.steps,
+        "dt": c.scenario.dt,
+        "uncertainty": c.scenario.uncertainty.as_ref().map(|u| serde_json::json!({
+            "set": u.describe(),
+            "plants": u.plants.len().max(1),
+        })),
+        "runs": checks,
+    }))
+}
+
 /// `ilc check CONFIG`; returns the exit code.
 ///
 /// # Errors
@@ -79,18 +111,7 @@ pub fn cmd_check(path: &Path, options: &CheckOptions) -> Result<i32> {
     scenario.exact_certificates = options.exact_certificates;
     let c = &loaded.config;
     if options.json {
-        let checks = run_checks(&loaded, &scenario, options)?;
-        let doc = serde_json::json!({
-            "config": path.display().to_string(),
-            "valid": true,
-            "steps": c.scenario.steps,
-            "dt": c.scenario.dt,
-            "uncertainty": c.scenario.uncertainty.as_ref().map(|u| serde_json::json!({
-                "set": u.describe(),
-                "plants": u.plants.len().max(1),
-            })),
-            "runs": checks,
-        });
+        let doc = check_document(path, &loaded, &scenario, options)?;
         println!("{}", serde_json::to_string_pretty(&doc)?);
         return Ok(0);
     }

@@ -317,7 +317,7 @@ pub fn load_with_overrides(path: &Path, set: &[String]) -> Result<Loaded, InputE
             .map_err(|m| InputError(format!("--set {s}: {m}")))?;
     }
     loaded.config = from_tree(&loaded.tree, &loaded.source)
-        .map_err(|e| InputError(format!("{e} (after --set)")))?;
+        .map_err(|e| InputError(format!("{e} (after --set {})", set.join(" --set "))))?;
     Ok(loaded)
 }
 

@@ -69,10 +69,18 @@ fn seed_limits_constrained_reaches_the_feasible_optimum_and_ilc_qp_does_not() {
         1e-3,
         "ILC-QP stalls at",
     );
+    // 2.5× above its best and no progress: growth, reported as diverging (issue 32), the
+    // best input (u₀) handed back.
     assert!(
-        ["stalled", "max_iterations"].contains(&qp["status"].as_str().unwrap_or("")),
+        ["diverging", "max_iterations"].contains(&qp["status"].as_str().unwrap_or("")),
         "{qp}"
     );
+    if qp["status"] == "diverging" {
+        assert_eq!(qp["best_iteration"], 0, "{qp}");
+        assert!(qp["message"]
+            .as_str()
+            .is_some_and(|m| m.starts_with("the error grew")));
+    }
     let max_u = nums(&qp["max_abs_input"]);
     assert!(
         max_u.iter().any(|m| *m > 100.0),

@@ -1,7 +1,9 @@
 from os import PathLike
 from typing import Any, Dict, Optional, Union
 
+from . import learn as learn
 from ._ilc import (
+    __version__ as __version__,
     Law as Law,
     Nominal as Nominal,
     SimulatedPlant as SimulatedPlant,
@@ -15,3 +17,11 @@ from ._ilc import (
 
 def run(config: Union[str, PathLike[str]], out: Optional[Union[str, PathLike[str]]] = None) -> Dict[str, Any]:
     """Runs every ``[[run]]`` of a config and returns the summary as a dict (files only with ``out``)."""
+
+def check(
+    config: Union[str, PathLike[str]],
+    set: Optional[list] = None,
+    exact_certificates: bool = False,
+    suggest: bool = False,
+) -> Dict[str, Any]:
+    """The certificates of a config (``ilc check CONFIG --json``) as a dict, without running."""

@@ -11,17 +11,33 @@ Array = npt.NDArray[np.float64]
 def run_json(config: Union[str, PathLike[str]], out: Optional[Union[str, PathLike[str]]] = None) -> str:
     """The summary of ``ilc run CONFIG`` as JSON text (``ilc.run`` parses it)."""
 
+__version__: str
+
 class StateSpace:
-    """x⁺ = A x + B u (discrete, ``dt`` given) or ẋ = A x + B u (continuous), y = C x + D u."""
+    """x⁺ = A x + B u (discrete, ``dt`` given) or ẋ = A x + B u (continuous), y = C x + D u.
+
+    ``StateSpace(A, B, C, D=None, dt=None)``, or ``StateSpace(sys)`` from any object with
+    ``A``, ``B``, ``C``, ``D`` and ``dt`` attributes (python-control's ``StateSpace``,
+    scipy.signal's ``StateSpace``/``dlti``; dt = None or 0 is continuous, dt = True is refused:
+    give ``dt=``), or from a single-input single-output transfer function with ``num`` and
+    ``den`` (python-control, scipy.signal). Pickles; ``.A .B .C .D .dt`` give it back."""
 
     def __init__(
         self,
-        a: ArrayLike,
-        b: ArrayLike,
-        c: ArrayLike,
+        a: Any,
+        b: Optional[ArrayLike] = None,
+        c: Optional[ArrayLike] = None,
         d: Optional[ArrayLike] = None,
         dt: Optional[float] = None,
     ) -> None: ...
+    @property
+    def A(self) -> Array: ...
+    @property
+    def B(self) -> Array: ...
+    @property
+    def C(self) -> Array: ...
+    @property
+    def D(self) -> Array: ...
     @staticmethod
     def double_integrator_2d(velocity_gain: float = 1.0) -> "StateSpace":
         """The seed's planar double integrator (continuous; 4 states, 2 inputs, 2 outputs)."""
@@ -140,7 +156,12 @@ class TrialLoop:
         beyond the limit is refused, and the loop stops with status ``diverging`` at the first
         sustained growth of the error: ``growth`` (2) × the best so far and growing, for
         ``patience`` (3) trials in a row, or two once past 1.1 ‖e₀‖, or ``window`` (20) trials in a
-        row above ``growth`` × the best, growing or not. ``guard=False``: none of it."""
+        row above ``growth`` × the best, growing or not. ``guard=False``: none of it.
+
+        ``divergence_factor`` must be finite and > 1, ``tolerance`` finite and ≥ 0, counts
+        integers ≥ 0 (``ValueError`` otherwise). A stall window without progress while the
+        error stands above twice its best ends ``diverging`` (the best input handed back), not
+        ``stalled``."""
     def run(self, law: Law, plant: Plant, reference: ArrayLike, u0: ArrayLike) -> Dict[str, Any]:
         """Runs ``law`` on ``plant`` (any callable u → y) from ``u0``. Returns ``status``
         (``"converged"``, ``"max_iterations"``, ``"diverged"``, ``"diverging"``, ``"stalled"``,
@@ -150,7 +171,15 @@ class TrialLoop:
         ``next_input`` (the best input, (N, m), when the guard stopped the run; else None) and
         ``clipped`` (per input the guard changed: ``trial`` or ``probe`` = (iteration, index),
         ``beyond_limit``, ``beyond_change``, ``max_requested``). An exception raised by the
-        plant is re-raised, with the result so far as its ``ilc_outcome`` attribute."""
+        plant is re-raised, with the result so far as its ``ilc_outcome`` attribute.
+
+        Signals are time-major: ``u0`` is (N, m), ``reference`` and the plant's output
+        (N_out, p), row k being step k (of the output window for y: y[k] is the output at step
+        k + ``Nominal.first_output_step``), or flat. A channel-major (p, N) array — e.g.
+        python-control's ``forced_response(...).outputs`` — is refused with the fix (``.T``);
+        a square one cannot be told apart and is read time-major. ``u0`` and ``reference``
+        must be finite (checked before the first trial); a NaN in a measurement ends the run
+        ``diverged`` with the history kept. Ctrl-C is honoured after every trial."""
 
 class SimulatedPlant:
     """A simulated discrete model as a plant callable: u ((N, m) or flat) → y ((N, p))."""
