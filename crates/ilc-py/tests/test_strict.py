@@ -300,3 +300,22 @@ def test_help_lists_every_kind_with_its_keys():
         assert f"``{kind}``" in doc
         for k in keys:
             assert f"``{k}``" in doc
+
+
+def test_ctrl_c_stops_after_the_trial_it_arrived_in():
+    import _thread
+
+    nom, actual, ref = seed()
+    calls = {"n": 0}
+
+    def plant(u):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            _thread.interrupt_main()  # as if Ctrl-C arrived during this trial
+        return actual(u)
+
+    with pytest.raises(KeyboardInterrupt) as err:
+        ilc.TrialLoop(tolerance=1e-12, max_iterations=50).run(
+            ilc.law("qp", nom, gain=0.5), plant, ref, np.zeros((N, 2)))
+    assert calls["n"] == 3
+    assert len(err.value.ilc_outcome["error_norms"]) == 2

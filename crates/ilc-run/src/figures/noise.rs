@@ -1,6 +1,6 @@
 //! Figures of noisy runs: per run, the band of the true error over the Monte Carlo seeds
 //! (5 %, 50 %, 95 %) beside the measured median; and all runs' true medians together.
-use super::{save, series, Look, Panel, GREY, PALETTE};
+use super::{categorical, save, series, Look, Panel, GREY};
 use crate::methods::RunSpec;
 use crate::noise::MonteCarlo;
 use crate::record::RunResult;
@@ -27,7 +27,7 @@ pub fn noise_figures(dir: &Path, specs: &[RunSpec], runs: &[RunResult]) -> Resul
     let ks = |n: usize| -> Vec<f64> { (0..n).map(|k| k as f64).collect() };
     for (i, (r, mc)) in stats.iter().enumerate() {
         let k = ks(mc.true_error_p50.len());
-        let colour = PALETTE[i % 8];
+        let colour = categorical(i, stats.len());
         let panel = Panel {
             title: format!("{}: true error over {} seeds", label(specs, r), mc.seeds),
             x_label: "iteration (MPC: trial)".into(),
@@ -62,7 +62,7 @@ pub fn noise_figures(dir: &Path, specs: &[RunSpec], runs: &[RunResult]) -> Resul
                         &label(specs, r),
                         &ks(mc.true_error_p50.len()),
                         &mc.true_error_p50,
-                        PALETTE[i % 8],
+                        categorical(i, stats.len()),
                         Look::Line,
                     )
                 })

@@ -1,11 +1,30 @@
 //! The figures of `ilc run`: reference, MPC tracking, XY trajectories, convergence.
-use super::{channel, save, series, Look, Panel, Series, GREY, PALETTE};
+use super::{
+    categorical, channel, iteration_color, save, series, Look, Panel, Series, GREY, PALETTE,
+};
 use crate::methods::RunSpec;
 use crate::record::RunResult;
 use crate::scenario::Scenario;
 use anyhow::Result;
 use plotters::style::RGBColor;
 use std::path::{Path, PathBuf};
+
+/// A figure to draw: its file name (without extension), columns and panels.
+struct Figure {
+    name: String,
+    cols: usize,
+    panels: Vec<Panel>,
+}
+
+impl Figure {
+    fn new(name: impl Into<String>, cols: usize, panels: Vec<Panel>) -> Self {
+        Self {
+            name: name.into(),
+            cols,
+            panels,
+        }
+    }
+}
 
 /// The legend of a run: its method's short label and its name.
 fn law_label(specs: &[RunSpec], r: &RunResult) -> String {
@@ -64,6 +83,47 @@ fn reference_series(
     }
 }
 
+/// The marks of an x-y plane: the collocation's waypoints (rings) and the start, the output
+/// of x₀ (a square).
+fn plane_marks(scenario: &Scenario) -> Vec<Series> {
+    let mut marks = Vec::new();
+    if let crate::scenario::InitialInputSpec::Collocation { waypoints, .. } =
+        &scenario.spec.initial_input
+    {
+        let pts: Vec<(f64, f64)> = waypoints
+            .iter()
+            .filter(|w| w.position.len() >= 2)
+            .map(|w| (w.position[0], w.position[1]))
+            .collect();
+        if !pts.is_empty() {
+            marks.push(Series {
+                label: "waypoints".into(),
+                points: pts,
+                color: RGBColor(214, 39, 40),
+                look: Look::Rings,
+            });
+        }
+    }
+    let sys = &scenario.nominal_model;
+    if sys.n_outputs() == 2 && scenario.x0.len() == sys.n_states() {
+        let c = sys.c();
+        let y0: Vec<f64> = (0..2)
+            .map(|i| {
+                (0..sys.n_states())
+                    .map(|j| c[(i, j)] * scenario.x0[j])
+                    .sum()
+            })
+            .collect();
+        marks.push(Series {
+            label: "start".into(),
+            points: vec![(y0[0], y0[1])],
+            color: RGBColor(0, 0, 0),
+            look: Look::Square,
+        });
+    }
+    marks
+}
+
 /// All figures of a `run`.
 ///
 /// # Errors
@@ -75,6 +135,7 @@ pub fn scenario_figures(
     runs: &[RunResult],
 ) -> Result<Vec<PathBuf>> {
     let mut files = Vec::new();
+    let mut jobs: Vec<Figure> = Vec::new();
     let c = &scenario.spec;
     let p = scenario.nominal_model.n_outputs();
     let window = scenario.reference.window();
@@ -118,20 +179,22 @@ pub fn scenario_figures(
             title: "Reference: X-Y plane".into(),
             x_label: "x".into(),
             y_label: "y".into(),
-            series: vec![reference_series(
+            series: std::iter::once(reference_series(
                 scenario,
                 "reference",
                 &channel(y_ref, 2, 0),
                 1,
                 PALETTE[0],
                 Look::Line,
-            )],
+            ))
+            .chain(plane_marks(scenario))
+            .collect(),
             equal: true,
             ..Panel::default()
         });
     }
     let cols = panels.len();
-    files.extend(save(dir, "reference", cols, &panels)?);
+    jobs.push(Figure::new("reference", cols, panels));
 
     // MPC tracking (Fig. 7) and XY trajectories.
     for r in runs.iter().filter(|r| r.ok()) {
@@ -177,13 +240,16 @@ pub fn scenario_figures(
                             PALETTE[1],
                             Look::Line,
                         ),
-                    ],
+                    ]
+                    .into_iter()
+                    .chain(plane_marks(scenario))
+                    .collect(),
                     equal: true,
                     ..Panel::default()
                 });
             }
             let cols = panels.len();
-            files.extend(save(dir, &format!("mpc_{}", r.name), cols, &panels)?);
+            jobs.push(Figure::new(format!("mpc_{}", r.name), cols, panels));
             continue;
         }
         if p == 2 {
@@ -194,12 +260,23 @@ pub fn scenario_figures(
                 0 | 1 => String::new(),
                 n => format!(" ({})", tasks[k % n]),
             };
-            for (i, snap) in drawn(&r.trace.snapshots).into_iter().enumerate() {
+            let snaps = drawn(&r.trace.snapshots);
+            let last_k = snaps.last().map_or(0, |x| x.iteration);
+            let best = r.best().map(|b| b.0);
+            for snap in snaps {
+                let k = snap.iteration;
+                let role = match (k == 0, Some(k) == best, k == last_k) {
+                    (true, _, _) => " (first)",
+                    (_, true, true) => " (best, last)",
+                    (_, true, _) => " (best)",
+                    (_, _, true) => " (last)",
+                    _ => "",
+                };
                 s.push(series(
-                    &format!("iteration {}{}", snap.iteration, path_of(snap.iteration)),
+                    &format!("iteration {k}{role}{}", path_of(k)),
                     &channel(&snap.y, 2, 0),
                     &channel(&snap.y, 2, 1),
-                    PALETTE[(i + 1) % 8],
+                    iteration_color(k, last_k),
                     Look::Line,
                 ));
             }
@@ -212,6 +289,7 @@ pub fn scenario_figures(
                 RGBColor(0, 0, 0),
                 Look::Dashed,
             ));
+            s.extend(plane_marks(scenario));
             let panel = Panel {
                 title: format!("{}: X-Y trajectories", law_label(specs, r)),
                 x_label: "x".into(),
@@ -220,14 +298,14 @@ pub fn scenario_figures(
                 equal: true,
                 ..Panel::default()
             };
-            files.extend(save(dir, &format!("xy_{}", r.name), 1, &[panel])?);
+            jobs.push(Figure::new(format!("xy_{}", r.name), 1, vec![panel]));
         }
     }
 
     // Convergence (Figs. 11, 12, 14) and all together.
     let learning: Vec<&RunResult> = runs.iter().filter(|r| r.ok() && learns(specs, r)).collect();
     if !learning.is_empty() {
-        files.extend(inputs_figure(dir, scenario, specs, &learning)?);
+        jobs.push(inputs_figure(scenario, specs, &learning));
     }
     // A noisy run without a tolerance has tolerance 0: no line (and none on a log axis).
     let tol_line = |n: usize, tol: f64| {
@@ -254,7 +332,7 @@ pub fn scenario_figures(
                     "‖e‖₂",
                     &k,
                     r.error_norms(),
-                    PALETTE[i % 8],
+                    categorical(i, learning.len()),
                     if r.error_norms().len() <= 30 {
                         Look::LinePoints
                     } else {
@@ -266,7 +344,11 @@ pub fn scenario_figures(
             log_y: true,
             ..Panel::default()
         };
-        files.extend(save(dir, &format!("convergence_{}", r.name), 1, &[panel])?);
+        jobs.push(Figure::new(
+            format!("convergence_{}", r.name),
+            1,
+            vec![panel],
+        ));
     }
     if !learning.is_empty() {
         let longest = learning
@@ -283,7 +365,7 @@ pub fn scenario_figures(
                     &law_label(specs, r),
                     &k,
                     r.error_norms(),
-                    PALETTE[i % 8],
+                    categorical(i, learning.len()),
                     Look::Line,
                 )
             })
@@ -306,8 +388,15 @@ pub fn scenario_figures(
             log_y: true,
             ..Panel::default()
         };
-        files.extend(save(dir, "convergence_all", 1, &[panel])?);
+        jobs.push(Figure::new("convergence_all", 1, vec![panel]));
     }
+    // The figures are independent: drawn on rayon's pool (the PNGs dominate the run's time).
+    use rayon::prelude::*;
+    let saved = jobs
+        .par_iter()
+        .map(|f| save(dir, &f.name, f.cols, &f.panels))
+        .collect::<Result<Vec<_>>>()?;
+    files.extend(saved.into_iter().flatten());
     if scenario.spec.noise.is_some() {
         files.extend(super::noise::noise_figures(dir, specs, runs)?);
     }
@@ -319,12 +408,7 @@ pub fn scenario_figures(
 /// "converged" input that chatters at many times the actuator's limit is a finding). With a
 /// limit, a second row repeats the panels clipped at ±1.5·limit, where the feasible inputs
 /// are readable next to the chatter.
-fn inputs_figure(
-    dir: &Path,
-    scenario: &Scenario,
-    specs: &[RunSpec],
-    learning: &[&RunResult],
-) -> Result<Vec<PathBuf>> {
+fn inputs_figure(scenario: &Scenario, specs: &[RunSpec], learning: &[&RunResult]) -> Figure {
     let m = scenario.nominal_model.n_inputs();
     let dt = scenario.spec.dt;
     let limit = scenario.input_limit();
@@ -356,7 +440,7 @@ fn inputs_figure(
                         &format!("{} (max |u| {})", law_label(specs, r), super::tick(max)),
                         &t,
                         &u,
-                        PALETTE[i % 8],
+                        categorical(i, learning.len()),
                         Look::Line,
                     ))
                 })
@@ -380,5 +464,5 @@ fn inputs_figure(
             });
         }
     }
-    save(dir, "inputs", m, &panels)
+    Figure::new("inputs", m, panels)
 }
