@@ -25,7 +25,12 @@ use pyo3::types::PyDict;
 use std::path::PathBuf;
 
 fn value_error(e: impl std::fmt::Display) -> PyErr {
-    PyValueError::new_err(e.to_string())
+    // The Rust library's hints in Python's spelling.
+    let msg = e.to_string().replace(
+        "`.discretize(dt, Discretization::ZeroOrderHold)`",
+        "`sys.discretize(dt)` (zero-order hold; `method=\"forward_euler\"` for Euler)",
+    );
+    PyValueError::new_err(msg)
 }
 
 fn type_error(e: impl std::fmt::Display) -> PyErr {

@@ -319,3 +319,11 @@ def test_ctrl_c_stops_after_the_trial_it_arrived_in():
             ilc.law("qp", nom, gain=0.5), plant, ref, np.zeros((N, 2)))
     assert calls["n"] == 3
     assert len(err.value.ilc_outcome["error_norms"]) == 2
+
+
+def test_a_continuous_model_gets_the_python_hint():
+    sys = ilc.StateSpace.double_integrator_2d(1.0)  # continuous
+    with pytest.raises(ValueError) as err:
+        ilc.Nominal(sys, 10)
+    msg = str(err.value)
+    assert "sys.discretize(dt)" in msg and "Discretization::" not in msg

@@ -108,9 +108,12 @@ fn newton_and_norm_optimal_reproduce_the_spec_from_the_config() {
     assert!(out.join("xy_newton.png").exists());
     let svg = std::fs::read_to_string(out.join("xy_newton.svg")).expect("svg");
     for k in 0..=10 {
+        // "iteration 0 (first)", "iteration 10 (best, last)" name their roles.
         let label = format!("iteration {k}");
-        assert!(svg.lines().any(|l| l.trim() == label), "{label} not drawn");
+        let named = |l: &str| l == label || l.starts_with(&format!("{label} ("));
+        assert!(svg.lines().any(|l| named(l.trim())), "{label} not drawn");
     }
+    assert!(svg.contains("iteration 0 (first)") && svg.contains("iteration 10 (best, last)"));
 }
 
 /// v = 0 makes ω invisible in the position: Newton's C·B is singular at step 0, which must be
