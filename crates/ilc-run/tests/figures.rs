@@ -1,5 +1,5 @@
 //! Every figure of every config in `configs/` is drawn and not empty (issue 33): each run's
-//! SVG has drawn lines and its PNG decodes at twice the SVG's size with ink on it. Runs are
+//! SVG has drawn lines and its PNG decodes at the SVG's size with ink on it. Runs are
 //! capped at 2 iterations (the figures' kinds do not depend on the count).
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -89,7 +89,7 @@ fn every_figure_of_every_config_is_drawn() {
             );
             let (w, h) = svg_size(&text);
             let (pw, ph, ink) = png_ink(&svg.with_extension("png"));
-            assert_eq!((pw, ph), (2 * w, 2 * h), "{}", svg.display());
+            assert_eq!((pw, ph), (w, h), "{}", svg.display());
             assert!(
                 ink > 0.005,
                 "{}: {:.4} of the PNG has ink",

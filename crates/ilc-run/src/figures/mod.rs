@@ -529,13 +529,14 @@ pub fn figure_size(cols: usize, n_panels: usize) -> (u32, u32) {
 /// One panel's size at scale 1: 560 × 420 for the plot, plus the legend column.
 const PANEL_WIDTH: u32 = 560 + LEGEND_WIDTH as u32;
 const PANEL_HEIGHT: u32 = 420;
-/// The PNG is the SVG's drawing at twice its size, anti-aliased by drawing at 4× and
-/// averaging each 2 × 2 block (plotters' bitmap backend draws without anti-aliasing).
-const PNG_SCALE: u32 = 2;
+/// The PNG is the SVG's drawing at its size, anti-aliased by drawing at 2× and averaging each
+/// 2 × 2 block (plotters' bitmap backend draws without anti-aliasing). At 2× output (a 4×
+/// canvas) the seed's figures took 0.3–0.4 s and CI's test stage 2 minutes more.
+const PNG_SCALE: u32 = 1;
 const SUPERSAMPLE: u32 = 2;
 
 /// Draws `panels` (in a grid of `cols` columns) to `<base>.svg` and `<base>.png` (the same
-/// drawing at twice the size, anti-aliased), each through a temporary file and a rename.
+/// drawing, anti-aliased), each through a temporary file and a rename.
 ///
 /// # Errors
 /// Drawing or I/O errors.
