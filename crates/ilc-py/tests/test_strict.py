@@ -302,9 +302,14 @@ def test_help_lists_every_kind_with_its_keys():
             assert f"``{k}``" in doc
 
 
-def test_ctrl_c_stops_after_the_trial_it_arrived_in():
+def test_ctrl_c_stops_after_the_trial_it_arrived_in(monkeypatch):
     import _thread
+    import signal
 
+    # A process started in the background (CI's shell) ignores SIGINT, and then
+    # interrupt_main does nothing: install Python's own handler, as an interactive session has.
+    monkeypatch.setattr(signal, "_ilc_test_previous", signal.getsignal(signal.SIGINT), raising=False)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     nom, actual, ref = seed()
     calls = {"n": 0}
 
@@ -314,9 +319,12 @@ def test_ctrl_c_stops_after_the_trial_it_arrived_in():
             _thread.interrupt_main()  # as if Ctrl-C arrived during this trial
         return actual(u)
 
-    with pytest.raises(KeyboardInterrupt) as err:
-        ilc.TrialLoop(tolerance=1e-12, max_iterations=50).run(
-            ilc.law("qp", nom, gain=0.5), plant, ref, np.zeros((N, 2)))
+    try:
+        with pytest.raises(KeyboardInterrupt) as err:
+            ilc.TrialLoop(tolerance=1e-12, max_iterations=50).run(
+                ilc.law("qp", nom, gain=0.5), plant, ref, np.zeros((N, 2)))
+    finally:
+        signal.signal(signal.SIGINT, signal._ilc_test_previous)
     assert calls["n"] == 3
     assert len(err.value.ilc_outcome["error_norms"]) == 2
 
